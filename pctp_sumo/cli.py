@@ -1,0 +1,131 @@
+"""``pctp-sumo``: a thin face over each stage. Every stage is usable from Python without it.
+
+Each subcommand parses its arguments and calls one function of its stage:
+generate → ``pctp_sumo.generation.generate``; train → ``pctp_sumo.training.train``;
+eval / sweep / viz → ``pctp_sumo.evaluation``. Stage modules are imported lazily so that
+``pctp-sumo --help`` is instant and one stage's heavy imports (torch, libsumo) do not slow another.
+
+A ``PctpError`` (bad input, broken file, failed tool) becomes a one-line message and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from pctp_sumo import __version__
+from pctp_sumo.errors import PctpError
+
+
+def _cmd_generate(args: argparse.Namespace) -> None:
+    from pctp_sumo.generation import generate
+
+    generate(
+        recipe_path=args.recipe,
+        out=args.out,
+        scenarios=args.scenarios,
+        workers=args.workers,
+        seed=args.seed,
+        backend=args.backend,
+        progress=not args.quiet,
+    )
+
+
+def _cmd_train(args: argparse.Namespace) -> None:
+    from pctp_sumo.training import train
+
+    train(
+        data=args.data,
+        config=args.config,
+        out=args.out,
+        horizon=args.horizon,
+        device=args.device,
+        seed=args.seed,
+        resume=args.resume,
+        progress=not args.quiet,
+    )
+
+
+def _cmd_eval(args: argparse.Namespace) -> None:
+    from pctp_sumo.evaluation import evaluate_run
+
+    evaluate_run(run_dir=args.run, split=args.split, out=args.out, data=args.data, all_scored=args.all_scored)
+
+
+def _cmd_sweep(args: argparse.Namespace) -> None:
+    from pctp_sumo.evaluation import run_sweep
+
+    run_sweep(spec_path=args.spec, out=args.out, only_report=args.report_only, progress=not args.quiet)
+
+
+def _cmd_viz(args: argparse.Namespace) -> None:
+    from pctp_sumo.evaluation import visualize
+
+    visualize(scenario_dir=args.scenario_dir, run_dir=args.run, out=args.out)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="pctp-sumo", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"pctp-sumo {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("generate", help="simulate traffic with SUMO and export AV2 scenarios")
+    p.add_argument("--recipe", type=Path, default=None, help="datasets/NAME.toml (default: embedded mix)")
+    p.add_argument("--out", type=Path, required=True, help="output folder (resumes if it exists)")
+    p.add_argument("--scenarios", type=int, default=None, help="total scenarios (overrides the recipe)")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: CPU count)")
+    p.add_argument("--seed", type=int, default=None, help="master seed (overrides the recipe)")
+    p.add_argument("--backend", choices=("local", "ray"), default="local")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_generate)
+
+    p = sub.add_parser("train", help="train a model (pctp, qcnet, endpoint, mlp, cv)")
+    p.add_argument("--data", type=Path, required=True, help="dataset folder in the AV2 layout")
+    p.add_argument("--config", type=str, default="small", help="a preset name or a TOML file")
+    p.add_argument("--out", type=Path, required=True, help="run folder")
+    p.add_argument("--horizon", type=int, default=None, help="future steps to predict")
+    p.add_argument("--device", default="cpu", help="cpu or cuda")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--resume", action="store_true", help="continue from the run's last checkpoint")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_train)
+
+    p = sub.add_parser("eval", help="evaluate a trained run")
+    p.add_argument("--run", type=Path, required=True, help="run folder written by `train`")
+    p.add_argument("--split", choices=("val", "test"), default="val")
+    p.add_argument("--data", type=Path, default=None, help="dataset folder (default: the run's)")
+    p.add_argument("--out", type=Path, default=None, help="metrics file (.csv or .parquet; JSON beside)")
+    p.add_argument("--all-scored", action="store_true", help="score all scored agents, not only focal")
+    p.set_defaults(func=_cmd_eval)
+
+    p = sub.add_parser("sweep", help="train and evaluate a grid of horizons × methods × schedules")
+    p.add_argument("spec", type=Path, help="eval/NAME.toml")
+    p.add_argument("--out", type=Path, default=None, help="report folder (default: eval/reports/NAME)")
+    p.add_argument("--report-only", action="store_true", help="rebuild the report from finished cells")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_sweep)
+
+    p = sub.add_parser("viz", help="draw a scenario (and a run's predictions) as PNG")
+    p.add_argument("scenario_dir", type=Path, help="<split>/<scenario_id>/ folder")
+    p.add_argument("--run", type=Path, default=None, help="run folder whose predictions to draw")
+    p.add_argument("--out", type=Path, default=None, help="PNG path (default: <scenario_id>.png)")
+    p.set_defaults(func=_cmd_viz)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        args.func(args)
+    except PctpError as e:
+        print(f"pctp-sumo {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"pctp-sumo {args.command}: interrupted; rerun the same command to resume", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
