@@ -1,0 +1,190 @@
+"""Read scenarios in the Argoverse 2 motion-forecasting layout (ours or real AV2) into
+``pctp_sumo.scenarios.types``.
+
+Layout: ``<root>/<split>/<scenario_id>/scenario_<scenario_id>.parquet`` plus
+``log_map_archive_<scenario_id>.json`` (real AV2 names the map the same way in MF). Parquet goes
+through pyarrow straight into numpy and the map through orjson, with no per-state Python objects,
+because feature building has a budget of a few milliseconds per scenario.
+
+Track order is ``track_id`` string order, as ``av2.datasets.motion_forecasting.scenario_serialization``
+gives it; lane segments keep the file's order, as ``ArgoverseStaticMap`` does. A file that is missing,
+unreadable or lacks a required column raises ``PctpError`` naming it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import orjson
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from pctp_sumo.errors import PctpError
+from pctp_sumo.scenarios.types import (
+    DrivableArea,
+    LaneMarkType,
+    LaneSegment,
+    LaneType,
+    ObjectType,
+    PedestrianCrossing,
+    Scenario,
+    StaticMap,
+    Track,
+    TrackCategory,
+)
+
+SPLITS = ("train", "val", "test")
+_COLUMNS = (
+    "track_id",
+    "object_type",
+    "object_category",
+    "timestep",
+    "position_x",
+    "position_y",
+    "heading",
+    "velocity_x",
+    "velocity_y",
+    "scenario_id",
+    "start_timestamp",
+    "num_timestamps",
+    "focal_track_id",
+    "city",
+)
+_OBJECT_TYPES = {t.value: t for t in ObjectType}
+
+
+@dataclass(frozen=True)
+class ScenarioFiles:
+    """The two files of one scenario folder."""
+
+    scenario_id: str
+    parquet: Path
+    map_json: Path
+
+
+def list_scenarios(root: str | Path, split: str) -> list[ScenarioFiles]:
+    """Scenario folders of ``<root>/<split>``, sorted by id; PctpError if there are none."""
+    split_dir = Path(root) / split
+    if not split_dir.is_dir():
+        raise PctpError(f"{split_dir}: no such split folder (expected <data>/{split}/<scenario_id>/)")
+    out = []
+    for d in sorted(p for p in split_dir.iterdir() if p.is_dir() and not p.name.startswith(".")):
+        sid = d.name
+        parquet, map_json = d / f"scenario_{sid}.parquet", d / f"log_map_archive_{sid}.json"
+        if not parquet.is_file():
+            continue  # not a scenario folder (e.g. a cache or a half-written export)
+        if not map_json.is_file():
+            raise PctpError(f"{map_json}: map file missing for scenario {sid}")
+        out.append(ScenarioFiles(sid, parquet, map_json))
+    if not out:
+        raise PctpError(f"{split_dir}: no scenarios (expected <id>/scenario_<id>.parquet folders)")
+    return out
+
+
+def read_scenario(path: str | Path, num_observed: int = 50) -> Scenario:
+    """Read ``scenario_<id>.parquet`` into a ``Scenario`` (tracks sorted by id, states by timestep)."""
+    path = Path(path)
+    try:
+        table = pq.read_table(path, columns=list(_COLUMNS))
+    except (OSError, pa.ArrowException) as e:
+        raise PctpError(f"{path}: not a readable scenario Parquet file: {e}") from None
+    if table.num_rows == 0:
+        raise PctpError(f"{path}: scenario has no rows")
+    try:
+        col = {name: table.column(name).to_numpy() for name in _COLUMNS}
+    except (pa.ArrowException, ValueError) as e:
+        raise PctpError(f"{path}: bad column: {e}") from None
+    track_ids, inverse = np.unique(col["track_id"].astype(str), return_inverse=True)
+    timestep = col["timestep"].astype(np.int64)
+    order = np.lexsort((timestep, inverse))
+    bounds = np.searchsorted(inverse[order], np.arange(len(track_ids) + 1))
+    position = np.stack([col["position_x"], col["position_y"]], axis=1).astype(np.float64)[order]
+    velocity = np.stack([col["velocity_x"], col["velocity_y"]], axis=1).astype(np.float64)[order]
+    heading = col["heading"].astype(np.float64)[order]
+    timestep = timestep[order]
+    obj_type, category = col["object_type"][order], col["object_category"][order]
+    tracks = []
+    for i, tid in enumerate(track_ids):
+        a, b = bounds[i], bounds[i + 1]
+        try:
+            otype = _OBJECT_TYPES[str(obj_type[a])]
+            cat = TrackCategory(int(category[a]))
+        except (KeyError, ValueError):
+            raise PctpError(
+                f"{path}: track {tid!r} has object_type {obj_type[a]!r} / category {category[a]!r}, "
+                "not an AV2 value"
+            ) from None
+        tracks.append(Track(str(tid), otype, cat, timestep[a:b], position[a:b], heading[a:b], velocity[a:b]))
+    num_timestamps = int(col["num_timestamps"][0])
+    if timestep.min() < 0 or timestep.max() >= num_timestamps:
+        raise PctpError(f"{path}: timestep outside [0, {num_timestamps})")
+    return Scenario(
+        scenario_id=str(col["scenario_id"][0]),
+        tracks=tracks,
+        focal_track_id=str(col["focal_track_id"][0]),
+        city_name=str(col["city"][0]),
+        start_timestamp_ns=int(col["start_timestamp"][0]),
+        num_timestamps=num_timestamps,
+        num_observed=num_observed,
+    )
+
+
+def _polyline(points: list[dict]) -> np.ndarray:
+    return np.array([(p["x"], p["y"], p["z"]) for p in points], dtype=np.float64).reshape(-1, 3)
+
+
+def _centerline(left: np.ndarray, right: np.ndarray, num: int = 10) -> np.ndarray:
+    """Midline of two boundaries resampled to ``num`` points by arc length (AV2 maps without the
+    ``centerline`` key; av2's ``compute_midpoint_line`` does the same with 10 points)."""
+
+    def resample(line: np.ndarray) -> np.ndarray:
+        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(line, axis=0), axis=1))])
+        if s[-1] <= 0:
+            return np.repeat(line[:1], num, axis=0)
+        u = np.linspace(0.0, s[-1], num)
+        return np.stack([np.interp(u, s, line[:, k]) for k in range(3)], axis=1)
+
+    return (resample(left) + resample(right)) / 2
+
+
+def read_map(path: str | Path) -> StaticMap:
+    """Read ``log_map_archive_<id>.json`` into a ``StaticMap`` (dict order kept)."""
+    path = Path(path)
+    try:
+        data = orjson.loads(path.read_bytes())
+    except OSError as e:
+        raise PctpError(f"{path}: cannot read map: {e}") from None
+    except orjson.JSONDecodeError as e:
+        raise PctpError(f"{path}: not valid JSON: {e}") from None
+    try:
+        lanes = {}
+        for d in data["lane_segments"].values():
+            left, right = _polyline(d["left_lane_boundary"]), _polyline(d["right_lane_boundary"])
+            cl = _polyline(d["centerline"]) if d.get("centerline") else _centerline(left, right)
+            lanes[int(d["id"])] = LaneSegment(
+                id=int(d["id"]),
+                is_intersection=bool(d["is_intersection"]),
+                lane_type=LaneType(d["lane_type"]),
+                left_boundary=left,
+                right_boundary=right,
+                centerline=cl,
+                left_mark_type=LaneMarkType(d["left_lane_mark_type"]),
+                right_mark_type=LaneMarkType(d["right_lane_mark_type"]),
+                predecessors=[int(i) for i in d["predecessors"]],
+                successors=[int(i) for i in d["successors"]],
+                left_neighbor_id=d["left_neighbor_id"],
+                right_neighbor_id=d["right_neighbor_id"],
+            )
+        areas = {
+            int(d["id"]): DrivableArea(int(d["id"]), _polyline(d["area_boundary"]))
+            for d in data["drivable_areas"].values()
+        }
+        crossings = {
+            int(d["id"]): PedestrianCrossing(int(d["id"]), _polyline(d["edge1"]), _polyline(d["edge2"]))
+            for d in data.get("pedestrian_crossings", {}).values()
+        }
+    except (KeyError, TypeError, ValueError, AttributeError) as e:
+        raise PctpError(f"{path}: not an AV2 map ({type(e).__name__}: {e})") from None
+    return StaticMap(lanes, areas, crossings)
