@@ -208,7 +208,7 @@ def _run_tool(cmd: list[str], recipe: NetworkRecipe) -> None:
 
 def _roundabout_xml(r: NetworkRecipe) -> tuple[str, str]:
     """A multi-lane ring of ``arms`` nodes, each with a two-way approach arm."""
-    nodes, edges = ['<nodes>\n  '], ['<edges>\n  ']
+    nodes, edges = ["<nodes>\n  "], ["<edges>\n  "]
     for i in range(r.arms):
         a = 2 * math.pi * i / r.arms
         rx, ry = r.ring_radius * math.cos(a), r.ring_radius * math.sin(a)
@@ -228,7 +228,7 @@ def _highway_xml(r: NetworkRecipe) -> tuple[str, str]:
     """A two-way motorway (separate carriageways) with on- and off-ramps between the ramp junctions."""
     n = 2 * r.highway_ramps + 2
     xs = [r.highway_length * k / (n - 1) for k in range(n)]
-    nodes, edges = ['<nodes>\n  '], ['<edges>\n  ']
+    nodes, edges = ["<nodes>\n  "], ["<edges>\n  "]
     for d, y in (("e", -8.0), ("w", 8.0)):
         for k, x in enumerate(xs):
             nodes.append(f'<node id="{d}{k}" x="{x:.2f}" y="{y:.2f}" type="priority"/>\n  ')

@@ -1,0 +1,185 @@
+"""Traffic demand for one simulation run: SUMO's randomTrips per class plus a driver-behaviour mix.
+
+Each class (passenger car, bus, truck, motorcycle, bicycle, pedestrian) gets its own randomTrips call
+with ``--vehicle-class``/``--pedestrians`` and a departure period of ``1 / (rate * density)`` seconds.
+Every class refers to a ``vTypeDistribution`` of ``behaviour_variants`` drivers drawn from the recipe's
+ranges (speed factor, imperfection ``sigma``, headway ``tau``, lane-change eagerness), so that the same
+situation has several plausible futures. One duarouter call routes all classes; unroutable trips are
+dropped, not fatal. All randomness comes from ``seed``.
+
+randomTrips is imported from ``$SUMO_HOME/tools`` and run in-process, with the network parsed once per
+worker, because a fresh interpreter per class would cost more than the simulation of a short run.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.util
+import io
+import subprocess
+import sys
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+
+from pctp_sumo.errors import PctpError
+from pctp_sumo.sim.networks import sumo_home
+
+#: SUMO vClass, its vType defaults (length, width in metres; max speed in m/s; gui shape is irrelevant).
+CLASSES: dict[str, dict[str, str]] = {
+    "passenger": {"vClass": "passenger", "length": "4.5", "width": "1.8", "maxSpeed": "50"},
+    "bus": {"vClass": "bus", "length": "12.0", "width": "2.5", "maxSpeed": "25"},
+    "truck": {"vClass": "truck", "length": "9.0", "width": "2.4", "maxSpeed": "30"},
+    "motorcycle": {"vClass": "motorcycle", "length": "2.2", "width": "0.9", "maxSpeed": "45"},
+    "bicycle": {"vClass": "bicycle", "length": "1.6", "width": "0.65", "maxSpeed": "7"},
+    "pedestrian": {"vClass": "pedestrian", "length": "0.3", "width": "0.5", "maxSpeed": "2.0"},
+}
+
+
+@dataclass(frozen=True)
+class DemandRecipe:
+    """Departures per second of each class (before ``density``) and the ranges drivers are drawn from.
+
+    ``speed_factor`` is (mean, std) of the factor on the lane speed limit; the others are uniform
+    (low, high) ranges: ``imperfection`` is SUMO's Krauss ``sigma``, ``headway`` its ``tau`` in seconds,
+    ``lane_change_eagerness`` scales ``lcSpeedGain`` and ``lcAssertive``.
+    """
+
+    density: float = 1.0
+    passenger: float = 0.8
+    bus: float = 0.03
+    truck: float = 0.06
+    motorcycle: float = 0.08
+    bicycle: float = 0.06
+    pedestrian: float = 0.3
+    fringe_factor: float = 5.0
+    behaviour_variants: int = 6
+    speed_factor: tuple[float, float] = (1.0, 0.12)
+    imperfection: tuple[float, float] = (0.1, 0.8)
+    headway: tuple[float, float] = (0.7, 2.0)
+    lane_change_eagerness: tuple[float, float] = (0.3, 3.0)
+
+    def __post_init__(self) -> None:
+        rates = [self.passenger, self.bus, self.truck, self.motorcycle, self.bicycle, self.pedestrian]
+        if self.density <= 0 or min(rates) < 0 or max(rates) == 0:
+            raise ValueError("demand: density must be > 0 and class rates >= 0, not all zero")
+        if self.behaviour_variants < 1:
+            raise ValueError("demand: behaviour_variants must be >= 1")
+        for name in ("imperfection", "headway", "lane_change_eagerness"):
+            lo, hi = getattr(self, name)
+            if lo > hi or lo < 0:
+                raise ValueError(f"demand: {name} must be a (low, high) range with 0 <= low <= high")
+        if not 0 <= self.imperfection[1] <= 1:
+            raise ValueError("demand: imperfection must lie in [0, 1]")
+
+    def rate(self, cls: str) -> float:
+        return float(getattr(self, cls)) * self.density
+
+
+@lru_cache(maxsize=1)
+def _random_trips() -> ModuleType:
+    tools = sumo_home() / "tools"
+    if str(tools) not in sys.path:
+        sys.path.insert(0, str(tools))
+    spec = importlib.util.spec_from_file_location("pctp_randomTrips", tools / "randomTrips.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        spec.loader.exec_module(module)
+    return module
+
+
+_NETS: dict[str, object] = {}
+
+
+def _caching_reader(original: object) -> object:
+    def read(path: str, *args: object, **kwargs: object) -> object:
+        key = str(path)
+        if key not in _NETS:
+            _NETS.clear()  # one network at a time per worker is all a run needs
+            _NETS[key] = original(path, *args, **kwargs)  # type: ignore[operator]
+        return _NETS[key]
+
+    return read
+
+
+def vtypes_xml(recipe: DemandRecipe, seed: int) -> str:
+    """``<additional>`` with one vTypeDistribution per class (ids ``<class>dist``)."""
+    rng = np.random.default_rng(seed)
+    out = ["<additional>"]
+    for cls, base in CLASSES.items():
+        out.append(f'  <vTypeDistribution id="{cls}dist">')
+        for k in range(recipe.behaviour_variants):
+            sf = max(0.5, rng.normal(*recipe.speed_factor))
+            sigma = rng.uniform(*recipe.imperfection)
+            tau = rng.uniform(*recipe.headway)
+            eager = rng.uniform(*recipe.lane_change_eagerness)
+            attrs = " ".join(f'{k2}="{v}"' for k2, v in base.items())
+            if cls == "pedestrian":
+                attrs += f' speedFactor="{sf:.3f}"'
+            else:
+                attrs += (
+                    f' speedFactor="{sf:.3f}" speedDev="0.05" sigma="{sigma:.3f}" tau="{tau:.3f}"'
+                    f' lcSpeedGain="{eager:.3f}" lcAssertive="{max(1.0, eager):.3f}"'
+                )
+            out.append(f'    <vType id="{cls}{k}" {attrs} probability="1"/>')
+        out.append("  </vTypeDistribution>")
+    out.append("</additional>\n")
+    return "\n".join(out)
+
+
+def write_demand(net: Path, recipe: DemandRecipe, seed: int, end_s: float, folder: Path) -> list[Path]:
+    """Write the vType file and the routes of all classes into ``folder``; return SUMO's route files.
+
+    randomTrips draws trips per class (``--no-validate``), then one duarouter call routes them all
+    with the vType distributions, dropping trips it cannot route. A class the network cannot carry is
+    skipped; a network on which nothing can be routed raises PctpError naming duarouter's reason.
+    """
+    rt = _random_trips()
+    vtypes = folder / "vtypes.add.xml"
+    vtypes.write_text(vtypes_xml(recipe, seed))
+    trips: list[Path] = []
+    for k, cls in enumerate(CLASSES):
+        rate = recipe.rate(cls)
+        if rate <= 0:
+            continue
+        out = folder / f"{cls}.trips.xml"
+        args = ["-n", str(net), "-o", str(out), "-b", "0", "-e", f"{end_s:.1f}", "-p", f"{1.0 / rate:.4f}",
+                "--seed", str((seed * 7919 + k) % 2**31), "--fringe-factor", str(recipe.fringe_factor),
+                "--prefix", cls[:3], "--min-distance", "60", "--binomial", "4", "--no-validate"]  # fmt: skip
+        if cls == "pedestrian":
+            args += ["--pedestrians", "--max-distance", "1500", "--trip-attributes", f'type="{cls}dist"']
+        else:
+            args += ["--edge-permission", cls, "--trip-attributes",
+                     f'type="{cls}dist" departLane="best" departSpeed="max"']  # fmt: skip
+        sink = io.StringIO()
+        original = rt.sumolib.net.readNet
+        try:
+            with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
+                rt.sumolib.net.readNet = _caching_reader(original)
+                ok = rt.main(rt.get_options(args))
+        except SystemExit:
+            ok = False
+        except Exception as e:  # randomTrips raises plain exceptions on a broken network
+            raise PctpError(f"{net}: randomTrips failed for {cls}: {type(e).__name__}: {e}") from None
+        finally:
+            rt.sumolib.net.readNet = original
+        text = out.read_text() if ok and out.is_file() else ""
+        if "<trip" in text or "<person" in text:
+            trips.append(out)
+    if not trips:
+        raise PctpError(f"{net}: randomTrips found no trips for any class (is the network connected?)")
+    routes = folder / "routes.rou.xml"
+    cmd = [str(sumo_home() / "bin" / "duarouter"), "-n", str(net), "--additional-files", str(vtypes),
+           "-r", ",".join(map(str, trips)), "-o", str(routes), "--ignore-errors", "--no-step-log",
+           "--no-warnings", "--seed", str(seed % 2**31), "--routing-threads", "1"]  # fmt: skip
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    if res.returncode != 0 or not routes.is_file():
+        why = next((ln for ln in res.stderr.splitlines() if "rror" in ln), res.stderr.strip()[-200:])
+        raise PctpError(f"{net}: duarouter failed: {why or 'no output'}")
+    if "<vehicle" not in routes.read_text() and "<person" not in routes.read_text():
+        raise PctpError(f"{net}: duarouter could route none of the trips (is the network connected?)")
+    return [vtypes, routes]
