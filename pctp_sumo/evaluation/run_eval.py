@@ -1,0 +1,246 @@
+"""``pctp-sumo eval``: score a trained run on a split, write the tables and an AV2 submission.
+
+Outputs (default folder ``RUN/eval/<split>/``; ``--out FILE`` puts the table at FILE and the rest beside
+it with the same stem):
+- ``metrics.csv`` (or ``.parquet``): the long table of ``horizons.breakdown_table``;
+- ``metrics.json``: the same numbers nested (overall at the full horizon, by cut, by behaviour, by
+  object type), plus the metric conventions and what was scored;
+- ``submission.parquet`` (``<stem>.submission.parquet`` with ``--out``): the focal predictions in
+  the map frame, ``av2`` ``ChallengeSubmission`` format (not with ``--all-scored``: a single-agent
+  submission holds one track per scenario).
+
+Metrics are computed in each agent's own frame (they are invariant to the rigid transform back to the
+map frame). A split without ground truth (AV2-style test) gets the submission only.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import pandas as pd
+
+from pctp_sumo.errors import PctpError
+from pctp_sumo.evaluation.horizons import breakdown_table, terminal_summary
+from pctp_sumo.evaluation.metrics import DEFAULT_KS, MISS_THRESHOLD_M
+from pctp_sumo.evaluation.submission import write_submission
+from pctp_sumo.scenarios.types import OBJECT_TYPES
+
+CONVENTIONS = (
+    "AV2 leaderboard conventions: top-K modes by probability, renormalised; best mode = lowest final-step "
+    "error among the top K; minADE is the ADE of that mode (minADE_any = min over modes); "
+    f"MR = final error > {MISS_THRESHOLD_M} m; brier-minFDE = minFDE + (1 - p_best)^2. "
+    "Horizon cuts re-select the best mode at each cut."
+)
+# Manifest column holding the focal behaviour label (A's exporter); older names tried in order.
+BEHAVIOUR_COLUMNS = ("focal_behaviour", "behaviour", "focal_behavior", "behavior")
+
+
+class PredictionsLike(Protocol):
+    """What ``pctp_sumo.training.predict`` returns (one row per focal or scored agent)."""
+
+    scenario_ids: Sequence[str]
+    track_ids: Sequence[str]
+    object_types: Sequence[Any]
+    loc: Any  # (S, K, F, 2) agent frame
+    prob: Any  # (S, K)
+    target: Any  # (S, F, 2) agent frame
+    target_valid: Any  # (S, F)
+    origin: Any  # (S, 2) map frame
+    theta: Any  # (S,)
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    table: pd.DataFrame
+    metrics_path: Path | None
+    json_path: Path
+    submission_path: Path | None
+
+
+def _np(x: Any, dtype: type = np.float64) -> np.ndarray:
+    if hasattr(x, "detach"):
+        x = x.detach().cpu().numpy()
+    return np.asarray(x, dtype=dtype)
+
+
+def object_type_names(values: Sequence[Any]) -> list[str]:
+    """Object types as AV2 strings, from strings, ``ObjectType`` members or ``OBJECT_TYPES`` indices."""
+    out = []
+    for v in values:
+        if isinstance(v, int | np.integer):
+            out.append(OBJECT_TYPES[int(v)].value)
+        else:
+            out.append(str(getattr(v, "value", v)))
+    return out
+
+
+def focal_behaviours(data_root: Path | None, scenario_ids: Sequence[str]) -> list[str] | None:
+    """Each row's focal behaviour label from ``<data>/manifest.parquet``; None without a manifest
+    (real AV2 data) or without a behaviour column."""
+    if data_root is None or not (data_root / "manifest.parquet").is_file():
+        return None
+    path = data_root / "manifest.parquet"
+    try:
+        manifest = pd.read_parquet(path)
+    except Exception as e:  # pyarrow raises several types for a broken file
+        raise PctpError(f"{path}: not a readable manifest: {e}") from None
+    column = next((c for c in BEHAVIOUR_COLUMNS if c in manifest.columns), None)
+    if column is None or "scenario_id" not in manifest.columns:
+        return None
+    labels = dict(zip(manifest["scenario_id"].astype(str), manifest[column].astype(str)))
+    return [labels.get(str(s), "unknown") for s in scenario_ids]
+
+
+def _json_ready(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _json_ready(v) for k, v in x.items()}
+    if isinstance(x, float | np.floating):
+        return None if math.isnan(x) else float(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def write_table(df: pd.DataFrame, path: Path) -> Path:
+    """CSV or Parquet by suffix, atomically."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    if path.suffix == ".csv":
+        df.to_csv(tmp, index=False, float_format="%.6f")
+    else:
+        df.to_parquet(tmp, index=False)
+    os.replace(tmp, path)
+    return path
+
+
+def nested_metrics(df: pd.DataFrame) -> dict[str, Any]:
+    """The long table as nested dicts: ``metrics`` (all rows, full horizon), ``by_horizon_s``,
+    ``by_<breakdown>`` (full horizon)."""
+    cols = [c for c in df.columns if c not in ("breakdown", "group", "horizon_steps", "horizon_s")]
+    full = df["horizon_steps"].max()
+    overall = df[df["breakdown"] == "all"]
+    out: dict[str, Any] = {
+        "metrics": overall[overall["horizon_steps"] == full][cols].iloc[0].to_dict(),
+        "by_horizon_s": {f"{r.horizon_s:g}": {c: getattr(r, c) for c in cols} for r in overall.itertuples()},
+    }
+    for name in dict.fromkeys(df["breakdown"]):
+        if name != "all":
+            sub = df[(df["breakdown"] == name) & (df["horizon_steps"] == full)]
+            out[f"by_{name}"] = {r.group: {c: getattr(r, c) for c in cols} for r in sub.itertuples()}
+    return out
+
+
+def evaluate_predictions(
+    preds: PredictionsLike,
+    metrics_path: Path,
+    submission_path: Path | None,
+    behaviours: Sequence[str] | None = None,
+    ks: Sequence[int] = DEFAULT_KS,
+    meta: dict[str, Any] | None = None,
+) -> EvalResult:
+    """Score ``preds``; write the table to ``metrics_path`` (.csv/.parquet), the JSON beside it and,
+    unless ``submission_path`` is None, the submission."""
+    metrics_path = Path(metrics_path)
+    if metrics_path.suffix not in (".csv", ".parquet"):
+        raise PctpError(f"{metrics_path}: metrics file must end in .csv or .parquet")
+    loc, prob = _np(preds.loc), _np(preds.prob)
+    target, valid = _np(preds.target), _np(preds.target_valid, bool)
+    sub_path = None
+    if submission_path is not None:
+        from pctp_sumo.data.features import to_map_frame
+
+        loc_map = to_map_frame(loc, _np(preds.origin)[:, None], _np(preds.theta)[:, None])
+        sub_path = write_submission(
+            submission_path,
+            [str(s) for s in preds.scenario_ids],
+            [str(t) for t in preds.track_ids],
+            loc_map,
+            prob,
+        )
+    groups = {"object_type": object_type_names(preds.object_types)}
+    if behaviours is not None:
+        groups = {"behaviour": list(behaviours), **groups}
+    info = {**(meta or {}), "rows": len(prob), "modes": int(loc.shape[1]), "horizon_steps": int(loc.shape[2])}
+    json_path = metrics_path.with_suffix(".json")
+    json_path.parent.mkdir(parents=True, exist_ok=True)
+    if not valid.any():  # a test split without futures: only the submission makes sense
+        _atomic_write_text(json_path, json.dumps({**info, "ground_truth": False}, indent=2))
+        return EvalResult(pd.DataFrame(), None, json_path, sub_path)
+    table = breakdown_table(loc, prob, target, valid, groups, ks)
+    write_table(table, metrics_path)
+    payload = {**info, "ground_truth": True, "conventions": CONVENTIONS, **nested_metrics(table)}
+    _atomic_write_text(json_path, json.dumps(_json_ready(payload), indent=2))
+    return EvalResult(table, metrics_path, json_path, sub_path)
+
+
+def read_run_info(run_dir: Path) -> dict[str, Any]:
+    """``RUN/config.json``, after checking that the run has a checkpoint to evaluate."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise PctpError(f"{run_dir}: no such run folder")
+    if not any((run_dir / "checkpoints" / n).is_file() for n in ("best.pt", "last.pt")):
+        raise PctpError(f"{run_dir}: no checkpoint (expected checkpoints/best.pt); train the run first")
+    cfg = run_dir / "config.json"
+    try:
+        return json.loads(cfg.read_text())
+    except FileNotFoundError:
+        raise PctpError(f"{cfg}: missing; is {run_dir} a run folder written by `pctp-sumo train`?") from None
+    except json.JSONDecodeError as e:
+        raise PctpError(f"{cfg}: not valid JSON: {e}") from None
+
+
+def evaluate_run(
+    run_dir: str | Path,
+    split: str = "val",
+    out: str | Path | None = None,
+    data: str | Path | None = None,
+    all_scored: bool = False,
+    quiet: bool = False,
+) -> EvalResult:
+    """Evaluate ``run_dir``'s best checkpoint on ``split``; print the table unless ``quiet``."""
+    run_dir = Path(run_dir)
+    info = read_run_info(run_dir)
+    from pctp_sumo.training import predict  # after the checks: torch and the model load slowly
+
+    data_root = Path(data) if data is not None else (Path(info["data"]) if info.get("data") else None)
+    preds = predict(run_dir, split=split, data=data_root, all_scored=all_scored)
+    if out is None:
+        metrics_path = run_dir / "eval" / split / "metrics.csv"
+        sub_path = metrics_path.with_name("submission.parquet")
+    else:
+        metrics_path = Path(out)
+        sub_path = metrics_path.with_name(f"{metrics_path.stem}.submission.parquet")
+    meta = {"run": str(run_dir), "split": split, "all_scored": all_scored}
+    if data_root is not None:
+        meta["data"] = str(data_root)
+    result = evaluate_predictions(
+        preds,
+        metrics_path,
+        None if all_scored else sub_path,
+        behaviours=focal_behaviours(data_root, preds.scenario_ids),
+        meta=meta,
+    )
+    if not quiet:
+        who = "all scored agents" if all_scored else "focal agents"
+        print(f"{run_dir} on {split}: {len(preds.scenario_ids)} {who}")
+        if result.table.empty:
+            print(f"{split} has no ground-truth futures: metrics skipped")
+        else:
+            print(terminal_summary(result.table))
+        for p in (result.metrics_path, result.json_path, result.submission_path):
+            if p is not None:
+                print(f"wrote {p}")
+    return result
