@@ -1,0 +1,125 @@
+"""``ModelConfig``: every setting of the encoder, the decoders and the loss, as one frozen dataclass.
+
+Loaded from a TOML ``[model]`` table with ``pctp_sumo.config.load_dataclass(ModelConfig, d, source)``;
+``__post_init__`` raises ``ValueError`` for impossible combinations, which ``load_dataclass`` turns into
+a ``PctpError`` naming the file. Checks that need the horizon (each pivot count divides it) happen in
+``build_model``.
+
+Units: radii in metres; ``time_span``, ``num_t2m_steps`` and ``history_steps`` in raw 10 Hz steps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+Method = Literal["pctp", "qcnet", "endpoint", "mlp", "cv"]
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Model settings (defaults = QCNet's AV2 settings with the paper's PCTP decoder).
+
+    Methods (all except ``cv`` share the QCNet-style encoder):
+
+    - ``pctp``: multi-scale pivot prediction, then pivot-guided trajectory decoding (paper §3).
+    - ``qcnet``: QCNet's decoder: ``num_propose_steps`` recurrent propose passes, optional refinement.
+    - ``endpoint``: endpoint completion: one goal pivot (the endpoint) predicted first, then the
+      trajectory decoded from the origin conditioned on that goal (``pivot_schedule`` is ignored).
+    - ``mlp``: one-shot MLP decoder on the agent's last encoding plus a mode embedding, no attention.
+    - ``cv``: constant velocity from the last observed velocity; no parameters (see ``cv_modes``).
+
+    Table-4 ablation switches (``pctp`` only):
+
+    - ``use_pp`` (pivot prediction): off removes the pivot stage altogether; the decoder is then
+      QCNet's propose(+refine) decoder with mode selection on the trajectory (same as ``qcnet``).
+      Turning it off requires ``use_msp`` and ``use_ptp`` off too.
+    - ``use_msp`` (multi-scale pivots): off predicts only the finest level of ``pivot_schedule`` in
+      one pass of the pivot block; on runs one weight-tied pass per level with level-specific heads.
+    - ``use_ptp`` (pivot-guided trajectory): off decodes the trajectory as one cumulative sum from the
+      origin over the whole horizon (still conditioned on the embedded pivots); on decodes each
+      segment as offsets from the detached pivot that governs it (the origin for the first).
+    """
+
+    method: Method = "pctp"
+    # sizes
+    hidden_dim: int = 128
+    num_heads: int = 8
+    num_modes: int = 6
+    num_freq_bands: int = 64
+    num_map_layers: int = 1
+    num_agent_layers: int = 2
+    num_dec_layers: int = 2
+    dropout: float = 0.1
+    # graphs: radii in metres, neighbours per destination capped at max_neighbors (nearest kept)
+    pl2pl_radius: float = 150.0
+    pl2a_radius: float = 50.0
+    a2a_radius: float = 50.0
+    pl2m_radius: float = 150.0
+    a2m_radius: float = 150.0
+    max_neighbors: int = 300
+    # time, in raw steps
+    time_span: int = 10  # encoder temporal attention reaches this many steps back
+    num_t2m_steps: int = 30  # decoder queries attend to the last this many history steps
+    history_steps: int = 0  # encode only the last this many observed steps (0 = all)
+    history_stride: int = 1  # encode every history_stride-th step, counted back from the last
+    # decoders
+    num_propose_steps: int = 3  # recurrent chunks of QCNet's proposal and of PCTP's recurrent decoding
+    pivot_schedule: tuple[int, ...] = (1, 2, 6)  # pivots per level, coarse → fine, at the horizon
+    pivot_reembed: bool = False  # paper: fuse Fourier-embedded pivots into the query between levels
+    trajectory_decoding: Literal["one_shot", "recurrent"] = "recurrent"
+    refine: bool = True  # QCNet-style refinement after the proposal / pivot-guided trajectory
+    use_pp: bool = True
+    use_msp: bool = True
+    use_ptp: bool = True
+    # loss
+    pivot_loss_weights: Literal["paper", "reference"] = "paper"  # Δ_l/T_f, or 0.75·P_l/P_max
+    beta: float = 1.0  # weight of the mode-classification (mixture NLL) loss
+    # constant velocity: K identical copies, or K speed factors spread over [0.5, 1.5]
+    cv_modes: Literal["copies", "speed_scaled"] = "copies"
+
+    def __post_init__(self) -> None:
+        positive = (
+            "hidden_dim",
+            "num_heads",
+            "num_modes",
+            "num_freq_bands",
+            "num_dec_layers",
+            "max_neighbors",
+            "time_span",
+            "num_t2m_steps",
+            "history_stride",
+            "num_propose_steps",
+        )
+        for name in positive:
+            if getattr(self, name) < 1:
+                raise ValueError(f"model.{name} must be at least 1, got {getattr(self, name)}")
+        for name in ("num_map_layers", "num_agent_layers", "history_steps"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"model.{name} must not be negative, got {getattr(self, name)}")
+        if self.hidden_dim % self.num_heads:
+            raise ValueError(
+                f"model.hidden_dim = {self.hidden_dim} is not divisible by num_heads = {self.num_heads}"
+            )
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"model.dropout must be in [0, 1), got {self.dropout}")
+        if self.beta < 0:
+            raise ValueError(f"model.beta must not be negative, got {self.beta}")
+        for name in ("pl2pl_radius", "pl2a_radius", "a2a_radius", "pl2m_radius", "a2m_radius"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"model.{name} must be positive, got {getattr(self, name)}")
+        s = self.pivot_schedule
+        if not s or any(p < 1 for p in s) or any(b < a for a, b in zip(s, s[1:])):
+            raise ValueError(
+                f"model.pivot_schedule = {list(s)} must be a non-empty list of positive pivot counts, "
+                "coarse to fine (non-decreasing)"
+            )
+        if not self.use_pp and (self.use_msp or self.use_ptp):
+            raise ValueError(
+                "model.use_pp = false needs use_msp = false and use_ptp = false "
+                "(multi-scale pivots and pivot-guided decoding both need pivot prediction)"
+            )
+
+    @property
+    def head_dim(self) -> int:
+        return self.hidden_dim // self.num_heads

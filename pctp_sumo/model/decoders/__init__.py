@@ -1,0 +1,1 @@
+"""Decoders on the shared encoder: PCTP, QCNet-style, endpoint completion, one-shot MLP."""

@@ -1,0 +1,187 @@
+"""What every attention decoder shares: the mode-query context (QCNet decoder graphs), the decoupled
+attention block, the trajectory/pivot embedding and the Laplace parameterisations.
+
+Each query belongs to agent n at its pose at the last observed step (map frame). Its context:
+- t2m: the agent's own encoded history tokens within the last ``num_t2m_steps`` steps;
+- pl2m: polygons within ``pl2m_radius``; a2m: other agents (valid at the last encoded step) within
+  ``a2m_radius``, both around the agent's current position — never around predicted pivots
+  (pcnet.md §1.3). Graphs and edge embeddings are built once per forward and shared by all blocks;
+  edges are per agent and serve all K mode queries of that agent.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from pctp_sumo.data.batch import Batch
+from pctp_sumo.model.config import ModelConfig
+from pctp_sumo.model.encoder import SceneEncoding
+from pctp_sumo.model.layers.attention import AttentionLayer
+from pctp_sumo.model.layers.fourier import FourierEmbedding
+from pctp_sumo.model.layers.graph import radius_edges, relative_features
+from pctp_sumo.model.layers.mlp import MLPLayer
+
+MIN_SCALE = 0.1  # added to every Laplace scale (QCNet)
+
+
+@dataclass
+class ModeContext:
+    x_t: torch.Tensor  # (N·T, H) history tokens
+    x_pl: torch.Tensor  # (M, H)
+    x_a: torch.Tensor  # (N, H) agent tokens at the last encoded step
+    e_t2m: torch.Tensor
+    r_t2m: torch.Tensor
+    e_pl2m: torch.Tensor
+    r_pl2m: torch.Tensor
+    e_a2m: torch.Tensor
+    r_a2m: torch.Tensor
+
+
+class ContextBuilder(nn.Module):
+    """Builds the decoder graphs and embeds their relative geometry (QCNet's r_t2m/pl2m/a2m_emb)."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        h, f = cfg.hidden_dim, cfg.num_freq_bands
+        self.cfg = cfg
+        self.r_t2m_emb = FourierEmbedding(4, h, f)
+        self.r_pl2m_emb = FourierEmbedding(3, h, f)
+        self.r_a2m_emb = FourierEmbedding(3, h, f)
+
+    def forward(self, b: Batch, enc: SceneEncoding) -> ModeContext:
+        cfg = self.cfg
+        n, t, h = enc.x_a.shape
+        pos_m = b.agent_position[:, -1]
+        head_m = b.agent_heading[:, -1]
+        query_ok = b.agent_valid[:, -1]
+        last = b.num_history - 1
+        recent = enc.steps > last - cfg.num_t2m_steps
+        ok = enc.valid & recent.unsqueeze(0) & query_ok.unsqueeze(1)
+        agent_of = torch.arange(n, device=ok.device).unsqueeze(1).expand(n, t)
+        tok = torch.arange(n * t, device=ok.device).view(n, t)
+        e_t2m = torch.stack([tok[ok], agent_of[ok]])
+        src, dst = e_t2m
+        flat_pos, flat_head = enc.pos.reshape(-1, 2), enc.heading.reshape(-1)
+        rel = relative_features(flat_pos[src], flat_head[src], pos_m[dst], head_m[dst])
+        dt = (enc.steps.repeat(n)[src] - last).to(rel.dtype)
+        r_t2m = self.r_t2m_emb(torch.cat([rel, dt.unsqueeze(-1)], dim=-1))
+
+        e_pl2m = radius_edges(
+            b.polygon_position,
+            b.polygon_batch,
+            pos_m,
+            b.agent_batch,
+            cfg.pl2m_radius,
+            cfg.max_neighbors,
+            mask_dst=query_ok,
+        )
+        src, dst = e_pl2m
+        r_pl2m = self.r_pl2m_emb(
+            relative_features(b.polygon_position[src], b.polygon_orientation[src], pos_m[dst], head_m[dst])
+        )
+        e_a2m = radius_edges(
+            pos_m,
+            b.agent_batch,
+            pos_m,
+            b.agent_batch,
+            cfg.a2m_radius,
+            cfg.max_neighbors,
+            exclude_self=True,
+            mask_src=enc.valid[:, -1],
+            mask_dst=query_ok,
+        )
+        src, dst = e_a2m
+        r_a2m = self.r_a2m_emb(relative_features(pos_m[src], head_m[src], pos_m[dst], head_m[dst]))
+        return ModeContext(
+            x_t=enc.x_a.reshape(n * t, h),
+            x_pl=enc.x_pl,
+            x_a=enc.x_a[:, -1],
+            e_t2m=e_t2m,
+            r_t2m=r_t2m,
+            e_pl2m=e_pl2m,
+            r_pl2m=r_pl2m,
+            e_a2m=e_a2m,
+            r_a2m=r_a2m,
+        )
+
+
+class ModeBlock(nn.Module):
+    """Decoupled attention: ``num_dec_layers`` × (mode→history, mode→map, mode→agent), then mode↔mode."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        h, heads, p = cfg.hidden_dim, cfg.num_heads, cfg.dropout
+        layers = lambda: nn.ModuleList(  # noqa: E731
+            AttentionLayer(h, heads, p, bipartite=True, has_pos_emb=True) for _ in range(cfg.num_dec_layers)
+        )
+        self.t2m, self.pl2m, self.a2m = layers(), layers(), layers()
+        self.m2m = AttentionLayer(h, heads, p, bipartite=False, has_pos_emb=False)
+
+    def forward(self, m: torch.Tensor, ctx: ModeContext) -> torch.Tensor:
+        """``m`` (N, K, H) mode queries → (N, K, H)."""
+        for t2m, pl2m, a2m in zip(self.t2m, self.pl2m, self.a2m):
+            m = t2m(m, ctx.x_t, ctx.r_t2m, ctx.e_t2m)
+            m = pl2m(m, ctx.x_pl, ctx.r_pl2m, ctx.e_pl2m)
+            m = a2m(m, ctx.x_a, ctx.r_a2m, ctx.e_a2m)
+        return self.m2m(m)
+
+
+class PointSequenceEmbedder(nn.Module):
+    """QCNet's ``y_emb`` + ``traj_emb``: Fourier features of each (x, y) in the agent frame, a GRU over
+    the points in temporal order from a learnable initial state; the last hidden state is the query."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        h = cfg.hidden_dim
+        self.y_emb = FourierEmbedding(2, h, cfg.num_freq_bands)
+        self.gru = nn.GRU(h, h, batch_first=True)
+        self.h0 = nn.Parameter(torch.zeros(1, 1, h))
+
+    def forward(self, points: torch.Tensor) -> torch.Tensor:
+        """``points`` (N, K, P, 2) → (N, K, H)."""
+        n, k, p, _ = points.shape
+        e = self.y_emb(points.reshape(-1, 2)).view(n * k, p, -1)
+        _, last = self.gru(e, self.h0.expand(1, n * k, -1).contiguous())
+        return last.view(n, k, -1)
+
+
+def cumulative_laplace(
+    raw_loc: torch.Tensor, raw_scale: torch.Tensor, segment: int | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(N, K, T, 2) raw outputs → locations as running sums of displacements and scales as running
+    sums of ``ELU+1`` plus ``MIN_SCALE``; with ``segment``, both sums restart every ``segment`` steps."""
+    n, k, t, _ = raw_loc.shape
+    step_scale = F.elu(raw_scale, alpha=1.0) + 1.0
+    if segment is None:
+        return raw_loc.cumsum(-2), step_scale.cumsum(-2) + MIN_SCALE
+    shape = (n, k, t // segment, segment, 2)
+    loc = raw_loc.reshape(shape).cumsum(-2).reshape(n, k, t, 2)
+    scale = step_scale.reshape(shape).cumsum(-2).reshape(n, k, t, 2) + MIN_SCALE
+    return loc, scale
+
+
+class Refiner(nn.Module):
+    """QCNet's refinement: embed the detached proposal, one block, residual locs, fresh scales, π."""
+
+    def __init__(self, cfg: ModelConfig, horizon: int) -> None:
+        super().__init__()
+        h = cfg.hidden_dim
+        self.horizon = horizon
+        self.block = ModeBlock(cfg)
+        self.to_loc = MLPLayer(h, h, horizon * 2)
+        self.to_scale = MLPLayer(h, h, horizon * 2)
+
+    def forward(
+        self, loc: torch.Tensor, ctx: ModeContext, embedder: PointSequenceEmbedder
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``embedder`` is the decoder's point-sequence embedder (shared with its pivot stage)."""
+        n, k = loc.shape[:2]
+        base = loc.detach()
+        m = self.block(embedder(base), ctx)
+        loc_ref = base + self.to_loc(m).view(n, k, self.horizon, 2)
+        scale_ref = F.elu(self.to_scale(m).view(n, k, self.horizon, 2), alpha=1.0) + 1.0 + MIN_SCALE
+        return loc_ref, scale_ref, m

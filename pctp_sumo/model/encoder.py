@@ -1,0 +1,225 @@
+"""QCNet-style query-centric scene encoder (pcnet.md §4.2–4.3) on a ``Batch``.
+
+Map encoder: point tokens (segment length + type/side) → their polygon (pt2pl), then polygon ↔
+polygon within ``pl2pl_radius`` plus lane topology (pl2pl). Agent encoder: one token per agent and
+encoded history step with motion features (‖Δp‖, angle of Δp and of v to the heading, ‖v‖) and the
+agent type; each layer runs temporal attention (own earlier steps within ``time_span``), map
+attention (polygons within ``pl2a_radius`` of the agent at that step) and agent attention (agents
+within ``a2a_radius`` at the same step). Every edge feature is relative (distance, angle, heading
+difference, time offset), so the encoding is invariant to a global rotation and translation.
+
+Encoded steps: with ``history_steps = S`` (0 = all H) and ``history_stride = s``, the steps
+``H−1, H−1−s, …`` inside the last S observed steps; token k's motion is over the s steps before it,
+and it is valid only when both ends are observed (QCNet: step t valid iff t and t−1 are).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from pctp_sumo.data.batch import NUM_POINT_TYPES, POLYGON_TYPES, Batch
+from pctp_sumo.model.config import ModelConfig
+from pctp_sumo.model.layers.attention import AttentionLayer
+from pctp_sumo.model.layers.fourier import FourierEmbedding
+from pctp_sumo.model.layers.graph import angle_between, heading_vector, radius_edges, relative_features
+from pctp_sumo.scenarios.types import OBJECT_TYPES
+
+
+def encoded_steps(num_history: int, cfg: ModelConfig) -> torch.Tensor:
+    """Raw history indices (ascending) of the steps the agent encoder keeps."""
+    window = num_history if cfg.history_steps == 0 else min(cfg.history_steps, num_history)
+    return torch.arange(num_history - 1, num_history - 1 - window, -cfg.history_stride).flip(0)
+
+
+@dataclass
+class SceneEncoding:
+    """Encoder output plus the token geometry the decoders need (map frame, metres/radians)."""
+
+    x_pl: torch.Tensor  # (M, H) polygons
+    x_a: torch.Tensor  # (N, T, H) agent tokens at the encoded steps
+    steps: torch.Tensor  # (T,) raw history index of each token
+    pos: torch.Tensor  # (N, T, 2)
+    heading: torch.Tensor  # (N, T)
+    valid: torch.Tensor  # (N, T) bool
+
+
+class MapEncoder(nn.Module):
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        h, f = cfg.hidden_dim, cfg.num_freq_bands
+        self.cfg = cfg
+        self.type_pt_emb = nn.Embedding(NUM_POINT_TYPES, h)
+        self.side_pt_emb = nn.Embedding(3, h)
+        self.type_pl_emb = nn.Embedding(len(POLYGON_TYPES), h)
+        self.int_pl_emb = nn.Embedding(3, h)
+        self.type_pl2pl_emb = nn.Embedding(5, h)
+        self.x_pt_emb = FourierEmbedding(1, h, f)
+        self.x_pl_emb = FourierEmbedding(0, h, f)
+        self.r_pt2pl_emb = FourierEmbedding(3, h, f)
+        self.r_pl2pl_emb = FourierEmbedding(3, h, f)
+        layer = lambda bip: AttentionLayer(h, cfg.num_heads, cfg.dropout, bipartite=bip, has_pos_emb=True)  # noqa: E731
+        self.pt2pl_layers = nn.ModuleList(layer(True) for _ in range(cfg.num_map_layers))
+        self.pl2pl_layers = nn.ModuleList(layer(False) for _ in range(cfg.num_map_layers))
+
+    def forward(self, b: Batch) -> torch.Tensor:
+        x_pt = self.x_pt_emb(
+            b.point_magnitude.unsqueeze(-1), [self.type_pt_emb(b.point_type), self.side_pt_emb(b.point_side)]
+        )
+        x_pl = self.x_pl_emb(
+            None, [self.type_pl_emb(b.polygon_type), self.int_pl_emb(b.polygon_is_intersection)]
+        )
+        n_pl = len(b.polygon_type)
+        pt = torch.arange(len(b.point_polygon), device=x_pt.device)
+        e_pt2pl = torch.stack([pt, b.point_polygon])
+        r_pt2pl = self.r_pt2pl_emb(
+            relative_features(
+                b.point_position,
+                b.point_orientation,
+                b.polygon_position[b.point_polygon],
+                b.polygon_orientation[b.point_polygon],
+            )
+        )
+        e_pl2pl, t_pl2pl = self._pl2pl_edges(b, n_pl)
+        src, dst = e_pl2pl
+        r_pl2pl = self.r_pl2pl_emb(
+            relative_features(
+                b.polygon_position[src],
+                b.polygon_orientation[src],
+                b.polygon_position[dst],
+                b.polygon_orientation[dst],
+            ),
+            [self.type_pl2pl_emb(t_pl2pl)],
+        )
+        for pt2pl, pl2pl in zip(self.pt2pl_layers, self.pl2pl_layers):
+            x_pl = pt2pl(x_pl, x_pt, r_pt2pl, e_pt2pl)
+            x_pl = pl2pl(x_pl, None, r_pl2pl, e_pl2pl)
+        return x_pl
+
+    def _pl2pl_edges(self, b: Batch, n_pl: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Radius edges (type 0) united with lane topology (types 1–4), the larger type kept."""
+        near = radius_edges(
+            b.polygon_position,
+            b.polygon_batch,
+            b.polygon_position,
+            b.polygon_batch,
+            self.cfg.pl2pl_radius,
+            self.cfg.max_neighbors,
+            exclude_self=True,
+        )
+        edges = torch.cat([near, b.polygon_edge_index], dim=1)
+        types = torch.cat([near.new_zeros(near.shape[1]), b.polygon_edge_type])
+        keys, inverse = torch.unique(edges[0] * n_pl + edges[1], return_inverse=True)
+        merged = types.new_zeros(len(keys)).scatter_reduce(0, inverse, types, "amax", include_self=True)
+        return torch.stack([keys // n_pl, keys % n_pl]), merged
+
+
+class AgentEncoder(nn.Module):
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        h, f = cfg.hidden_dim, cfg.num_freq_bands
+        self.cfg = cfg
+        self.type_a_emb = nn.Embedding(len(OBJECT_TYPES), h)
+        self.x_a_emb = FourierEmbedding(4, h, f)
+        self.r_t_emb = FourierEmbedding(4, h, f)
+        self.r_pl2a_emb = FourierEmbedding(3, h, f)
+        self.r_a2a_emb = FourierEmbedding(3, h, f)
+        layer = lambda bip: AttentionLayer(h, cfg.num_heads, cfg.dropout, bipartite=bip, has_pos_emb=True)  # noqa: E731
+        self.t_layers = nn.ModuleList(layer(False) for _ in range(cfg.num_agent_layers))
+        self.pl2a_layers = nn.ModuleList(layer(True) for _ in range(cfg.num_agent_layers))
+        self.a2a_layers = nn.ModuleList(layer(False) for _ in range(cfg.num_agent_layers))
+
+    def forward(self, b: Batch, x_pl: torch.Tensor) -> SceneEncoding:
+        cfg = self.cfg
+        steps = encoded_steps(b.num_history, cfg).to(b.agent_position.device)
+        prev = steps - cfg.history_stride
+        has_prev = prev >= 0
+        prev = prev.clamp(min=0)
+        pos = b.agent_position[:, steps]
+        head = b.agent_heading[:, steps]
+        vel = b.agent_velocity[:, steps]
+        valid = b.agent_valid[:, steps] & b.agent_valid[:, prev] & has_prev
+        motion = torch.where(has_prev.view(1, -1, 1), pos - b.agent_position[:, prev], 0.0)
+        hv = heading_vector(head)
+        feats = torch.stack(
+            [
+                torch.linalg.vector_norm(motion, dim=-1),
+                angle_between(hv, motion),
+                torch.linalg.vector_norm(vel, dim=-1),
+                angle_between(hv, vel),
+            ],
+            dim=-1,
+        )
+        n, t = valid.shape
+        type_emb = self.type_a_emb(b.agent_type).unsqueeze(1).expand(n, t, -1)
+        x = self.x_a_emb(feats.reshape(n * t, 4), [type_emb.reshape(n * t, -1)])
+
+        flat_pos, flat_head, flat_valid = pos.reshape(-1, 2), head.reshape(-1), valid.reshape(-1)
+        e_t = self._temporal_edges(valid, steps)
+        src, dst = e_t
+        rel_t = relative_features(flat_pos[src], flat_head[src], flat_pos[dst], flat_head[dst])
+        dt = (steps.repeat(n)[src] - steps.repeat(n)[dst]).to(rel_t.dtype)
+        r_t = self.r_t_emb(torch.cat([rel_t, dt.unsqueeze(-1)], dim=-1))
+
+        scene = b.agent_batch.repeat_interleave(t)
+        e_pl2a = radius_edges(
+            b.polygon_position,
+            b.polygon_batch,
+            flat_pos,
+            scene,
+            cfg.pl2a_radius,
+            cfg.max_neighbors,
+            mask_dst=flat_valid,
+        )
+        src, dst = e_pl2a
+        r_pl2a = self.r_pl2a_emb(
+            relative_features(
+                b.polygon_position[src], b.polygon_orientation[src], flat_pos[dst], flat_head[dst]
+            )
+        )
+        step_group = scene * t + torch.arange(t, device=scene.device).repeat(n)
+        e_a2a = radius_edges(
+            flat_pos,
+            step_group,
+            flat_pos,
+            step_group,
+            cfg.a2a_radius,
+            cfg.max_neighbors,
+            exclude_self=True,
+            mask_src=flat_valid,
+            mask_dst=flat_valid,
+        )
+        src, dst = e_a2a
+        r_a2a = self.r_a2a_emb(
+            relative_features(flat_pos[src], flat_head[src], flat_pos[dst], flat_head[dst])
+        )
+        for t_layer, pl2a, a2a in zip(self.t_layers, self.pl2a_layers, self.a2a_layers):
+            x = t_layer(x, None, r_t, e_t)
+            x = pl2a(x, x_pl, r_pl2a, e_pl2a)
+            x = a2a(x, None, r_a2a, e_a2a)
+        return SceneEncoding(x_pl=x_pl, x_a=x.view(n, t, -1), steps=steps, pos=pos, heading=head, valid=valid)
+
+    def _temporal_edges(self, valid: torch.Tensor, steps: torch.Tensor) -> torch.Tensor:
+        """Token (n, i) → (n, j) for 0 < step_j − step_i ≤ time_span, both valid; flat index n·T + k."""
+        n, t = valid.shape
+        max_lag = min(t - 1, self.cfg.time_span // self.cfg.history_stride)
+        idx = torch.arange(n * t, device=valid.device).view(n, t)
+        edges = []
+        for lag in range(1, max_lag + 1):
+            ok = valid[:, :-lag] & valid[:, lag:]
+            edges.append(torch.stack([idx[:, :-lag][ok], idx[:, lag:][ok]]))
+        if not edges:
+            return torch.empty(2, 0, dtype=torch.long, device=valid.device)
+        return torch.cat(edges, dim=1)
+
+
+class SceneEncoder(nn.Module):
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.map_encoder = MapEncoder(cfg)
+        self.agent_encoder = AgentEncoder(cfg)
+
+    def forward(self, b: Batch) -> SceneEncoding:
+        return self.agent_encoder(b, self.map_encoder(b))

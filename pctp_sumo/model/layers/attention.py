@@ -1,0 +1,105 @@
+"""QCNet's ``AttentionLayer`` over explicit edges, in plain PyTorch (no PyG).
+
+Keys and values are ``W x_src + W_r r`` with ``r`` the embedded relative geometry of the edge; the
+softmax runs over each destination's incoming edges (``scatter_reduce`` amax for stability, then
+``index_add_``); a gated update, post-norm residuals and a 4H feed-forward follow. A destination with
+no incoming edge aggregates zero.
+
+Destinations may carry a **query axis** ``Q`` (the K modes of a decoder): ``x_dst`` is (N_dst, Q, H)
+and every edge ``src → dst`` serves all ``Q`` queries of ``dst``. Key/value projections and edge
+embeddings are therefore computed once per (source, agent) pair instead of once per mode, which is
+where this implementation saves most of QCNet's decoder time. With ``edge_index=None`` the layer is
+dense self-attention among the ``Q`` queries of each destination (mode ↔ mode).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+
+def segment_softmax(scores: torch.Tensor, index: torch.Tensor, num_segments: int) -> torch.Tensor:
+    """Softmax of ``scores`` (E, ...) over the edges sharing the same ``index`` (E,)."""
+    shape = (num_segments,) + scores.shape[1:]
+    idx = index.view(-1, *([1] * (scores.dim() - 1))).expand_as(scores)
+    amax = scores.new_full(shape, float("-inf")).scatter_reduce(0, idx, scores, "amax", include_self=True)
+    e = (scores - amax.index_select(0, index)).exp()
+    denom = scores.new_zeros(shape).index_add_(0, index, e)
+    return e / (denom.index_select(0, index) + 1e-16)
+
+
+class AttentionLayer(nn.Module):
+    def __init__(
+        self, hidden_dim: int, num_heads: int, dropout: float, bipartite: bool, has_pos_emb: bool
+    ) -> None:
+        super().__init__()
+        self.num_heads = num_heads
+        self.head_dim = hidden_dim // num_heads
+        self.has_pos_emb = has_pos_emb
+        self.scale = self.head_dim**-0.5
+        inner = self.head_dim * num_heads
+        self.to_q = nn.Linear(hidden_dim, inner)
+        self.to_k = nn.Linear(hidden_dim, inner, bias=False)
+        self.to_v = nn.Linear(hidden_dim, inner)
+        if has_pos_emb:
+            self.to_k_r = nn.Linear(hidden_dim, inner, bias=False)
+            self.to_v_r = nn.Linear(hidden_dim, inner)
+        self.to_s = nn.Linear(hidden_dim, inner)
+        self.to_g = nn.Linear(inner + hidden_dim, inner)
+        self.to_out = nn.Linear(inner, hidden_dim)
+        self.attn_drop = nn.Dropout(dropout)
+        self.ff_mlp = nn.Sequential(
+            nn.Linear(hidden_dim, hidden_dim * 4),
+            nn.ReLU(inplace=True),
+            nn.Dropout(dropout),
+            nn.Linear(hidden_dim * 4, hidden_dim),
+        )
+        self.norm_src = nn.LayerNorm(hidden_dim)
+        self.norm_dst = nn.LayerNorm(hidden_dim) if bipartite else self.norm_src
+        self.norm_r = nn.LayerNorm(hidden_dim) if has_pos_emb else None
+        self.attn_postnorm = nn.LayerNorm(hidden_dim)
+        self.ff_prenorm = nn.LayerNorm(hidden_dim)
+        self.ff_postnorm = nn.LayerNorm(hidden_dim)
+        self.bipartite = bipartite
+
+    def forward(
+        self,
+        x_dst: torch.Tensor,
+        x_src: torch.Tensor | None = None,
+        r: torch.Tensor | None = None,
+        edge_index: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """``x_dst`` (N_dst, H) or (N_dst, Q, H); ``x_src`` (N_src, H) (None: self-attention over
+        ``x_dst``); ``r`` (E, H) edge embeddings; ``edge_index`` (2, E) rows (source, destination)."""
+        squeeze = x_dst.dim() == 2
+        if squeeze:
+            x_dst = x_dst.unsqueeze(1)
+        n_dst, n_q, hidden = x_dst.shape
+        h, d = self.num_heads, self.head_dim
+        xd = self.norm_dst(x_dst)
+        if edge_index is None:  # dense self-attention among the Q queries of each destination
+            q = self.to_q(xd).view(n_dst, n_q, h, d)
+            k = self.to_k(xd).view(n_dst, n_q, h, d)
+            v = self.to_v(xd).view(n_dst, n_q, h, d)
+            sim = torch.einsum("nqhd,nkhd->nhqk", q, k) * self.scale
+            attn = self.attn_drop(sim.softmax(-1))
+            agg = torch.einsum("nhqk,nkhd->nqhd", attn, v).reshape(n_dst, n_q, h * d)
+        else:
+            xs = self.norm_src(x_dst[:, 0] if x_src is None else x_src)
+            src, dst = edge_index[0], edge_index[1]
+            k = self.to_k(xs).index_select(0, src)
+            v = self.to_v(xs).index_select(0, src)
+            if self.has_pos_emb:
+                rn = self.norm_r(r)
+                k = k + self.to_k_r(rn)
+                v = v + self.to_v_r(rn)
+            q = self.to_q(xd).view(n_dst, n_q, h, d).index_select(0, dst)  # (E, Q, h, d)
+            sim = (q * k.view(-1, 1, h, d)).sum(-1) * self.scale  # (E, Q, h)
+            attn = self.attn_drop(segment_softmax(sim, dst, n_dst))
+            msg = attn.unsqueeze(-1) * v.view(-1, 1, h, d)
+            agg = xd.new_zeros(n_dst, n_q, h, d).index_add_(0, dst, msg).view(n_dst, n_q, h * d)
+        g = torch.sigmoid(self.to_g(torch.cat([agg, xd], dim=-1)))
+        out = self.to_out(agg + g * (self.to_s(xd) - agg))
+        x = x_dst + self.attn_postnorm(out)
+        x = x + self.ff_postnorm(self.ff_mlp(self.ff_prenorm(x)))
+        return x.squeeze(1) if squeeze else x

@@ -1,0 +1,114 @@
+"""Graph construction without torch_cluster: radius edges within groups (scenes, or scene × step),
+capped to the nearest ``max_neighbors`` per destination, and the relative-geometry edge features.
+
+Groups are padded into a dense (G, max_dst, max_src) distance tensor so one ``torch.cdist`` call
+serves a whole batch; no Python loop over scenes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+
+def wrap_angle(a: torch.Tensor) -> torch.Tensor:
+    """Map radians to [−π, π)."""
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def angle_between(ctr: torch.Tensor, nbr: torch.Tensor) -> torch.Tensor:
+    """Signed angle (radians, CCW) from vectors ``ctr`` (..., 2) to ``nbr`` (..., 2)."""
+    cross = ctr[..., 0] * nbr[..., 1] - ctr[..., 1] * nbr[..., 0]
+    dot = (ctr * nbr).sum(-1)
+    return torch.atan2(cross, dot)
+
+
+def heading_vector(theta: torch.Tensor) -> torch.Tensor:
+    return torch.stack([theta.cos(), theta.sin()], dim=-1)
+
+
+def relative_features(
+    pos_src: torch.Tensor,
+    theta_src: torch.Tensor,
+    pos_dst: torch.Tensor,
+    theta_dst: torch.Tensor,
+) -> torch.Tensor:
+    """Per-edge (E, 3): distance ‖p_src − p_dst‖ (m), angle of (p_src − p_dst) seen from the
+    destination's heading, and the source's heading relative to the destination's. Invariant to any
+    global rotation and translation of the scene."""
+    rel = pos_src - pos_dst
+    return torch.stack(
+        [
+            torch.linalg.vector_norm(rel, dim=-1),
+            angle_between(heading_vector(theta_dst), rel),
+            wrap_angle(theta_src - theta_dst),
+        ],
+        dim=-1,
+    )
+
+
+def _slots(group: torch.Tensor, num_groups: int) -> tuple[torch.Tensor, torch.Tensor, int]:
+    """Each element's slot within its group, the group sizes, and the largest size."""
+    counts = torch.bincount(group, minlength=num_groups)
+    order = torch.argsort(group, stable=True)
+    starts = torch.cumsum(counts, 0) - counts
+    slot = torch.empty_like(group)
+    slot[order] = torch.arange(len(group), device=group.device) - starts[group[order]]
+    return slot, counts, int(counts.max()) if len(counts) else 0
+
+
+@torch.no_grad()
+def radius_edges(
+    pos_src: torch.Tensor,
+    group_src: torch.Tensor,
+    pos_dst: torch.Tensor,
+    group_dst: torch.Tensor,
+    radius: float,
+    max_neighbors: int,
+    exclude_self: bool = False,
+    mask_src: torch.Tensor | None = None,
+    mask_dst: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """Edges (2, E) rows (source, destination) between elements of the same group within ``radius``.
+
+    Each destination keeps at most its ``max_neighbors`` nearest sources. ``exclude_self`` drops
+    ``i → i`` (only meaningful when sources and destinations are the same elements, same order).
+    ``mask_src``/``mask_dst`` (bool) leave elements out as sources/destinations.
+    Output is sorted by destination, then distance.
+    """
+    device = pos_src.device
+    if len(pos_src) == 0 or len(pos_dst) == 0:
+        return torch.empty(2, 0, dtype=torch.long, device=device)
+    num_groups = int(max(group_src.max(), group_dst.max())) + 1
+    slot_s, _, max_s = _slots(group_src, num_groups)
+    slot_d, _, max_d = _slots(group_dst, num_groups)
+    far = torch.finfo(pos_src.dtype).max / 4
+    ps = pos_src.new_full((num_groups, max_s, 2), 0.0)
+    pd = pos_dst.new_full((num_groups, max_d, 2), 0.0)
+    ps[group_src, slot_s] = pos_src
+    pd[group_dst, slot_d] = pos_dst
+    src_id = torch.full((num_groups, max_s), -1, dtype=torch.long, device=device)
+    dst_id = torch.full((num_groups, max_d), -1, dtype=torch.long, device=device)
+    src_id[group_src, slot_s] = torch.arange(len(pos_src), device=device)
+    dst_id[group_dst, slot_d] = torch.arange(len(pos_dst), device=device)
+    dist = torch.cdist(pd, ps)  # (G, max_d, max_s)
+    invalid = (src_id < 0).unsqueeze(1) | (dst_id < 0).unsqueeze(2)
+    if exclude_self:
+        invalid = invalid | (src_id.unsqueeze(1) == dst_id.unsqueeze(2))
+    if mask_src is not None:
+        ok = torch.zeros((num_groups, max_s), dtype=torch.bool, device=device)
+        ok[group_src, slot_s] = mask_src
+        invalid = invalid | ~ok.unsqueeze(1)
+    if mask_dst is not None:
+        ok = torch.zeros((num_groups, max_d), dtype=torch.bool, device=device)
+        ok[group_dst, slot_d] = mask_dst
+        invalid = invalid | ~ok.unsqueeze(2)
+    dist = dist.masked_fill(invalid, far)
+    if max_s > max_neighbors:
+        dist, cols = torch.topk(dist, max_neighbors, dim=-1, largest=False, sorted=True)
+    else:
+        dist, order = torch.sort(dist, dim=-1)
+        cols = order
+    g, i, j = torch.nonzero(dist <= radius, as_tuple=True)
+    return torch.stack([src_id[g, cols[g, i, j]], dst_id[g, i]])

@@ -1,0 +1,100 @@
+"""Losses (paper §3.4, pcnet.md §2), all in the agent frame, masked by ``batch.target_valid``
+(QCNet's predict mask: agents valid at the last observed step, per future step).
+
+- **WTA.** With pivots: k* = argmin_k Σ_levels Σ_j valid·‖μ^l_{k,j} − y‖₂ (reference: all levels);
+  without: k* = argmin_k Σ_t valid·‖ŷ_{k,t} − y_t‖₂ on the proposal (QCNet) or the trajectory.
+  The same k* selects the mode of every regression term.
+- **Regression.** Laplace NLL ``log 2b + |y − μ|/b`` summed over x, y; reduced per index (time step or
+  pivot) as a mean over the agents valid there, then a mean over indices (QCNet).
+- **Pivot weights.** ``paper``: level l weighted Δ_l/T_f (1, ½, ⅙ for (1, 2, 6)); ``reference``:
+  0.75·P_l/P_max (pcnet.md §2.4).
+- **Classification.** Mixture NLL of the endpoint under the detached final locations/scales,
+  −logsumexp_k(log softmax π_k − NLL_k), mean over agents whose last future step is valid; weight β.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from pctp_sumo.data.batch import Batch
+from pctp_sumo.model.config import ModelConfig
+from pctp_sumo.model.pivots import PivotLayout
+from pctp_sumo.model.prediction import Prediction
+
+EPS_SCALE = 1e-6
+
+
+def laplace_nll(loc: torch.Tensor, scale: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """(..., 2) → (...): NLL summed over coordinates; scales clamped at 1e-6 without cutting the
+    gradient (straight-through clamp, as QCNet)."""
+    b = scale + (scale.clamp(min=EPS_SCALE) - scale).detach()
+    return (torch.log(2 * b) + (target - loc).abs() / b).sum(-1)
+
+
+def index_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """(N, T) values and mask → mean over T of (sum over valid agents / their count, 0 if none)."""
+    m = mask.to(values.dtype)
+    return ((values * m).sum(0) / m.sum(0).clamp(min=1.0)).mean()
+
+
+def wta_mode(
+    locs: list[torch.Tensor], targets: list[torch.Tensor], masks: list[torch.Tensor]
+) -> torch.Tensor:
+    """k* (N,) minimising Σ over the given (N, K, T, 2) predictions of valid L2 distances."""
+    cost = 0.0
+    for loc, y, mask in zip(locs, targets, masks):
+        dist = torch.linalg.vector_norm(loc.detach() - y.unsqueeze(1), dim=-1)  # (N, K, T)
+        cost = cost + (dist * mask.unsqueeze(1)).sum(-1)
+    return cost.argmin(-1)
+
+
+def take_mode(x: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+    return x[torch.arange(len(k), device=x.device), k]
+
+
+def mixture_nll(
+    loc: torch.Tensor, scale: torch.Tensor, pi: torch.Tensor, target: torch.Tensor, mask: torch.Tensor
+) -> torch.Tensor:
+    """Endpoint mixture NLL: loc/scale (N, K, 2), pi logits (N, K), target (N, 2), mask (N,)."""
+    nll = laplace_nll(loc, scale, target.unsqueeze(1))  # (N, K)
+    per_agent = -torch.logsumexp(F.log_softmax(pi, dim=-1) - nll, dim=-1)
+    m = mask.to(per_agent.dtype)
+    return (per_agent * m).sum() / m.sum().clamp(min=1.0)
+
+
+def pivot_level_weights(layout: PivotLayout, kind: str) -> tuple[float, ...]:
+    if kind == "paper":
+        return tuple(d / layout.horizon for d in layout.intervals)
+    p_max = max(layout.schedule)
+    return tuple(0.75 * p / p_max for p in layout.schedule)
+
+
+def compute_loss(
+    cfg: ModelConfig, layout: PivotLayout | None, batch: Batch, pred: Prediction
+) -> tuple[torch.Tensor, dict[str, float]]:
+    y, valid = batch.target, batch.target_valid
+    terms: dict[str, torch.Tensor] = {}
+    if pred.pivots:
+        idx = [layout.index_tensor(level, y.device) for level in range(layout.num_levels)]
+        ys = [y[:, i] for i in idx]
+        ms = [valid[:, i] for i in idx]
+        best = wta_mode([loc for loc, _ in pred.pivots], ys, ms)
+        weights = pivot_level_weights(layout, cfg.pivot_loss_weights)
+        for level, ((loc, scale), yl, ml, w) in enumerate(zip(pred.pivots, ys, ms, weights)):
+            nll = laplace_nll(take_mode(loc, best), take_mode(scale, best), yl)
+            terms[f"pivot_{level + 1}"] = w * index_mean(nll, ml)
+    else:
+        first = pred.propose[0] if pred.propose is not None else pred.loc
+        best = wta_mode([first], [y], [valid])
+    if pred.propose is not None:
+        loc, scale = pred.propose
+        terms["traj_propose"] = index_mean(
+            laplace_nll(take_mode(loc, best), take_mode(scale, best), y), valid
+        )
+    terms["traj"] = index_mean(laplace_nll(take_mode(pred.loc, best), take_mode(pred.scale, best), y), valid)
+    terms["cls"] = cfg.beta * mixture_nll(
+        pred.loc[:, :, -1].detach(), pred.scale[:, :, -1].detach(), pred.pi, y[:, -1], valid[:, -1]
+    )
+    total = sum(terms.values())
+    return total, {name: float(v.detach()) for name, v in terms.items()}
