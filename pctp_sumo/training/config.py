@@ -1,0 +1,137 @@
+"""Training settings (``TrainConfig``), a run's whole configuration (``RunConfig`` = model + train), the
+presets, and ``resolve_config`` that turns a preset name, a TOML file or an object into a RunConfig.
+
+A TOML config has an optional ``preset = "small"`` (the base, default ``small``), a ``[model]`` table
+(``pctp_sumo.model.ModelConfig`` keys) and a ``[train]`` table (``TrainConfig`` keys); each table
+overrides the preset's values key by key, and an unknown key anywhere is a ``PctpError`` naming it.
+
+Units: ``lr`` per step of AdamW; epochs are passes over the train split; ``batch_size`` is the total
+over all DDP processes (each takes ``batch_size // world_size`` scenes), so that one and two
+processes follow the same schedule.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pctp_sumo.config import load_dataclass, read_toml, to_dict
+from pctp_sumo.errors import PctpError
+from pctp_sumo.model import PRESETS as MODEL_PRESETS
+from pctp_sumo.model import ModelConfig
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimisation and data settings of one run (defaults = QCNet's: AdamW 5e-4, wd 1e-4, 64 epochs,
+    total batch 32, cosine schedule without warm-up)."""
+
+    epochs: int = 64
+    batch_size: int = 32  # scenes per optimizer step, summed over DDP processes
+    lr: float = 5e-4
+    weight_decay: float = 1e-4  # on Linear/GRU weights only (not biases, norms, embeddings)
+    warmup_steps: int = 0  # linear warm-up, then cosine to 0 over the remaining steps
+    grad_clip: float = 0.0  # max global gradient norm; 0 = off (QCNet has none)
+    seed: int = 2023
+    horizon: int | None = None  # future steps to predict; None = all recorded (60 for AV2)
+    num_history: int = 50  # observed steps (AV2: 50); the feature cache is per history length
+    val_split: str = "val"
+    val_batch_size: int = 32
+    val_every: int = 1  # epochs between val evaluations (the last epoch is always evaluated)
+    num_workers: int = 0  # DataLoader worker processes per training process
+    cache_workers: int = 0  # feature-building processes (0 = CPU count)
+    threads: int = 0  # torch intra-op threads per process (0 = CPU count // processes)
+
+    def __post_init__(self) -> None:
+        for name in ("epochs", "batch_size", "val_batch_size", "val_every", "num_history"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"train.{name} must be at least 1, got {getattr(self, name)}")
+        for name in ("num_workers", "cache_workers", "threads", "warmup_steps"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"train.{name} must not be negative, got {getattr(self, name)}")
+        if self.lr <= 0 or self.weight_decay < 0 or self.grad_clip < 0:
+            raise ValueError("train.lr must be positive, weight_decay and grad_clip not negative")
+        if self.horizon is not None and self.horizon < 1:
+            raise ValueError(f"train.horizon must be at least 1 step, got {self.horizon}")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything a run needs besides the data path: written to ``RUN/config.json``."""
+
+    model: ModelConfig = field(default_factory=ModelConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    preset: str = "custom"  # the preset it started from, for the record
+
+
+TRAIN_PRESETS: dict[str, TrainConfig] = {
+    # seconds on the test fixtures
+    "tiny": TrainConfig(epochs=2, batch_size=4, lr=2e-3, val_batch_size=8, cache_workers=1, threads=1),
+    # ~30 min on 2 CPU cores for a few hundred scenarios; warm-up and clipping keep the short run stable
+    "small": TrainConfig(epochs=30, batch_size=16, lr=1e-3, warmup_steps=50, grad_clip=5.0),
+    "paper": TrainConfig(),
+}
+PRESET_NAMES = tuple(TRAIN_PRESETS)
+
+
+def preset(name: str) -> RunConfig:
+    if name not in TRAIN_PRESETS or name not in MODEL_PRESETS:
+        raise PctpError(f"unknown preset {name!r}; known presets: {', '.join(PRESET_NAMES)}")
+    return RunConfig(model=MODEL_PRESETS[name], train=TRAIN_PRESETS[name], preset=name)
+
+
+def _override(base: RunConfig, data: dict[str, Any], source: str) -> RunConfig:
+    unknown = sorted(set(data) - {"preset", "model", "train"})
+    if unknown:
+        raise PctpError(f"{source}: unknown key {unknown[0]!r}; known keys: model, preset, train")
+    for table in ("model", "train"):
+        if table in data and not isinstance(data[table], dict):
+            raise PctpError(f"{source}: [{table}] must be a table")
+    model = load_dataclass(ModelConfig, {**to_dict(base.model), **data.get("model", {})}, source, "model")
+    train = load_dataclass(TrainConfig, {**to_dict(base.train), **data.get("train", {})}, source, "train")
+    return RunConfig(model=model, train=train, preset=base.preset)
+
+
+def resolve_config(
+    config: str | Path | RunConfig | dict[str, Any],
+    horizon: int | None = None,
+    seed: int | None = None,
+) -> RunConfig:
+    """A preset name, a TOML path, a RunConfig or a dict (the TOML's content) → RunConfig, with the
+    command line's ``horizon``/``seed`` applied on top."""
+    if isinstance(config, RunConfig):
+        run = config
+    elif isinstance(config, dict):
+        base = preset(config.get("preset", "small"))
+        run = _override(base, config, "<config>")
+    elif isinstance(config, str) and config in TRAIN_PRESETS:
+        run = preset(config)
+    else:
+        path = Path(config)
+        if path.suffix != ".toml" and not path.exists():
+            raise PctpError(
+                f"config {str(config)!r}: neither a preset ({', '.join(PRESET_NAMES)}) nor a TOML file"
+            )
+        data = read_toml(path)
+        name = data.get("preset", "small")
+        if not isinstance(name, str):
+            raise PctpError(f"{path}: preset must be a string")
+        run = _override(preset(name), data, str(path))
+    changes = {}
+    if horizon is not None:
+        changes["horizon"] = horizon
+    if seed is not None:
+        changes["seed"] = seed
+    if changes:
+        try:
+            run = dataclasses.replace(run, train=dataclasses.replace(run.train, **changes))
+        except ValueError as e:
+            raise PctpError(str(e)) from None
+    return run
+
+
+def run_config_from_dict(data: dict[str, Any], source: str) -> RunConfig:
+    """Inverse of ``to_dict(run_config)`` (reading ``config.json``)."""
+    return load_dataclass(RunConfig, data, source)

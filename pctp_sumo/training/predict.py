@@ -1,0 +1,204 @@
+"""Running a model over a split: ``Predictions`` (one row per focal or scored agent), ``load_run`` and
+``predict`` for the evaluator, and the val pass the trainer calls each epoch.
+
+Frames: ``loc``, ``target`` and ``pivots`` are in each row's agent frame at the last observed step
+(origin ``origin``, x axis along ``theta``, both map frame); ``to_map_frame`` takes them back.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader
+
+from pctp_sumo.data.batch import Batch
+from pctp_sumo.data.cache import SceneCache, open_split
+from pctp_sumo.data.features import to_map_frame
+from pctp_sumo.errors import PctpError
+from pctp_sumo.scenarios.types import OBJECT_TYPES, TrackCategory
+from pctp_sumo.training.checkpoint import BEST, LAST, load_checkpoint
+from pctp_sumo.training.config import RunConfig, run_config_from_dict
+
+
+@dataclass
+class Predictions:
+    """Model outputs for S rows (agents), numpy, agent frame.
+
+    Shapes: ``loc`` (S, K, F, 2) metres; ``prob`` (S, K) softmax over modes; ``target`` (S, F, 2);
+    ``target_valid`` (S, F); ``origin`` (S, 2) and ``theta`` (S,) of each row's frame (map frame);
+    ``pivots``: one (S, K, P_l, 2) array per pivot level, coarse to fine, or None for models without
+    pivots.
+    """
+
+    scenario_ids: list[str]
+    track_ids: list[str]
+    object_types: list[str]
+    loc: np.ndarray
+    prob: np.ndarray
+    target: np.ndarray
+    target_valid: np.ndarray
+    origin: np.ndarray
+    theta: np.ndarray
+    pivots: list[np.ndarray] | None = None
+
+    def __len__(self) -> int:
+        return len(self.scenario_ids)
+
+    def to_map_frame(self) -> Predictions:
+        """The same rows with ``loc``, ``target`` and ``pivots`` in the map frame (origin 0, theta 0)."""
+
+        def back(a: np.ndarray) -> np.ndarray:  # (S, ..., T, 2): flatten the middle to (S, X, T, 2)
+            s = a.shape
+            flat = a.reshape(s[0], -1, s[-2], 2)
+            out = to_map_frame(flat, self.origin[:, None], self.theta[:, None])
+            return out.reshape(s).astype(np.float32)
+
+        return replace(
+            self,
+            loc=back(self.loc),
+            target=np.where(self.target_valid[..., None], back(self.target[:, None])[:, 0], 0.0).astype(
+                np.float32
+            ),
+            pivots=[back(p) for p in self.pivots] if self.pivots is not None else None,
+            origin=np.zeros_like(self.origin),
+            theta=np.zeros_like(self.theta),
+        )
+
+
+def _rows(batch: Batch, all_scored: bool) -> torch.Tensor:
+    if not all_scored:
+        return batch.focal_index
+    scored = batch.agent_category >= int(TrackCategory.SCORED_TRACK)
+    return torch.nonzero(scored & batch.target_valid.any(-1)).squeeze(-1)
+
+
+@torch.no_grad()
+def collect_predictions(
+    model: torch.nn.Module,
+    scenes: SceneCache,
+    horizon: int,
+    *,
+    batch_size: int = 32,
+    all_scored: bool = False,
+    device: torch.device | str = "cpu",
+    num_workers: int = 0,
+) -> Predictions:
+    """Run ``model`` (in eval mode) over every scene, keeping the focal (or all scored) agents' rows."""
+    was_training = model.training
+    model.eval()
+    loader = DataLoader(
+        scenes,
+        batch_size=batch_size,
+        shuffle=False,
+        collate_fn=functools.partial(Batch.collate, horizon=horizon),
+        num_workers=num_workers,
+    )
+    parts: dict[str, list] = {k: [] for k in ("loc", "prob", "target", "target_valid", "origin", "theta")}
+    pivots: list[list[np.ndarray]] | None = None
+    sids: list[str] = []
+    tids: list[str] = []
+    types: list[str] = []
+    for batch in loader:
+        rows = _rows(batch, all_scored)
+        pred = model(batch.to(device))
+        rows_d = rows.to(device)
+        parts["loc"].append(pred.loc[rows_d].float().cpu().numpy())
+        parts["prob"].append(torch.softmax(pred.pi[rows_d].float(), dim=-1).cpu().numpy())
+        for k in ("target", "target_valid", "origin", "theta"):
+            parts[k].append(getattr(batch, k)[rows].numpy())
+        levels = getattr(pred, "pivots", None)
+        if levels:
+            if pivots is None:
+                pivots = [[] for _ in levels]
+            for acc, lv in zip(pivots, levels):
+                loc_l = lv[0] if isinstance(lv, (tuple, list)) else lv  # (loc, scale) per level
+                acc.append(loc_l[rows_d].float().cpu().numpy())
+        starts = np.concatenate([[0], np.cumsum([len(t) for t in batch.track_ids])])
+        scene_of = batch.agent_batch[rows].numpy()
+        for r, s in zip(rows.tolist(), scene_of):
+            sids.append(batch.scenario_ids[s])
+            tids.append(batch.track_ids[s][r - starts[s]])
+            types.append(OBJECT_TYPES[int(batch.agent_type[r])].value)
+    model.train(was_training)
+    cat = {k: np.concatenate(v) for k, v in parts.items()}
+    return Predictions(
+        scenario_ids=sids,
+        track_ids=tids,
+        object_types=types,
+        pivots=[np.concatenate(p) for p in pivots] if pivots else None,
+        **cat,
+    )
+
+
+def read_run_config(run_dir: str | Path) -> tuple[RunConfig, dict]:
+    """``RUN/config.json`` → (RunConfig, the whole JSON: data path, horizon, seed, versions)."""
+    path = Path(run_dir) / "config.json"
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise PctpError(f"{path}: not a run folder (no config.json)") from None
+    except ValueError as e:
+        raise PctpError(f"{path}: not valid JSON: {e}") from None
+    run = run_config_from_dict({k: data[k] for k in ("model", "train", "preset") if k in data}, str(path))
+    return run, data
+
+
+def load_run(run_dir: str | Path, which: str = "best", device: str | torch.device = "cpu"):
+    """(model in eval mode with the run's best (or last) weights, RunConfig)."""
+    from pctp_sumo.model import build_model
+
+    run_dir = Path(run_dir)
+    run, info = read_run_config(run_dir)
+    model = build_model(run.model, num_history=info["num_history"], horizon=info["horizon"])
+    ckpt = load_checkpoint(run_dir / "checkpoints" / (BEST if which == "best" else LAST), map_location=device)
+    model.load_state_dict(ckpt["model"])
+    return model.to(device).eval(), run
+
+
+def predict(
+    run_dir: str | Path,
+    split: str = "val",
+    data: str | Path | None = None,
+    all_scored: bool = False,
+    batch_size: int = 32,
+    device: str = "cpu",
+) -> Predictions:
+    """Predictions of a run's best checkpoint on ``split`` of ``data`` (default: the run's dataset)."""
+    model, run = load_run(run_dir, device=device)
+    _, info = read_run_config(run_dir)
+    scenes = open_split(data if data is not None else info["data"], split, info["num_history"])
+    horizon = info["horizon"]
+    if scenes.num_future < horizon and split != "test":
+        raise PctpError(
+            f"{scenes.folder}: {scenes.num_future} recorded future steps < the run's horizon {horizon}"
+        )
+    if scenes.num_future < horizon:  # a test split without futures: pad with invalid steps
+        scenes = _PaddedFuture(scenes, horizon)
+    return collect_predictions(
+        model, scenes, horizon, batch_size=batch_size, all_scored=all_scored, device=device
+    )
+
+
+class _PaddedFuture(torch.utils.data.Dataset):
+    """Scenes whose recorded future is shorter than the horizon (AV2 test split), padded as invalid."""
+
+    def __init__(self, scenes: SceneCache, horizon: int) -> None:
+        self.scenes, self.horizon = scenes, horizon
+
+    def __len__(self) -> int:
+        return len(self.scenes)
+
+    def __getitem__(self, i: int):
+        s = self.scenes[i]
+        n, f = s.target.shape[:2]
+        pad = self.horizon - f
+        return replace(
+            s,
+            target=np.concatenate([s.target, np.zeros((n, pad, 2), np.float32)], 1),
+            target_valid=np.concatenate([s.target_valid, np.zeros((n, pad), bool)], 1),
+        )
