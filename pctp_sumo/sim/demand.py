@@ -106,11 +106,12 @@ def _caching_reader(original: object) -> object:
     return read
 
 
-def vtypes_xml(recipe: DemandRecipe, seed: int) -> str:
+def vtypes_xml(recipe: DemandRecipe, seed: int, classes: list[str]) -> str:
     """``<additional>`` with one vTypeDistribution per class (ids ``<class>dist``)."""
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng([seed, *(list(CLASSES).index(c) for c in classes)])
     out = ["<additional>"]
-    for cls, base in CLASSES.items():
+    for cls in classes:
+        base = CLASSES[cls]
         out.append(f'  <vTypeDistribution id="{cls}dist">')
         for k in range(recipe.behaviour_variants):
             sf = max(0.5, rng.normal(*recipe.speed_factor))
@@ -140,8 +141,11 @@ def write_demand(net: Path, recipe: DemandRecipe, seed: int, end_s: float, folde
     """
     rt = _random_trips()
     vtypes = folder / "vtypes.add.xml"
-    vtypes.write_text(vtypes_xml(recipe, seed))
+    vtypes.write_text(vtypes_xml(recipe, seed, [c for c in CLASSES if c != "pedestrian"]))
+    ped_types = folder / "persons.add.xml"
+    ped_types.write_text(vtypes_xml(recipe, seed, ["pedestrian"]))
     trips: list[Path] = []
+    walks: list[Path] = []
     for k, cls in enumerate(CLASSES):
         rate = recipe.rate(cls)
         if rate <= 0:
@@ -168,10 +172,12 @@ def write_demand(net: Path, recipe: DemandRecipe, seed: int, end_s: float, folde
         finally:
             rt.sumolib.net.readNet = original
         text = out.read_text() if ok and out.is_file() else ""
-        if "<trip" in text or "<person" in text:
+        if "<person" in text:
+            walks.append(out)  # SUMO routes walks itself; duarouter leaves person types unresolved
+        elif "<trip" in text:
             trips.append(out)
     if not trips:
-        raise PctpError(f"{net}: randomTrips found no trips for any class (is the network connected?)")
+        raise PctpError(f"{net}: randomTrips found no vehicle trips (is the network connected?)")
     routes = folder / "routes.rou.xml"
     cmd = [str(sumo_home() / "bin" / "duarouter"), "-n", str(net), "--additional-files", str(vtypes),
            "-r", ",".join(map(str, trips)), "-o", str(routes), "--ignore-errors", "--no-step-log",
@@ -180,6 +186,7 @@ def write_demand(net: Path, recipe: DemandRecipe, seed: int, end_s: float, folde
     if res.returncode != 0 or not routes.is_file():
         why = next((ln for ln in res.stderr.splitlines() if "rror" in ln), res.stderr.strip()[-200:])
         raise PctpError(f"{net}: duarouter failed: {why or 'no output'}")
-    if "<vehicle" not in routes.read_text() and "<person" not in routes.read_text():
+    if "<vehicle" not in routes.read_text():
         raise PctpError(f"{net}: duarouter could route none of the trips (is the network connected?)")
-    return [vtypes, routes]
+    # duarouter writes the drawn vehicle vTypes into the routes file itself
+    return [routes] + ([ped_types, *walks] if walks else [])

@@ -1,0 +1,187 @@
+"""``pctp-sumo generate``: plan the runs of a dataset recipe, execute the missing ones, index them.
+
+The plan is a deterministic list of runs per split (run seed from (master seed, split, run index),
+networks in turn, ``scenarios_per_run`` each); splits are made by run, so overlapping windows never
+leak across splits. Finished runs are skipped on a rerun (resume). If some runs yield fewer scenarios
+than their quota, further runs are planned until every split has its count — again deterministically,
+since the shortfall depends only on the finished runs' output.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import orjson
+
+from pctp_sumo import __version__
+from pctp_sumo.config import to_dict
+from pctp_sumo.errors import PctpError
+from pctp_sumo.scenarios.manifest import build_manifest, shard_count
+from pctp_sumo.sim.job import RunTask
+from pctp_sumo.sim.networks import NetworkRecipe, build_network, recipe_hash, resolve_network, sumo_version
+from pctp_sumo.sim.pool import run_tasks
+from pctp_sumo.sim.recipe import SPLITS, DatasetRecipe, load_recipe, with_overrides
+
+MAX_WAVES = 6
+
+
+def run_seed(master: int, split: str, index: int) -> int:
+    return int(np.random.SeedSequence([master, SPLITS.index(split), index]).generate_state(1)[0] % 2**31)
+
+
+def plan_runs(
+    recipe: DatasetRecipe, nets: list[NetworkRecipe], out: Path, done: dict[str, int]
+) -> tuple[list[RunTask], list[str]]:
+    """(tasks of the first unfinished wave, run ids of all planned runs in order).
+
+    Wave 1 covers each split's count in runs of ``scenarios_per_run``; each later wave covers what the
+    finished earlier waves fell short by. A wave is planned only once the previous one is complete,
+    so every quota depends only on deterministic outcomes, never on timing or interruptions.
+    """
+    tasks: list[RunTask] = []
+    order: list[str] = []
+    for s, split in enumerate(SPLITS):
+        short = getattr(recipe.scenarios, split)
+        k = 0
+        for _ in range(MAX_WAVES):
+            if short <= 0:
+                break
+            wave_pending, got = False, 0
+            while short > 0:
+                quota = min(short, recipe.scenarios_per_run)
+                run_id = f"{split}-{k:05d}"
+                order.append(run_id)
+                if run_id in done:
+                    got += done[run_id]
+                else:
+                    wave_pending = True
+                    net = nets[(k + s) % len(nets)]
+                    tasks.append(
+                        RunTask(run_id, split, k, net, run_seed(recipe.seed, split, k), quota, recipe, out)
+                    )
+                short -= quota
+                k += 1
+            if wave_pending:
+                break
+            short = getattr(recipe.scenarios, split) - sum(
+                done[r] for r in order if r.startswith(f"{split}-")
+            )
+        else:
+            if short > 0:
+                raise PctpError(
+                    f"{recipe.name}: {split} runs keep yielding too few scenarios; "
+                    "raise the demand density or record_margin"
+                )
+    return tasks, order
+
+
+def _check_out(out: Path, digest: str) -> None:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-probe"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as e:
+        raise PctpError(f"output folder {out} is not writable: {e.strerror}") from None
+    marker = out / ".recipe-digest"
+    if marker.is_file() and marker.read_text().strip() != digest:
+        raise PctpError(
+            f"output folder {out} holds a dataset from another recipe/seed; use a new --out or delete it"
+        )
+    if not marker.is_file():
+        if any(p.name in SPLITS for p in out.iterdir()):
+            raise PctpError(f"output folder {out} already holds data not made by this recipe")
+        marker.write_text(digest + "\n")
+
+
+def _disk_bytes(out: Path) -> int:
+    total = 0
+    for root, _, files in os.walk(out):
+        for f in files:
+            with contextlib.suppress(OSError):
+                total += os.stat(os.path.join(root, f)).st_size
+    return total
+
+
+def generate(
+    recipe_path: str | Path | None,
+    out: str | Path,
+    scenarios: int | None = None,
+    workers: int | None = None,
+    seed: int | None = None,
+    backend: str = "local",
+    progress: bool = True,
+) -> dict:
+    """Generate (or resume) a dataset in the AV2 layout under ``out``; return the summary."""
+    t_start = time.perf_counter()
+    recipe, base = load_recipe(recipe_path)
+    recipe = with_overrides(recipe, scenarios, seed)
+    workers = workers if workers is not None else (os.cpu_count() or 1)
+    if workers < 1:
+        raise PctpError(f"--workers must be >= 1, got {workers}")
+    if backend == "ray":
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            raise PctpError(
+                "--backend ray needs Ray, which is not installed: pip install 'pctp-sumo[ray]'"
+            ) from None
+    nets = [resolve_network(ref, base) for ref in recipe.networks]
+    for net in nets:
+        build_network(net)  # a broken network fails here, before any output exists
+    out = Path(out)
+    _check_out(out, recipe.digest())
+    runs_dir = out / ".runs"
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(
+            total=recipe.scenarios.total, unit="scen", desc="generate", file=sys.stderr, dynamic_ncols=True
+        )
+    try:
+        while True:
+            done = {p.stem: shard_count(p) for p in runs_dir.glob("*.parquet")} if runs_dir.is_dir() else {}
+            tasks, order = plan_runs(recipe, nets, out, done)
+            if bar is not None:
+                bar.n = sum(done.get(r, 0) for r in order)
+                bar.refresh()
+            if not tasks:
+                break
+            for _, n in run_tasks(tasks, workers, backend):
+                if bar is not None:
+                    bar.update(n)
+    finally:
+        if bar is not None:
+            bar.close()
+    manifest = build_manifest(out, order)
+    counts = {s: int(sum(1 for v in manifest.column("split").to_pylist() if v == s)) for s in SPLITS}
+    info = {
+        "name": recipe.name,
+        "recipe": to_dict(recipe),
+        "recipe_digest": recipe.digest(),
+        "networks": {n.name: recipe_hash(n) for n in nets},
+        "pctp_sumo_version": __version__,
+        "sumo_version": sumo_version(),
+        "scenarios": counts,
+        "layout": "<split>/<scenario_id>/scenario_<scenario_id>.parquet + log_map_archive_<scenario_id>.json",
+    }
+    tmp = out / ".dataset.json.tmp"
+    tmp.write_bytes(orjson.dumps(info, option=orjson.OPT_INDENT_2 | orjson.OPT_SORT_KEYS))
+    os.replace(tmp, out / "dataset.json")
+    elapsed = time.perf_counter() - t_start
+    total = sum(counts.values())
+    summary = {"scenarios": total, **counts, "seconds": elapsed, "disk_bytes": _disk_bytes(out)}
+    if progress:
+        print(
+            f"pctp-sumo generate: {total} scenarios (train {counts['train']}, val {counts['val']}, "
+            f"test {counts['test']}) in {elapsed:.1f} s = {total / max(elapsed, 1e-9):.1f} scenarios/s, "
+            f"{summary['disk_bytes'] / 1e6:.1f} MB on disk -> {out}",
+            file=sys.stderr,
+        )
+    return summary

@@ -1,0 +1,1 @@
+"""Embedded dataset recipes (package data), used when ``pctp-sumo generate`` gets no ``--recipe``."""

@@ -1,0 +1,76 @@
+"""The dataset manifest: one row per scenario, kept as per-run shards and joined at the end.
+
+Shards live in ``<out>/.runs/<run_id>.parquet`` (their presence marks a finished run);
+``<out>/manifest.parquet`` is rebuilt from them in plan order, so it is the same whatever the worker
+count, backend or number of interruptions.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+if TYPE_CHECKING:
+    from pctp_sumo.scenarios.windows import ScenarioInfo
+    from pctp_sumo.sim.job import RunTask
+
+SCHEMA = pa.schema(
+    [
+        ("scenario_id", pa.string()),
+        ("split", pa.string()),
+        ("network", pa.string()),
+        ("run_id", pa.string()),
+        ("run_seed", pa.int64()),
+        ("window_start", pa.int64()),
+        ("focal_track_id", pa.string()),
+        ("focal_behaviour", pa.string()),
+        ("focal_object_type", pa.string()),
+        ("num_tracks", pa.int64()),
+        ("num_scored", pa.int64()),
+        ("num_unscored", pa.int64()),
+        ("num_fragments", pa.int64()),
+        ("history", pa.int64()),
+        ("future", pa.int64()),
+    ]
+)
+
+
+def write_shard(path: Path, task: RunTask, infos: list[ScenarioInfo]) -> None:
+    n = len(infos)
+    w = task.recipe.window
+    cols = {
+        "scenario_id": [i.scenario_id for i in infos],
+        "split": [task.split] * n,
+        "network": [task.network.name] * n,
+        "run_id": [task.run_id] * n,
+        "run_seed": [task.seed] * n,
+        "window_start": [i.window_start for i in infos],
+        "focal_track_id": [i.focal_track_id for i in infos],
+        "focal_behaviour": [i.focal_behaviour.value for i in infos],
+        "focal_object_type": [i.focal_object_type.value for i in infos],
+        "num_tracks": [i.num_tracks for i in infos],
+        "num_scored": [i.num_scored for i in infos],
+        "num_unscored": [i.num_unscored for i in infos],
+        "num_fragments": [i.num_fragments for i in infos],
+        "history": [w.history] * n,
+        "future": [w.future] * n,
+    }
+    pq.write_table(pa.table(cols, schema=SCHEMA), path)
+
+
+def shard_count(path: Path) -> int:
+    return pq.ParquetFile(path).metadata.num_rows
+
+
+def build_manifest(out: Path, run_ids: list[str]) -> pa.Table:
+    """Join the shards of ``run_ids`` (in that order) into ``<out>/manifest.parquet`` atomically."""
+    tables = [pq.read_table(out / ".runs" / f"{r}.parquet") for r in run_ids]
+    table = pa.concat_tables(tables) if tables else SCHEMA.empty_table()
+    tmp = out / ".manifest.parquet.tmp"
+    pq.write_table(table, tmp)
+    os.replace(tmp, out / "manifest.parquet")
+    return table

@@ -1,0 +1,182 @@
+"""Cut a recorded run into AV2 scenarios: windows, ego, focal agents, observation range, categories.
+
+A window is ``history + future`` consecutive steps; windows start every ``stride`` steps of the run.
+In each window one vehicle present throughout becomes the ego ``"AV"``; tracks exist only at steps
+where they are within ``observation_range`` metres of the AV (as a sensor range). Up to
+``focal_per_window`` focal agents are drawn among the objects that stay in range for the whole window
+and move at least ``min_focal_displacement`` metres; each (window, focal) pair is one scenario. Splits
+are made by run elsewhere, so overlapping windows of one run never feed two splits.
+"""
+
+from __future__ import annotations
+
+import uuid
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pctp_sumo.scenarios.categories import DYNAMIC, behaviour, track_category
+from pctp_sumo.scenarios.types import (
+    AV_TRACK_ID,
+    STEP_NS,
+    Behaviour,
+    ObjectType,
+    Scenario,
+    Track,
+    TrackCategory,
+)
+from pctp_sumo.sim.runner import RunRecord
+
+NAMESPACE = uuid.UUID("6f0c4d52-3c1e-4b8e-9a65-2f4e1f1a9c7d")
+
+
+@dataclass(frozen=True)
+class WindowRecipe:
+    """How scenarios are cut. Steps are 0.1 s; distances metres; noise is a std in metres."""
+
+    history: int = 50
+    future: int = 60
+    stride: int = 10
+    focal_per_window: int = 2
+    observation_range: float = 100.0
+    map_radius: float = 100.0
+    min_focal_displacement: float = 3.0
+    fragment_steps: int = 20
+    position_noise: float = 0.0
+    focal_types: list[str] = field(default_factory=lambda: ["vehicle", "bus", "motorcyclist", "cyclist"])
+
+    def __post_init__(self) -> None:
+        if self.history < 2 or self.future < 1 or self.stride < 1 or self.focal_per_window < 1:
+            raise ValueError("window: history >= 2, future >= 1, stride >= 1, focal_per_window >= 1 required")
+        if self.observation_range <= 0 or self.map_radius <= 0 or self.position_noise < 0:
+            raise ValueError("window: observation_range and map_radius must be > 0, position_noise >= 0")
+        bad = [t for t in self.focal_types if t not in {o.value for o in DYNAMIC}]
+        if bad or not self.focal_types:
+            raise ValueError(f"window: focal_types must be dynamic AV2 types, got {bad or 'none'}")
+
+    @property
+    def steps(self) -> int:
+        return self.history + self.future
+
+
+@dataclass(frozen=True)
+class ScenarioInfo:
+    """What the manifest records about one scenario besides its run."""
+
+    scenario_id: str
+    window_start: int
+    focal_track_id: str
+    focal_behaviour: Behaviour
+    focal_object_type: ObjectType
+    num_tracks: int
+    num_scored: int
+    num_unscored: int
+    num_fragments: int
+
+
+def _ranges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Concatenation of ``arange(lo[i], hi[i])`` for all i, vectorised."""
+    n = hi - lo
+    total = int(n.sum())
+    if total == 0:
+        return np.zeros(0, dtype=np.int64)
+    starts = np.repeat(lo - np.concatenate([[0], np.cumsum(n)[:-1]]), n)
+    return starts + np.arange(total)
+
+
+def cut_scenarios(
+    rec: RunRecord, recipe: WindowRecipe, id_prefix: str, city: str, start_step_ns: int, seed: int, quota: int
+) -> Iterator[tuple[Scenario, np.ndarray, ScenarioInfo]]:
+    """Yield up to ``quota`` (scenario, positions for the map crop, info), in a deterministic order.
+
+    ``id_prefix`` makes scenario ids unique across the dataset (uuid5 of prefix/window/focal);
+    ``start_step_ns`` is the simulation time of the run's step 0 in ns.
+    """
+    T, H = recipe.steps, recipe.history
+    rng = np.random.default_rng(seed)
+    n_obj = len(rec.object_ids)
+    if n_obj == 0 or rec.num_steps < T:
+        return
+    K = rec.num_steps + 1
+    order = np.lexsort((rec.step, rec.obj))
+    key = rec.obj[order] * K + rec.step[order]
+    pos, head, vel, spd = rec.position[order], rec.heading[order], rec.velocity[order], rec.speed[order]
+    lane = rec.lane[order]
+    obj_s, step_s = rec.obj[order], rec.step[order]
+    objs = np.arange(n_obj)
+    types = rec.object_types
+    is_car = np.array([v == "passenger" for v in rec.object_vclass])
+    focal_ok = np.array([t.value in recipe.focal_types for t in types])
+    made = 0
+    for t0 in range(0, rec.num_steps - T + 1, recipe.stride):
+        lo = np.searchsorted(key, objs * K + t0)
+        hi = np.searchsorted(key, objs * K + t0 + T)
+        count = hi - lo
+        av_cands = np.flatnonzero((count == T) & is_car)
+        if len(av_cands) == 0:
+            continue
+        av = int(rng.choice(av_cands))
+        present = np.flatnonzero(count > 0)
+        rows = _ranges(lo[present], hi[present])
+        row_obj = obj_s[rows]
+        row_t = step_s[rows] - t0
+        av_pos = pos[lo[av] : hi[av]]
+        d2 = ((pos[rows] - av_pos[row_t]) ** 2).sum(axis=1)
+        inr = d2 <= recipe.observation_range**2
+        in_count = np.bincount(row_obj[inr], minlength=n_obj)
+        start_pos = pos[lo[objs].clip(max=len(pos) - 1)]
+        end_pos = pos[(hi[objs] - 1).clip(min=0)]
+        moved = np.linalg.norm(end_pos - start_pos, axis=1) >= recipe.min_focal_displacement
+        cands = np.flatnonzero((in_count == T) & (count == T) & moved & focal_ok & (objs != av))
+        if len(cands) == 0:
+            continue
+        focals = rng.choice(cands, size=min(recipe.focal_per_window, len(cands)), replace=False)
+        # the same context tracks serve every focal agent of this window
+        keep = rows[inr]
+        kobj = row_obj[inr]
+        bounds = np.flatnonzero(np.diff(kobj)) + 1
+        groups = np.split(np.arange(len(keep)), bounds)
+        for focal in sorted(int(f) for f in focals):
+            if made >= quota:
+                return
+            sid = str(uuid.uuid5(NAMESPACE, f"{id_prefix}/{t0}/{focal}"))
+            noise_rng = np.random.default_rng([seed, t0, focal])
+            tracks: list[Track] = []
+            counts = {
+                TrackCategory.SCORED_TRACK: 0,
+                TrackCategory.UNSCORED_TRACK: 0,
+                TrackCategory.TRACK_FRAGMENT: 0,
+            }
+            for g in groups:
+                o = int(kobj[g[0]])
+                r = keep[g]
+                steps = step_s[r] - t0
+                if o == av:
+                    tid, cat = AV_TRACK_ID, TrackCategory.UNSCORED_TRACK
+                elif o == focal:
+                    tid, cat = str(o), TrackCategory.FOCAL_TRACK
+                else:
+                    tid = str(o)
+                    cat = track_category(steps, types[o], H, T, recipe.fragment_steps)
+                    counts[cat] += 1
+                p = pos[r]
+                if recipe.position_noise > 0:
+                    p = p + noise_rng.normal(0.0, recipe.position_noise, p.shape)
+                tracks.append(Track(tid, types[o], cat, steps, p, head[r], vel[r]))
+            fr = np.arange(lo[focal], hi[focal])
+            lanes = None
+            if lane[fr[0]] >= 0:
+                lanes = [rec.lane_ids[i] for i in lane[fr]]
+            label = behaviour(pos[fr], head[fr], spd[fr], lanes, H)
+            scenario = Scenario(
+                scenario_id=sid, tracks=tracks, focal_track_id=str(focal), city_name=city,
+                start_timestamp_ns=start_step_ns + t0 * STEP_NS, num_timestamps=T, num_observed=H,
+            )  # fmt: skip
+            info = ScenarioInfo(
+                sid, t0, str(focal), label, types[focal], len(tracks),
+                counts[TrackCategory.SCORED_TRACK], counts[TrackCategory.UNSCORED_TRACK],
+                counts[TrackCategory.TRACK_FRAGMENT],
+            )  # fmt: skip
+            made += 1
+            yield scenario, pos[keep], info

@@ -1,0 +1,89 @@
+"""One work unit: simulate one run and export its scenarios, atomically.
+
+A run is staged under ``<out>/.staging/<run_id>/`` (SUMO inputs, scenario folders, manifest shard),
+then its scenario folders are renamed into ``<out>/<split>/`` and finally its shard into
+``<out>/.runs/<run_id>.parquet``, the marker that the run is done. A run killed at any point leaves no
+marker, so a rerun redoes it; since a run's output depends only on its task, redoing it rewrites the
+same bytes, and a scenario folder left from an interrupted move is simply replaced.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+from pctp_sumo.scenarios.export import write_scenario_files
+from pctp_sumo.scenarios.manifest import write_shard
+from pctp_sumo.scenarios.mapcrop import NetworkMap
+from pctp_sumo.scenarios.types import STEP_NS
+from pctp_sumo.scenarios.windows import cut_scenarios
+from pctp_sumo.sim.demand import write_demand
+from pctp_sumo.sim.networks import NetworkRecipe, build_network
+from pctp_sumo.sim.recipe import DatasetRecipe
+from pctp_sumo.sim.runner import simulate
+
+
+@dataclass(frozen=True)
+class RunTask:
+    """Everything one run needs; picklable, so any process (or Ray node) can execute it."""
+
+    run_id: str
+    split: str
+    run_index: int
+    network: NetworkRecipe
+    seed: int
+    quota: int
+    recipe: DatasetRecipe
+    out: Path
+
+
+@lru_cache(maxsize=4)
+def _network_map(net: Path) -> NetworkMap:
+    return NetworkMap.from_net_xml(net)
+
+
+def execute(task: RunTask) -> tuple[str, int]:
+    """Run the task; return (run_id, scenarios written)."""
+    recipe, out = task.recipe, task.out
+    staging = out / ".staging" / task.run_id
+    shutil.rmtree(staging, ignore_errors=True)
+    (staging / "sumo").mkdir(parents=True)
+    try:
+        net = build_network(task.network)
+        netmap = _network_map(net)
+        routes = write_demand(
+            net,
+            recipe.demand_for(task.network.name),
+            task.seed,
+            recipe.warmup_s + recipe.record_s,
+            staging / "sumo",
+        )
+        rec = simulate(net, routes, task.seed, recipe.warmup_s, recipe.record_s)
+        assert rec is not None
+        start_ns = int(round(recipe.warmup_s * 10)) * STEP_NS
+        prefix = f"{recipe.digest()}/{task.run_id}"
+        staged = staging / task.split
+        infos = []
+        for scenario, points, info in cut_scenarios(
+            rec, recipe.window, prefix, task.network.name, start_ns, task.seed, task.quota
+        ):
+            map_bytes = netmap.local_map_json(points, recipe.window.map_radius)
+            write_scenario_files(staged / scenario.scenario_id, scenario, map_bytes)
+            infos.append(info)
+        shard = staging / "shard.parquet"
+        write_shard(shard, task, infos)
+        final = out / task.split
+        final.mkdir(parents=True, exist_ok=True)
+        for info in infos:
+            target = final / info.scenario_id
+            if target.exists():
+                shutil.rmtree(target)
+            os.replace(staged / info.scenario_id, target)
+        (out / ".runs").mkdir(exist_ok=True)
+        os.replace(shard, out / ".runs" / f"{task.run_id}.parquet")
+        return task.run_id, len(infos)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
