@@ -1,0 +1,102 @@
+"""The sweep report's figures (matplotlib, Agg backend, PNG). Inputs are the report's summary tables
+(``report.summarise``): one row per (family, label, horizon) with ``<metric>_mean``/``_std`` columns."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+MAIN_METRICS = ("minADE_6", "minFDE_6", "brier_minFDE_6", "MR_6")
+LABELS = {
+    "minADE_6": "minADE$_6$ (m)",
+    "minFDE_6": "minFDE$_6$ (m)",
+    "brier_minFDE_6": "brier-minFDE$_6$ (m)",
+    "MR_6": "MR$_6$",
+    "minFDE_1": "minFDE$_1$ (m)",
+}
+
+
+def _save(fig: plt.Figure, path: Path) -> Path:
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    fig.savefig(tmp, dpi=110, bbox_inches="tight", metadata={"Software": None})
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
+
+
+def metric_vs_horizon(summary: pd.DataFrame, path: Path, metrics: Sequence[str] = MAIN_METRICS) -> Path:
+    """One panel per metric: mean ± std over seeds against the trained horizon, a line per method."""
+    fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.6))
+    for ax, m in zip(np.atleast_1d(axes), metrics):
+        for label, g in summary.groupby("label", sort=False):
+            g = g.sort_values("horizon_s")
+            ax.errorbar(
+                g["horizon_s"], g[f"{m}_mean"], yerr=g[f"{m}_std"], marker="o", capsize=3, label=label
+            )
+        ax.set_xlabel("horizon (s)")
+        ax.set_ylabel(LABELS.get(m, m))
+        ax.grid(alpha=0.3)
+    np.atleast_1d(axes)[0].legend(fontsize=8)
+    fig.suptitle("Metric against prediction horizon (mean ± std over seeds)")
+    return _save(fig, path)
+
+
+def gain_vs_horizon(gains: pd.DataFrame, path: Path, metrics: Sequence[str] = MAIN_METRICS) -> Path:
+    """Relative gain (%) of PCTP over each baseline against the horizon; positive = PCTP better."""
+    fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.6))
+    for ax, m in zip(np.atleast_1d(axes), metrics):
+        for base, g in gains.groupby("baseline", sort=False):
+            g = g.sort_values("horizon_s")
+            ax.errorbar(g["horizon_s"], g[f"{m}_mean"], yerr=g[f"{m}_std"], marker="o", capsize=3, label=base)
+        ax.axhline(0.0, color="black", lw=0.8)
+        ax.set_xlabel("horizon (s)")
+        ax.set_ylabel(f"gain in {LABELS.get(m, m)} (%)")
+        ax.grid(alpha=0.3)
+    np.atleast_1d(axes)[0].legend(fontsize=8, title="PCTP vs")
+    fig.suptitle("Relative gain of PCTP over each baseline (positive = PCTP lower error)")
+    return _save(fig, path)
+
+
+def grouped_bars(
+    summary: pd.DataFrame, path: Path, title: str, metrics: Sequence[str] = MAIN_METRICS
+) -> Path:
+    """Bars per label, grouped by horizon (schedule or switch ablations), with std error bars."""
+    labels = list(dict.fromkeys(summary["label"]))
+    horizons = sorted(set(summary["horizon_s"]))
+    width = 0.8 / max(len(labels), 1)
+    fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.6))
+    for ax, m in zip(np.atleast_1d(axes), metrics):
+        for i, label in enumerate(labels):
+            g = summary[summary["label"] == label].set_index("horizon_s").reindex(horizons)
+            x = np.arange(len(horizons)) + (i - (len(labels) - 1) / 2) * width
+            ax.bar(x, g[f"{m}_mean"], width, yerr=g[f"{m}_std"], capsize=2, label=label)
+        ax.set_xticks(np.arange(len(horizons)), [f"{h:g} s" for h in horizons])
+        ax.set_ylabel(LABELS.get(m, m))
+        ax.grid(alpha=0.3, axis="y")
+    np.atleast_1d(axes)[0].legend(fontsize=8)
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+def metric_vs_cut(cuts: pd.DataFrame, path: Path, metric: str = "minFDE_6") -> Path:
+    """Within the longest trained horizon: the metric at each cut (best mode re-selected), per method."""
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    for label, g in cuts.groupby("label", sort=False):
+        g = g.sort_values("cut_s")
+        ax.errorbar(
+            g["cut_s"], g[f"{metric}_mean"], yerr=g[f"{metric}_std"], marker=".", capsize=2, label=label
+        )
+    ax.set_xlabel("horizon cut (s)")
+    ax.set_ylabel(LABELS.get(metric, metric))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"{LABELS.get(metric, metric)} at each cut of the {cuts['horizon_s'].max():g} s models")
+    return _save(fig, path)

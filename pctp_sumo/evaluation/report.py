@@ -1,0 +1,297 @@
+"""The sweep report: ``report.md`` with tables (mean ± std over seeds), the relative gain of PCTP over
+each baseline, the schedule and switch ablations, PNG plots, and the numbers as CSV.
+
+Files in the report folder:
+- ``results.csv``: one row per (family, label, horizon, seed, cut) — every number the report uses;
+- ``summary.csv``: mean/std over seeds at each cell's full horizon, per (family, label, horizon);
+- ``gains.csv``: PCTP's relative gain over each baseline per horizon (paired by seed);
+- ``metric_vs_horizon.png``, ``gain_vs_horizon.png``, ``schedules.png``, ``ablations.png``,
+  ``metric_vs_cut.png``;
+- ``report.md``.
+
+Gain of PCTP over baseline B for an error metric m (lower is better): ``100 · (m_B − m_PCTP) / m_B``,
+computed per seed on the same data, then averaged; positive means PCTP has the lower error.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from pctp_sumo.evaluation import plots
+from pctp_sumo.evaluation.horizons import metric_columns
+from pctp_sumo.evaluation.metrics import STEP_HZ
+from pctp_sumo.evaluation.run_eval import CONVENTIONS
+from pctp_sumo.evaluation.sweep import PlanItem, SweepSpec, schedule_label
+
+TABLE_METRICS = ("minADE_6", "minFDE_6", "brier_minFDE_6", "MR_6", "minADE_1", "minFDE_1")
+GAIN_METRICS = ("minADE_6", "minFDE_6", "brier_minFDE_6", "MR_6")
+METRICS = metric_columns()
+
+
+def results_frame(items: Sequence[PlanItem], results: dict[str, dict[str, Any]]) -> pd.DataFrame:
+    """Every finished (plan item, cut) as a row."""
+    records = []
+    for it in items:
+        res = results.get(it.cell.key)
+        if res is None:
+            continue
+        for cut, metrics in res["by_cut"].items():
+            records.append(
+                {
+                    "family": it.family,
+                    "label": it.label,
+                    "method": it.cell.method,
+                    "horizon_s": it.cell.horizon / STEP_HZ,
+                    "schedule": schedule_label(it.cell.schedule) if it.cell.method == "pctp" else "",
+                    "seed": it.cell.seed,
+                    "cut_s": int(cut) / STEP_HZ,
+                    "rows": res["rows"],
+                    "train_seconds": res["train_seconds"],
+                    "key": it.cell.key,
+                    **{m: metrics.get(m, np.nan) for m in METRICS},
+                }
+            )
+    return pd.DataFrame.from_records(records)
+
+
+def summarise(df: pd.DataFrame, by: Sequence[str] = ("family", "label", "horizon_s")) -> pd.DataFrame:
+    """Mean and sample std over seeds (std NaN with one seed), plus the seed count."""
+    grouped = df.groupby(list(by), sort=False)
+    out = grouped[list(METRICS)].agg(["mean", "std"])
+    out.columns = [f"{m}_{stat}" for m, stat in out.columns]
+    out["seeds"] = grouped["seed"].nunique()
+    out["train_minutes"] = grouped["train_seconds"].mean() / 60
+    return out.reset_index()
+
+
+def gains(full: pd.DataFrame) -> pd.DataFrame:
+    """PCTP's relative gain (%) over each baseline, per horizon, mean/std over seeds."""
+    methods = full[full["family"] == "methods"]
+    cols = ["horizon_s", "seed", *GAIN_METRICS]
+    ours = methods[methods["label"] == "pctp"][cols]
+    records = []
+    for base in dict.fromkeys(methods["label"]):
+        if base == "pctp":
+            continue
+        theirs = methods[methods["label"] == base][cols]
+        joined = ours.merge(theirs, on=["horizon_s", "seed"], suffixes=("", "_b"))  # paired by seed
+        for h, g in joined.groupby("horizon_s"):
+            rec: dict[str, Any] = {"baseline": base, "horizon_s": h, "seeds": len(g)}
+            for m in GAIN_METRICS:
+                b = g[f"{m}_b"].to_numpy()
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    gain = np.where(b > 0, 100.0 * (b - g[m].to_numpy()) / b, np.nan)
+                rec[f"{m}_mean"] = float(np.nanmean(gain)) if np.isfinite(gain).any() else np.nan
+                rec[f"{m}_std"] = float(np.nanstd(gain, ddof=1)) if np.isfinite(gain).sum() > 1 else np.nan
+            records.append(rec)
+    return pd.DataFrame.from_records(records)
+
+
+def _pm(mean: float, std: float, fmt: str = "{:.3f}") -> str:
+    if mean is None or np.isnan(mean):
+        return "–"
+    text = fmt.format(mean)
+    return text if std is None or np.isnan(std) else f"{text} ± {fmt.replace('+', '').format(std)}"
+
+
+def _grid(
+    summary: pd.DataFrame, metric: str, labels: Sequence[str], horizons: Sequence[float], fmt: str
+) -> str:
+    """Markdown: a row per label, a column per horizon, cells mean ± std."""
+    lines = ["| | " + " | ".join(f"{h:g} s" for h in horizons) + " |", "|---" * (len(horizons) + 1) + "|"]
+    idx = summary.set_index(["label", "horizon_s"])
+    for label in labels:
+        cells = []
+        for h in horizons:
+            if (label, h) in idx.index:
+                r = idx.loc[(label, h)]
+                cells.append(_pm(r[f"{metric}_mean"], r[f"{metric}_std"], fmt))
+            else:
+                cells.append("–")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def findings(summary: pd.DataFrame, gain: pd.DataFrame, metric: str = "brier_minFDE_6") -> list[str]:
+    """Plain statements read off the numbers (no interpretation beyond the comparison)."""
+    out = []
+    methods = summary[summary["family"] == "methods"]
+    for h, g in methods.groupby("horizon_s"):
+        best = g.loc[g[f"{metric}_mean"].idxmin()]
+        out.append(f"At {h:g} s the lowest {metric} is {best['label']} ({best[f'{metric}_mean']:.3f} m).")
+    for base, g in gain.groupby("baseline", sort=False):
+        g = g.sort_values("horizon_s")
+        vals = g[f"{metric}_mean"].to_numpy()
+        wins = int((vals > 0).sum())
+        trend = "larger" if vals[-1] > vals[0] else "not larger"
+        out.append(
+            f"PCTP vs {base}: lower {metric} at {wins} of {len(vals)} horizons; the gain is "
+            f"{vals[0]:+.1f}% at {g['horizon_s'].iloc[0]:g} s and {vals[-1]:+.1f}% at "
+            f"{g['horizon_s'].iloc[-1]:g} s ({trend} at the longest horizon than at the shortest)."
+        )
+    for family, what in (("schedules", "schedule"), ("ablations", "variant")):
+        fam = summary[summary["family"] == family]
+        for h, g in fam.groupby("horizon_s"):
+            best = g.loc[g[f"{metric}_mean"].idxmin()]
+            spread = g[f"{metric}_mean"].max() - g[f"{metric}_mean"].min()
+            out.append(
+                f"{what.capitalize()}s at {h:g} s: lowest {metric} with {best['label']} "
+                f"({best[f'{metric}_mean']:.3f} m); best to worst spans {spread:.3f} m."
+            )
+    return out
+
+
+def write_report(
+    spec: SweepSpec, spec_path: Path, items: Sequence[PlanItem], results: dict[str, dict[str, Any]], out: Path
+) -> Path:
+    """Write every report file into ``out``; returns the path of ``report.md``."""
+    out.mkdir(parents=True, exist_ok=True)
+    df = results_frame(items, results)
+    if df.empty:
+        raise ValueError("no finished cells")
+    full = df[df["cut_s"] == df["horizon_s"]]
+    summary = summarise(full)
+    gain = gains(full)
+    for name, frame in (("results.csv", df), ("summary.csv", summary), ("gains.csv", gain)):
+        tmp = out / f".{name}.tmp"
+        frame.to_csv(tmp, index=False, float_format="%.6f")
+        os.replace(tmp, out / name)
+
+    horizons = sorted(set(full["horizon_s"]))
+    sections = [f"# {spec.title}", ""]
+    n_cells = len({it.cell.key for it in items})
+    sections += [
+        f"Dataset `{spec.data.path}`, split `{spec.split}`, {int(df['rows'].max())} scored focal agents "
+        f"per cell; preset `{spec.preset}`; seeds {list(spec.seeds)}; "
+        f"{len(results)} of {n_cells} cells finished.",
+        "",
+        f"**Metric conventions.** {CONVENTIONS} Each model is trained at its own horizon; "
+        "all horizons are cut from the same recorded scenarios.",
+        "",
+        "Values are mean ± sample std over seeds (no ± with one seed).",
+        "",
+    ]
+    methods = summary[summary["family"] == "methods"]
+    if not methods.empty:
+        plots.metric_vs_horizon(
+            methods.fillna({c: 0.0 for c in methods.columns if c.endswith("_std")}),
+            out / "metric_vs_horizon.png",
+        )
+        sections += ["## Methods across horizons", "", "![metric vs horizon](metric_vs_horizon.png)", ""]
+        method_labels = list(dict.fromkeys(methods["label"]))
+        for m in TABLE_METRICS:
+            fmt = "{:.3f}"
+            sections += [f"**{m}**", "", _grid(methods, m, method_labels, horizons, fmt), ""]
+    if not gain.empty:
+        plots.gain_vs_horizon(gain.fillna(0.0), out / "gain_vs_horizon.png")
+        sections += [
+            "## Relative gain of PCTP over each baseline",
+            "",
+            "`100 · (baseline − PCTP) / baseline`, per seed then averaged; positive = PCTP lower error.",
+            "",
+            "![gain vs horizon](gain_vs_horizon.png)",
+            "",
+        ]
+        g = gain.rename(columns={"baseline": "label"})
+        for m in GAIN_METRICS:
+            sections += [
+                f"**{m} gain (%)**",
+                "",
+                _grid(g, m, list(dict.fromkeys(g["label"])), horizons, "{:+.1f}"),
+                "",
+            ]
+    for family, title, png in (
+        ("schedules", "Pivot schedule ablation (PCTP)", "schedules.png"),
+        ("ablations", "Switch ablation: PP / MSP / PTP (PCTP)", "ablations.png"),
+    ):
+        fam = summary[summary["family"] == family]
+        if fam.empty:
+            continue
+        plots.grouped_bars(fam.fillna(0.0), out / png, title)
+        labels = list(dict.fromkeys(fam["label"]))
+        fam_h = sorted(set(fam["horizon_s"]))
+        sections += [f"## {title}", "", f"![{family}]({png})", ""]
+        if family == "schedules":
+            sections += [
+                f"Schedules are given at {spec.schedule_horizon} steps and scaled to each horizon "
+                f"(`scale_schedule`, keep = {spec.schedule_scaling}); the schedule actually trained:",
+                "",
+                _schedule_grid(df[df["family"] == "schedules"], labels, fam_h),
+                "",
+            ]
+        else:
+            sections += [_switch_table(spec), ""]
+        for m in ("brier_minFDE_6", "minFDE_6", "minADE_6", "MR_6"):
+            sections += [f"**{m}**", "", _grid(fam, m, labels, fam_h, "{:.3f}"), ""]
+    longest = max(horizons)
+    cuts = df[(df["family"] == "methods") & (df["horizon_s"] == longest)]
+    if not cuts.empty:
+        cut_summary = summarise(cuts, by=("label", "cut_s", "horizon_s"))
+        plots.metric_vs_cut(cut_summary.fillna(0.0), out / "metric_vs_cut.png")
+        sections += [
+            f"## Inside the {longest:g} s models: error at each horizon cut",
+            "",
+            "![metric vs cut](metric_vs_cut.png)",
+            "",
+            "**minFDE_6 at each cut**",
+            "",
+            _grid(
+                cut_summary.assign(horizon_s=cut_summary["cut_s"]),
+                "minFDE_6",
+                list(dict.fromkeys(cut_summary["label"])),
+                sorted(set(cut_summary["cut_s"])),
+                "{:.3f}",
+            ),
+            "",
+        ]
+    sections += ["## What the numbers show", ""]
+    sections += [f"- {line}" for line in findings(summary, gain)] + [""]
+    if not methods.empty:
+        sections += ["## Compute", "", "Mean training wall time per cell (minutes):", ""]
+        minutes = methods.assign(t_mean=methods["train_minutes"], t_std=np.nan)
+        sections += [_grid(minutes, "t", method_labels, horizons, "{:.1f}"), ""]
+    sections += ["## How this report was made", "", "```"]
+    if spec.data.recipe:
+        gen = f"pctp-sumo generate --recipe {spec.data.recipe} --out {spec.data.path}"
+        gen += f" --scenarios {spec.data.scenarios}" if spec.data.scenarios else ""
+        gen += f" --seed {spec.data.seed}" if spec.data.seed is not None else ""
+        sections += [f"{gen}   # also run by the sweep when the dataset is missing"]
+    sections += [f"pctp-sumo sweep {spec_path}", "```", "", f"Spec `{spec_path}`:", "", "```toml"]
+    sections += [
+        spec_path.read_text().rstrip() if spec_path.is_file() else "(spec file not found)",
+        "```",
+        "",
+    ]
+    path = out / "report.md"
+    tmp = out / ".report.md.tmp"
+    tmp.write_text("\n".join(sections))
+    os.replace(tmp, path)
+    return path
+
+
+def _schedule_grid(df: pd.DataFrame, labels: Sequence[str], horizons: Sequence[float]) -> str:
+    lines = [
+        "| given | " + " | ".join(f"{h:g} s" for h in horizons) + " |",
+        "|---" * (len(horizons) + 1) + "|",
+    ]
+    for label in labels:
+        cells = []
+        for h in horizons:
+            s = df[(df["label"] == label) & (df["horizon_s"] == h)]["schedule"]
+            cells.append(f"`[{s.iloc[0].replace('-', ', ')}]`" if len(s) else "–")
+        lines.append(f"| `{label}` | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _switch_table(spec: SweepSpec) -> str:
+    lines = ["| variant | PP | MSP | PTP |", "|---|---|---|---|", "| full | ✓ | ✓ | ✓ |"]
+    for a in spec.ablations:
+        marks = ["✓" if on else "✗" for on in (a.use_pp, a.use_msp, a.use_ptp)]
+        lines.append(f"| {a.name} | " + " | ".join(marks) + " |")
+    return "\n".join(lines)

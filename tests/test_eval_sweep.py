@@ -1,0 +1,147 @@
+"""Sweep specs, the grid plan, and the report built from finished cells (no training here; the end-to-end
+run is in test_eval_sweep_e2e.py)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from pctp_sumo.errors import PctpError
+from pctp_sumo.evaluation.report import write_report
+from pctp_sumo.evaluation.sweep import Cell, cell_config, load_spec, plan
+
+SPEC = """
+title = "test sweep"
+preset = "tiny"
+horizons_s = [3, 6]
+methods = ["pctp", "qcnet", "cv"]
+schedule = [1, 2, 6]
+schedules = [[1], [1, 2, 6], [1, 3, 6]]
+seeds = [0, 1]
+ablation_horizons_s = [6]
+
+[data]
+path = "DATA"
+
+[[ablations]]
+name = "no_msp"
+use_msp = false
+
+[train]
+epochs = 1
+"""
+
+
+def _spec(tmp_path: Path, text: str = SPEC) -> Path:
+    p = tmp_path / "spec.toml"
+    p.write_text(text)
+    return p
+
+
+def test_plan_covers_the_grid_and_shares_equal_cells(tmp_path: Path) -> None:
+    spec = load_spec(_spec(tmp_path))
+    items = plan(spec)
+    fams = pd.Series([it.family for it in items]).value_counts().to_dict()
+    assert fams == {"methods": 2 * 3 * 2, "schedules": 2 * 3 * 2, "ablations": 1 * 2 * 2}
+    keys = {it.cell.key for it in items}
+    # shared with the methods' pctp cell: the [1,2,6] schedule cells, the 'full' ablation cells, and
+    # [1,3,6] at 3 s, which scales to the same [1,3] as the default schedule
+    assert len(keys) == len(items) - 2 * 2 - 1 * 2 - 1 * 2
+    at30 = {it.label: it.cell.schedule for it in items if it.family == "schedules" and it.cell.horizon == 30}
+    assert at30 == {
+        "[1]": (1,),
+        "[1, 2, 6]": (1, 3),
+        "[1, 3, 6]": (1, 3),
+    }  # intervals kept, snapped to divisors of 30
+    assert Cell(60, "pctp", (1, 2, 6), True, False, True, 1).key == "h060-pctp-s1_2_6-nomsp-seed1"
+    cfg = cell_config(spec, Cell(60, "pctp", (1, 2, 6), True, False, True, 1))
+    assert cfg == {
+        "preset": "tiny",
+        "model": {
+            "method": "pctp",
+            "pivot_schedule": [1, 2, 6],
+            "use_pp": True,
+            "use_msp": False,
+            "use_ptp": True,
+        },
+        "train": {"epochs": 1},
+    }
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (('methods = ["pctp", "qcnet", "cv"]', 'methods = ["pctp", "lstm"]'), "is not one of"),
+        (("schedules = [[1], [1, 2, 6], [1, 3, 6]]", "schedules = [[1, 7]]"), "do not divide"),
+        (("horizons_s = [3, 6]", "horizons_s = [3, 6.05]"), "0.1 s steps"),
+        (("ablation_horizons_s = [6]", "ablation_horizons_s = [9]"), "not one of horizons_s"),
+        (("epochs = 1", "epochs = 1\nhorizon = 30"), "set by the grid"),
+        (('title = "test sweep"', 'titel = "x"'), "unknown key 'titel'"),
+    ],
+)
+def test_bad_specs_are_clear_errors(tmp_path: Path, change: tuple[str, str], message: str) -> None:
+    path = _spec(tmp_path, SPEC.replace(*change))
+    with pytest.raises(PctpError, match=message) as e:
+        load_spec(path)
+    assert str(path) in str(e.value)
+
+
+def _fake_result(cell: Cell) -> dict:
+    """Metrics that grow with the horizon; PCTP 10 % better than qcnet, cv twice as bad."""
+    factor = {"pctp": 0.9, "qcnet": 1.0, "cv": 2.0}[cell.method] * (1 + 0.01 * cell.seed)
+    by_cut = {}
+    for cut in range(10, cell.horizon + 1, 10):
+        base = cut / 10
+        m = {}
+        for k in (6, 1):
+            m.update(
+                {
+                    f"minADE_{k}": 0.5 * base * factor,
+                    f"minFDE_{k}": base * factor,
+                    f"brier_minFDE_{k}": base * factor + 0.5,
+                    f"MR_{k}": min(1.0, 0.1 * base * factor),
+                    f"minADE_any_{k}": 0.4 * base * factor,
+                }
+            )
+        by_cut[str(cut)] = m
+    return {"by_cut": by_cut, "rows": 40, "train_seconds": 12.0, "key": cell.key}
+
+
+def test_report_from_finished_cells(tmp_path: Path) -> None:
+    spec_path = _spec(tmp_path)
+    spec = load_spec(spec_path)
+    items = plan(spec)
+    results = {it.cell.key: _fake_result(it.cell) for it in items}
+    out = tmp_path / "report"
+    md = write_report(spec, spec_path, items, results, out).read_text()
+    for f in (
+        "results.csv",
+        "summary.csv",
+        "gains.csv",
+        "metric_vs_horizon.png",
+        "gain_vs_horizon.png",
+        "schedules.png",
+        "ablations.png",
+        "metric_vs_cut.png",
+    ):
+        assert (out / f).stat().st_size > 0, f
+    gains = pd.read_csv(out / "gains.csv")
+    q = gains[(gains["baseline"] == "qcnet") & (gains["horizon_s"] == 6)].iloc[0]
+    assert q["minFDE_6_mean"] == pytest.approx(10.0)  # paired by seed: 10 % at every seed
+    assert q["seeds"] == 2
+    assert "lowest final-step error" in md and "pctp-sumo sweep" in md and "± " in md
+    assert "PCTP vs qcnet: lower brier_minFDE_6 at 2 of 2 horizons" in md
+    assert "| cv | 0.2 | 0.2 |" in md  # training minutes per method
+    assert "`[1, 2, 6]` | `[1, 3]`" in md  # the schedule actually trained at 3 s is shown
+    summary = pd.read_csv(out / "summary.csv")
+    row = summary[(summary["family"] == "methods") & (summary["label"] == "cv") & (summary["horizon_s"] == 3)]
+    assert row["minFDE_6_mean"].iloc[0] == pytest.approx(3 * 2.0 * 1.005)
+
+
+def test_report_only_needs_finished_cells(tmp_path: Path) -> None:
+    from pctp_sumo.evaluation.sweep import run_sweep
+
+    with pytest.raises(PctpError, match="no finished cells"):
+        run_sweep(_spec(tmp_path), out=tmp_path / "r", only_report=True, progress=False)
