@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -159,6 +160,7 @@ def generate(
     finally:
         if bar is not None:
             bar.close()
+    shutil.rmtree(out / ".staging", ignore_errors=True)
     manifest = build_manifest(out, order)
     counts = {s: int(sum(1 for v in manifest.column("split").to_pylist() if v == s)) for s in SPLITS}
     info = {
