@@ -23,6 +23,7 @@ from pctp_sumo import __version__
 from pctp_sumo.config import to_dict
 from pctp_sumo.errors import PctpError
 from pctp_sumo.scenarios.manifest import build_manifest, shard_count
+from pctp_sumo.scenarios.mapcrop import NetworkMap
 from pctp_sumo.sim.job import RunTask
 from pctp_sumo.sim.networks import NetworkRecipe, build_network, recipe_hash, resolve_network, sumo_version
 from pctp_sumo.sim.pool import run_tasks
@@ -134,7 +135,7 @@ def generate(
             ) from None
     nets = [resolve_network(ref, base) for ref in recipe.networks]
     for net in nets:
-        build_network(net)  # a broken network fails here, before any output exists
+        NetworkMap.from_net_xml(build_network(net))  # a broken network fails here, before any output
     out = Path(out)
     _check_out(out, recipe.digest())
     runs_dir = out / ".runs"

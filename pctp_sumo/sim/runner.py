@@ -61,7 +61,9 @@ def _sumo_args(net: Path, route_files: list[Path], seed: int, end_s: float, erro
             "--step-length", f"{STEP_S}", "--seed", str(seed % 2**31), "--begin", "0", "--end", f"{end_s:.1f}",
             "--no-step-log", "--no-warnings", "--duration-log.disable", "--error-log", str(error_log),
             "--ignore-route-errors", "--time-to-teleport", "120", "--collision.action", "warn",
-            "--pedestrian.model", "striping", "--default.action-step-length", "0.1"]  # fmt: skip
+            "--pedestrian.model", "striping", "--default.action-step-length", "0.1",
+            # continuous lane changes (3 s) instead of a 3 m sideways jump in one step
+            "--lanechange.duration", "3"]  # fmt: skip
 
 
 @contextlib.contextmanager
