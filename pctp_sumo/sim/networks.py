@@ -157,7 +157,8 @@ def _common_options(recipe: NetworkRecipe) -> list[str]:
     if recipe.bikelanes:
         opts += ["--bikelanes.guess"]
     if recipe.traffic_lights:
-        opts += ["--tls.guess"]
+        # netgenerate: every junction signalised; netconvert (plain XML, OSM): SUMO's guess
+        opts += ["-j", "traffic_light"] if recipe.kind in ("grid", "spider", "rand") else ["--tls.guess"]
     return opts
 
 
@@ -221,6 +222,10 @@ def _roundabout_xml(r: NetworkRecipe) -> tuple[str, str]:
         edges.append(ring + "\n  ")
         edges.append(f'<edge id="in{i}" from="o{i}" to="r{i}" numLanes="{r.lanes}" speed="{r.speed}"/>\n  ')
         edges.append(f'<edge id="out{i}" from="r{i}" to="o{i}" numLanes="{r.lanes}" speed="{r.speed}"/>\n  ')
+    ring_nodes = " ".join(f"r{i}" for i in range(r.arms))
+    ring_edges = " ".join(f"ring{i}" for i in range(r.arms))
+    # declared explicitly: the guess needs larger rings than a 4-arm one to fire reliably
+    edges.append(f'<roundabout nodes="{ring_nodes}" edges="{ring_edges}"/>\n  ')
     return "".join(nodes) + "</nodes>\n", "".join(edges) + "</edges>\n"
 
 
