@@ -78,7 +78,8 @@ def _disconnected_net(tmp_path: Path) -> Path:
         '<node id="c" x="0" y="500"/><node id="d" x="300" y="500"/></nodes>'
     )
     (tmp_path / "e.edg.xml").write_text(
-        '<edges><edge id="ab" from="a" to="b" numLanes="1"/><edge id="dc" from="d" to="c" numLanes="1"/></edges>'
+        '<edges><edge id="ab" from="a" to="b" numLanes="1"/>'
+        '<edge id="dc" from="d" to="c" numLanes="1"/></edges>'
     )
     net = tmp_path / "island.net.xml"
     subprocess.run(

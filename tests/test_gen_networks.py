@@ -19,7 +19,8 @@ def tiny_osm() -> str:
     """A 3x3 street grid (~120 m blocks) around lat 52.52, lon 13.40, as OpenStreetMap XML."""
     lat0, lon0, step = 52.52, 13.40, 120.0
     dlat, dlon = step / 111_320.0, step / (111_320.0 * math.cos(math.radians(lat0)))
-    nodes = [f'  <node id="{1 + r * 3 + c}" version="1" lat="{lat0 + r * dlat:.7f}" lon="{lon0 + c * dlon:.7f}"/>'
+    nodes = [f'  <node id="{1 + r * 3 + c}" version="1" '
+             f'lat="{lat0 + r * dlat:.7f}" lon="{lon0 + c * dlon:.7f}"/>'
              for r in range(3) for c in range(3)]  # fmt: skip
     ways, wid = [], 100
     for r in range(3):

@@ -145,7 +145,8 @@ class NetworkMap:
             c = r["shape"]
             seg = LaneSegment(
                 id=i, is_intersection=r["internal"], lane_type=r["type"],
-                left_boundary=offset_polyline(c, r["width"] / 2), right_boundary=offset_polyline(c, -r["width"] / 2),
+                left_boundary=offset_polyline(c, r["width"] / 2),
+                right_boundary=offset_polyline(c, -r["width"] / 2),
                 centerline=c, left_mark_type=lmark, right_mark_type=rmark,
                 predecessors=sorted(pred[i]), successors=sorted(succ[i]),
                 left_neighbor_id=left, right_neighbor_id=right,

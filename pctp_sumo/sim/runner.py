@@ -58,7 +58,8 @@ class RunRecord:
 
 def _sumo_args(net: Path, route_files: list[Path], seed: int, end_s: float, error_log: Path) -> list[str]:
     return ["sumo", "-n", str(net), "-r", ",".join(map(str, route_files)),
-            "--step-length", f"{STEP_S}", "--seed", str(seed % 2**31), "--begin", "0", "--end", f"{end_s:.1f}",
+            "--step-length", f"{STEP_S}", "--seed", str(seed % 2**31),
+            "--begin", "0", "--end", f"{end_s:.1f}",
             "--no-step-log", "--no-warnings", "--duration-log.disable", "--error-log", str(error_log),
             "--ignore-route-errors", "--time-to-teleport", "120", "--collision.action", "warn",
             "--pedestrian.model", "striping", "--default.action-step-length", "0.1",
