@@ -96,6 +96,7 @@ def terminal_summary(df: pd.DataFrame, ks: Sequence[int] = DEFAULT_KS) -> str:
     full horizon."""
     shown = [c for c in metric_columns(ks) if not c.startswith("minADE_any")]
     full = df["horizon_steps"].max()
+    df = df.assign(horizon_s=[f"{h:g}" for h in df["horizon_s"]])
     parts = [
         format_table(
             df[df["breakdown"] == "all"],

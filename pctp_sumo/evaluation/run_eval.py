@@ -38,8 +38,8 @@ CONVENTIONS = (
     f"MR = final error > {MISS_THRESHOLD_M} m; brier-minFDE = minFDE + (1 - p_best)^2. "
     "Horizon cuts re-select the best mode at each cut."
 )
-# Manifest column holding the focal behaviour label (A's exporter); older names tried in order.
-BEHAVIOUR_COLUMNS = ("focal_behaviour", "behaviour", "focal_behavior", "behavior")
+# Manifest column with the focal behaviour label (pctp_sumo.scenarios.manifest).
+BEHAVIOUR_COLUMN = "focal_behaviour"
 
 
 class PredictionsLike(Protocol):
@@ -91,10 +91,9 @@ def focal_behaviours(data_root: Path | None, scenario_ids: Sequence[str]) -> lis
         manifest = pd.read_parquet(path)
     except Exception as e:  # pyarrow raises several types for a broken file
         raise PctpError(f"{path}: not a readable manifest: {e}") from None
-    column = next((c for c in BEHAVIOUR_COLUMNS if c in manifest.columns), None)
-    if column is None or "scenario_id" not in manifest.columns:
+    if BEHAVIOUR_COLUMN not in manifest.columns or "scenario_id" not in manifest.columns:
         return None
-    labels = dict(zip(manifest["scenario_id"].astype(str), manifest[column].astype(str)))
+    labels = dict(zip(manifest["scenario_id"].astype(str), manifest[BEHAVIOUR_COLUMN].astype(str)))
     return [labels.get(str(s), "unknown") for s in scenario_ids]
 
 
