@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pctp_sumo.data.batch import EDGE_PRED, EDGE_SUCC, SceneFeatures
+from pctp_sumo.data.batch import EDGE_PRED, EDGE_SUCC, Batch, SceneFeatures
 
 
 def synthetic_scene(
@@ -15,6 +15,7 @@ def synthetic_scene(
     num_history: int = 50,
     num_future: int = 60,
     points_per_polygon: int = 6,
+    yaw_std: float = 0.1,
 ) -> SceneFeatures:
     rng = np.random.default_rng(seed)
     steps = num_history + num_future
@@ -23,7 +24,7 @@ def synthetic_scene(
     start = rng.uniform(-40, 40, size=(num_agents, 2))
     heading0 = rng.uniform(-np.pi, np.pi, size=num_agents)
     speed = rng.uniform(0.0, 15.0, size=num_agents)
-    yaw_rate = rng.normal(0.0, 0.1, size=num_agents)
+    yaw_rate = rng.normal(0.0, yaw_std, size=num_agents)
     heading = heading0[:, None] + yaw_rate[:, None] * t[None]
     vel = speed[:, None, None] * np.stack([np.cos(heading), np.sin(heading)], -1)
     pos = start[:, None] + np.cumsum(vel * 0.1, axis=1)
@@ -89,3 +90,7 @@ def synthetic_scene(
         polygon_edge_index=edge_index.astype(np.int64),
         polygon_edge_type=edge_type.astype(np.int64),
     )
+
+
+def synthetic_batch(num_scenes: int = 2, horizon: int = 60, seed: int = 0, **kwargs) -> Batch:
+    return Batch.collate([synthetic_scene(seed + i, **kwargs) for i in range(num_scenes)], horizon=horizon)

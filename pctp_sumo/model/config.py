@@ -29,6 +29,11 @@ class ModelConfig:
     - ``mlp``: one-shot MLP decoder on the agent's last encoding plus a mode embedding, no attention.
     - ``cv``: constant velocity from the last observed velocity; no parameters (see ``cv_modes``).
 
+    PCTP departs from the reference code in two defaults, both to keep its cost near QCNet's
+    (issue 3: parameters below the reference's +27 %, step time ≤ 1.3×): the pivot block has
+    ``num_pivot_layers = 1`` cross-attention layer per pass (reference: 2) and the trajectory is decoded
+    ``one_shot`` (the reference's shipped config; its compiled config uses ``recurrent``).
+
     Table-4 ablation switches (``pctp`` only):
 
     - ``use_pp`` (pivot prediction): off removes the pivot stage altogether; the decoder is then
@@ -50,6 +55,7 @@ class ModelConfig:
     num_map_layers: int = 1
     num_agent_layers: int = 2
     num_dec_layers: int = 2
+    num_pivot_layers: int = 1  # cross-attention layers in PCTP's pivot block (reference: num_dec_layers)
     dropout: float = 0.1
     # graphs: radii in metres, neighbours per destination capped at max_neighbors (nearest kept)
     pl2pl_radius: float = 150.0
@@ -67,7 +73,7 @@ class ModelConfig:
     num_propose_steps: int = 3  # recurrent chunks of QCNet's proposal and of PCTP's recurrent decoding
     pivot_schedule: tuple[int, ...] = (1, 2, 6)  # pivots per level, coarse → fine, at the horizon
     pivot_reembed: bool = False  # paper: fuse Fourier-embedded pivots into the query between levels
-    trajectory_decoding: Literal["one_shot", "recurrent"] = "recurrent"
+    trajectory_decoding: Literal["one_shot", "recurrent"] = "one_shot"
     refine: bool = True  # QCNet-style refinement after the proposal / pivot-guided trajectory
     use_pp: bool = True
     use_msp: bool = True
@@ -85,6 +91,7 @@ class ModelConfig:
             "num_modes",
             "num_freq_bands",
             "num_dec_layers",
+            "num_pivot_layers",
             "max_neighbors",
             "time_span",
             "num_t2m_steps",

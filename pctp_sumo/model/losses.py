@@ -70,9 +70,11 @@ def pivot_level_weights(layout: PivotLayout, kind: str) -> tuple[float, ...]:
     return tuple(0.75 * p / p_max for p in layout.schedule)
 
 
-def compute_loss(
+def loss_terms(
     cfg: ModelConfig, layout: PivotLayout | None, batch: Batch, pred: Prediction
-) -> tuple[torch.Tensor, dict[str, float]]:
+) -> dict[str, torch.Tensor]:
+    """Named, weighted terms: ``pivot_<l>`` (level l, 1 = coarsest), ``traj_propose`` (before
+    refinement, if any), ``traj`` (final trajectory), ``cls`` (β-weighted mixture NLL)."""
     y, valid = batch.target, batch.target_valid
     terms: dict[str, torch.Tensor] = {}
     if pred.pivots:
@@ -96,5 +98,13 @@ def compute_loss(
     terms["cls"] = cfg.beta * mixture_nll(
         pred.loc[:, :, -1].detach(), pred.scale[:, :, -1].detach(), pred.pi, y[:, -1], valid[:, -1]
     )
+    return terms
+
+
+def compute_loss(
+    cfg: ModelConfig, layout: PivotLayout | None, batch: Batch, pred: Prediction
+) -> tuple[torch.Tensor, dict[str, float]]:
+    """Total loss (sum of ``loss_terms``) and each term as a float for logging."""
+    terms = loss_terms(cfg, layout, batch, pred)
     total = sum(terms.values())
     return total, {name: float(v.detach()) for name, v in terms.items()}

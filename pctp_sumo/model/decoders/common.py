@@ -112,21 +112,35 @@ class ContextBuilder(nn.Module):
 class ModeBlock(nn.Module):
     """Decoupled attention: ``num_dec_layers`` × (mode→history, mode→map, mode→agent), then mode↔mode."""
 
-    def __init__(self, cfg: ModelConfig) -> None:
+    def __init__(self, cfg: ModelConfig, num_layers: int | None = None) -> None:
         super().__init__()
         h, heads, p = cfg.hidden_dim, cfg.num_heads, cfg.dropout
+        num_layers = cfg.num_dec_layers if num_layers is None else num_layers
         layers = lambda: nn.ModuleList(  # noqa: E731
-            AttentionLayer(h, heads, p, bipartite=True, has_pos_emb=True) for _ in range(cfg.num_dec_layers)
+            AttentionLayer(h, heads, p, bipartite=True, has_pos_emb=True) for _ in range(num_layers)
         )
         self.t2m, self.pl2m, self.a2m = layers(), layers(), layers()
         self.m2m = AttentionLayer(h, heads, p, bipartite=False, has_pos_emb=False)
 
-    def forward(self, m: torch.Tensor, ctx: ModeContext) -> torch.Tensor:
-        """``m`` (N, K, H) mode queries → (N, K, H)."""
+    def keys_values(self, ctx: ModeContext) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """Keys/values of every cross-attention layer for this context, computed once per forward
+        and reused by each pass of the block (only the queries change between passes)."""
+        out = []
         for t2m, pl2m, a2m in zip(self.t2m, self.pl2m, self.a2m):
-            m = t2m(m, ctx.x_t, ctx.r_t2m, ctx.e_t2m)
-            m = pl2m(m, ctx.x_pl, ctx.r_pl2m, ctx.e_pl2m)
-            m = a2m(m, ctx.x_a, ctx.r_a2m, ctx.e_a2m)
+            out.append(t2m.keys_values(ctx.x_t, ctx.r_t2m, ctx.e_t2m))
+            out.append(pl2m.keys_values(ctx.x_pl, ctx.r_pl2m, ctx.e_pl2m))
+            out.append(a2m.keys_values(ctx.x_a, ctx.r_a2m, ctx.e_a2m))
+        return out
+
+    def forward(
+        self, m: torch.Tensor, ctx: ModeContext, kv: list[tuple[torch.Tensor, torch.Tensor]] | None = None
+    ) -> torch.Tensor:
+        """``m`` (N, K, H) mode queries → (N, K, H); ``kv`` from ``keys_values(ctx)``."""
+        kv = self.keys_values(ctx) if kv is None else kv
+        for i, (t2m, pl2m, a2m) in enumerate(zip(self.t2m, self.pl2m, self.a2m)):
+            m = t2m(m, edge_index=ctx.e_t2m, kv=kv[3 * i])
+            m = pl2m(m, edge_index=ctx.e_pl2m, kv=kv[3 * i + 1])
+            m = a2m(m, edge_index=ctx.e_a2m, kv=kv[3 * i + 2])
         return self.m2m(m)
 
 

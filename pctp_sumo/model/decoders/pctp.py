@@ -51,7 +51,7 @@ class PctpDecoder(nn.Module):
         self.chunk = layout.horizon // self.num_chunks
         self.context = ContextBuilder(cfg)
         self.mode_emb = nn.Embedding(cfg.num_modes, h)
-        self.pivot_block = ModeBlock(cfg)
+        self.pivot_block = ModeBlock(cfg, cfg.num_pivot_layers)
         self.to_pivot_loc = nn.ModuleList(MLPLayer(h, h, p * 2) for p in layout.schedule)
         self.to_pivot_scale = nn.ModuleList(MLPLayer(h, h, p * 2) for p in layout.schedule)
         self.embedder = PointSequenceEmbedder(cfg)
@@ -70,11 +70,12 @@ class PctpDecoder(nn.Module):
         n, k = enc.x_a.shape[0], self.num_modes
         m = self.mode_emb.weight.unsqueeze(0).expand(n, -1, -1)
         pivots: list[tuple[torch.Tensor, torch.Tensor]] = []
+        kv = self.pivot_block.keys_values(ctx)
         for level, p in enumerate(self.layout.schedule):
             if level > 0 and self.pivot_fuse is not None:
                 emb = self.embedder(pivots[-1][0].detach())
                 m = m + self.pivot_fuse(torch.cat([m, emb], dim=-1))
-            m = self.pivot_block(m, ctx)
+            m = self.pivot_block(m, ctx, kv)
             pivots.append(
                 cumulative_laplace(
                     self.to_pivot_loc[level](m).view(n, k, p, 2),
@@ -84,8 +85,9 @@ class PctpDecoder(nn.Module):
         finest = pivots[-1][0].detach()  # stop-gradient: pivots → embedding and anchors
         m = self.embedder(finest)
         locs, scales = [], []
+        kv = self.traj_block.keys_values(ctx)
         for _ in range(self.num_chunks):
-            m = self.traj_block(m, ctx)
+            m = self.traj_block(m, ctx, kv)
             locs.append(self.to_loc(m).view(n, k, self.chunk, 2))
             scales.append(self.to_scale(m).view(n, k, self.chunk, 2))
         raw_loc, raw_scale = torch.cat(locs, dim=2), torch.cat(scales, dim=2)

@@ -42,8 +42,9 @@ class QCNetDecoder(nn.Module):
         n = enc.x_a.shape[0]
         m = self.mode_emb.weight.unsqueeze(0).expand(n, -1, -1)
         locs, scales = [], []
+        kv = self.propose_block.keys_values(ctx)
         for _ in range(self.num_steps):
-            m = self.propose_block(m, ctx)
+            m = self.propose_block(m, ctx, kv)
             locs.append(self.to_loc(m).view(n, self.num_modes, self.chunk, 2))
             scales.append(self.to_scale(m).view(n, self.num_modes, self.chunk, 2))
         loc, scale = cumulative_laplace(torch.cat(locs, dim=2), torch.cat(scales, dim=2))

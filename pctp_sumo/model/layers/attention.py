@@ -62,15 +62,33 @@ class AttentionLayer(nn.Module):
         self.ff_postnorm = nn.LayerNorm(hidden_dim)
         self.bipartite = bipartite
 
+    def keys_values(
+        self, x_src: torch.Tensor, r: torch.Tensor | None, edge_index: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-edge keys and values (E, H). They depend only on the sources and the edges, so a
+        decoder running the same layer several times (recurrent passes) computes them once."""
+        xs = self.norm_src(x_src)
+        src = edge_index[0]
+        k = self.to_k(xs).index_select(0, src)
+        v = self.to_v(xs).index_select(0, src)
+        if self.has_pos_emb:
+            rn = self.norm_r(r)
+            k = k + self.to_k_r(rn)
+            v = v + self.to_v_r(rn)
+        return k, v
+
     def forward(
         self,
         x_dst: torch.Tensor,
         x_src: torch.Tensor | None = None,
         r: torch.Tensor | None = None,
         edge_index: torch.Tensor | None = None,
+        kv: tuple[torch.Tensor, torch.Tensor] | None = None,
     ) -> torch.Tensor:
         """``x_dst`` (N_dst, H) or (N_dst, Q, H); ``x_src`` (N_src, H) (None: self-attention over
-        ``x_dst``); ``r`` (E, H) edge embeddings; ``edge_index`` (2, E) rows (source, destination)."""
+        ``x_dst``); ``r`` (E, H) edge embeddings; ``edge_index`` (2, E) rows (source, destination);
+        ``kv``: keys/values from ``keys_values`` for these sources and edges (then ``x_src`` and
+        ``r`` are not used)."""
         squeeze = x_dst.dim() == 2
         if squeeze:
             x_dst = x_dst.unsqueeze(1)
@@ -85,14 +103,10 @@ class AttentionLayer(nn.Module):
             attn = self.attn_drop(sim.softmax(-1))
             agg = torch.einsum("nhqk,nkhd->nqhd", attn, v).reshape(n_dst, n_q, h * d)
         else:
-            xs = self.norm_src(x_dst[:, 0] if x_src is None else x_src)
-            src, dst = edge_index[0], edge_index[1]
-            k = self.to_k(xs).index_select(0, src)
-            v = self.to_v(xs).index_select(0, src)
-            if self.has_pos_emb:
-                rn = self.norm_r(r)
-                k = k + self.to_k_r(rn)
-                v = v + self.to_v_r(rn)
+            if kv is None:
+                kv = self.keys_values(x_dst[:, 0] if x_src is None else x_src, r, edge_index)
+            k, v = kv
+            dst = edge_index[1]
             q = self.to_q(xd).view(n_dst, n_q, h, d).index_select(0, dst)  # (E, Q, h, d)
             sim = (q * k.view(-1, 1, h, d)).sum(-1) * self.scale  # (E, Q, h)
             attn = self.attn_drop(segment_softmax(sim, dst, n_dst))

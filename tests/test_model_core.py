@@ -1,0 +1,226 @@
+"""Model shapes, masks, stop-gradients, invariance and learning on synthetic scenes (tiny preset)."""
+
+import dataclasses
+import math
+
+import pytest
+import torch
+from model_fixtures import synthetic_batch
+
+from pctp_sumo.config import load_dataclass
+from pctp_sumo.errors import PctpError
+from pctp_sumo.model import PRESETS, ModelConfig, build_model
+from pctp_sumo.model.losses import loss_terms
+
+torch.set_num_threads(1)
+TINY = PRESETS["tiny"]
+METHODS = ("pctp", "qcnet", "endpoint", "mlp", "cv")
+
+
+def tiny(**kw) -> ModelConfig:
+    return dataclasses.replace(TINY, **kw)
+
+
+@pytest.fixture(scope="module")
+def batch():
+    return synthetic_batch(num_scenes=2, horizon=60, num_agents=7, num_polygons=10)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_shapes(method, batch):
+    torch.manual_seed(0)
+    model = build_model(tiny(method=method), num_history=50, horizon=60)
+    pred = model(batch)
+    n, k = len(batch.agent_type), TINY.num_modes
+    assert pred.loc.shape == pred.scale.shape == (n, k, 60, 2)
+    assert pred.pi.shape == (n, k)
+    assert (pred.scale > 0).all()
+    expected = {"pctp": [1, 2, 6], "endpoint": [1]}.get(method, [])
+    assert [p.shape[2] for p, _ in pred.pivots] == expected
+    for loc, scale in pred.pivots:
+        assert loc.shape == scale.shape == (n, k, loc.shape[2], 2)
+    total, parts = model.loss(batch, pred)
+    assert torch.isfinite(total) and all(math.isfinite(v) for v in parts.values())
+    assert model.trainable == (method != "cv")
+
+
+@pytest.mark.parametrize("horizon,schedule", [(30, (1, 3)), (40, (2, 4, 8)), (60, (6, 6, 6))])
+def test_other_horizons(horizon, schedule):
+    b = synthetic_batch(num_scenes=1, horizon=horizon, num_agents=5, num_polygons=6)
+    for decoding in ("one_shot", "recurrent"):
+        cfg = tiny(pivot_schedule=schedule, trajectory_decoding=decoding, num_propose_steps=2)
+        pred = build_model(cfg, 50, horizon)(b)
+        assert pred.loc.shape[2] == horizon
+        assert [p.shape[2] for p, _ in pred.pivots] == list(schedule)
+
+
+def test_ablation_switches(batch):
+    no_msp = build_model(tiny(use_msp=False), 50, 60)(batch)
+    assert [p.shape[2] for p, _ in no_msp.pivots] == [6]
+    no_pp = build_model(tiny(use_pp=False, use_msp=False, use_ptp=False), 50, 60)
+    assert no_pp(batch).pivots == []
+    torch.manual_seed(0)
+    a = build_model(tiny(use_ptp=False), 50, 60)
+    torch.manual_seed(0)
+    b = build_model(tiny(use_ptp=True), 50, 60)
+    a.eval(), b.eval()
+    assert not torch.allclose(a(batch).loc, b(batch).loc)
+
+
+def test_pivot_guided_anchoring(batch):
+    """With zero offsets, every step sits exactly on the detached pivot governing its segment."""
+    torch.manual_seed(0)
+    model = build_model(tiny(refine=False), 50, 60).eval()
+    last = model.decoder.to_loc.mlp[-1]
+    torch.nn.init.zeros_(last.weight), torch.nn.init.zeros_(last.bias)
+    pred = model(batch)
+    finest = pred.pivots[-1][0]
+    anchors = torch.cat([torch.zeros_like(finest[:, :, :1]), finest], dim=2)
+    for t, a in enumerate(model.layout.anchors):
+        torch.testing.assert_close(pred.loc[:, :, t], anchors[:, :, a + 1])
+
+
+def test_invalid_agents_contribute_nothing(batch):
+    torch.manual_seed(0)
+    model = build_model(tiny(), 50, 60)
+    model.eval()
+    pred = model(batch)
+    invalid = ~batch.target_valid.any(-1)
+    assert invalid.any()
+    total, _ = model.loss(batch, pred)
+    # garbage targets where the mask is off change nothing
+    target = batch.target.clone()
+    target[~batch.target_valid] = 1e4
+    total2, _ = model.loss(dataclasses.replace(batch, target=target), pred)
+    torch.testing.assert_close(total, total2)
+    # and no gradient reaches the predictions of agents without any valid target
+    leaf = [pred.loc.detach().requires_grad_(), pred.scale.detach().requires_grad_()]
+    pred2 = dataclasses.replace(pred, loc=leaf[0], scale=leaf[1])
+    model.loss(batch, pred2)[0].backward()
+    assert leaf[0].grad[invalid].abs().sum() == 0 and leaf[1].grad[invalid].abs().sum() == 0
+    assert leaf[0].grad[~invalid].abs().sum() > 0
+
+
+@pytest.mark.parametrize("reembed", [False, True])
+@pytest.mark.parametrize("decoding", ["one_shot", "recurrent"])
+def test_stop_gradients(batch, reembed, decoding):
+    """Trajectory and classification losses leave the pivot heads and pivot block untouched."""
+    torch.manual_seed(0)
+    model = build_model(
+        tiny(pivot_reembed=reembed, trajectory_decoding=decoding, num_propose_steps=3), 50, 60
+    )
+    pred = model(batch)
+    terms = loss_terms(model.cfg, model.layout, batch, pred)
+    assert {"pivot_1", "pivot_2", "pivot_3", "traj_propose", "traj", "cls"} <= set(terms)
+    sum(v for k, v in terms.items() if not k.startswith("pivot")).backward(retain_graph=True)
+    dec = model.decoder
+    pivot_only = [dec.to_pivot_loc, dec.to_pivot_scale, dec.pivot_block, dec.mode_emb]
+    if reembed:
+        pivot_only.append(dec.pivot_fuse)
+    for module in pivot_only:
+        for p in module.parameters():
+            assert p.grad is None or p.grad.abs().max() == 0
+    assert any(p.grad is not None and p.grad.abs().max() > 0 for p in dec.traj_block.parameters())
+    model.zero_grad()
+    sum(v for k, v in terms.items() if k.startswith("pivot")).backward()
+    for head in dec.to_pivot_loc:
+        assert head.mlp[-1].weight.grad.abs().max() > 0
+    # pivot losses never reach the trajectory stage either
+    assert all(p.grad is None or p.grad.abs().max() == 0 for p in dec.traj_block.parameters())
+
+
+def test_classification_trains_only_pi(batch):
+    torch.manual_seed(0)
+    model = build_model(tiny(method="qcnet"), 50, 60)
+    terms = loss_terms(model.cfg, model.layout, batch, model(batch))
+    terms["cls"].backward()
+    assert model.decoder.to_pi.mlp[-1].weight.grad.abs().max() > 0
+    assert model.decoder.to_loc.mlp[-1].weight.grad is None
+    assert model.decoder.refiner.to_loc.mlp[-1].weight.grad is None
+
+
+def _transform(batch, angle: float, shift: tuple[float, float]):
+    c, s = math.cos(angle), math.sin(angle)
+    rot = torch.tensor([[c, -s], [s, c]])
+    sh = torch.tensor(shift)
+
+    def pos(x):
+        return x @ rot.T + sh
+
+    return dataclasses.replace(
+        batch,
+        agent_position=pos(batch.agent_position),
+        agent_velocity=batch.agent_velocity @ rot.T,
+        agent_heading=batch.agent_heading + angle,
+        origin=pos(batch.origin),
+        theta=batch.theta + angle,
+        polygon_position=pos(batch.polygon_position),
+        polygon_orientation=batch.polygon_orientation + angle,
+        point_position=pos(batch.point_position),
+        point_orientation=batch.point_orientation + angle,
+    )
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_roto_translation_invariance(method, batch):
+    torch.manual_seed(0)
+    model = build_model(tiny(method=method), 50, 60).eval()
+    with torch.no_grad():
+        a = model(batch)
+        b = model(_transform(batch, 1.1, (350.0, -120.0)))
+    torch.testing.assert_close(a.loc, b.loc, atol=2e-3, rtol=1e-3)
+    torch.testing.assert_close(a.pi, b.pi, atol=2e-3, rtol=1e-3)
+
+
+@pytest.mark.parametrize("method", ["pctp", "qcnet", "endpoint", "mlp"])
+def test_a_few_steps_reduce_the_loss(method, batch):
+    torch.manual_seed(0)
+    model = build_model(tiny(method=method), 50, 60)
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(20):
+        total, _ = model.loss(batch, model(batch))
+        opt.zero_grad()
+        total.backward()
+        opt.step()
+        losses.append(float(total.detach()))
+    assert losses[-1] < 0.9 * losses[0], losses
+
+
+def test_constant_velocity_is_exact_on_straight_motion():
+    b = synthetic_batch(num_scenes=1, horizon=60, num_agents=5, num_polygons=4, yaw_std=0.0)
+    pred = build_model(tiny(method="cv"), 50, 60)(b)
+    ok = b.target_valid
+    err = (pred.loc[:, 0] - b.target).norm(dim=-1)[ok]
+    assert err.max() < 1e-3
+    speed = build_model(tiny(method="cv", cv_modes="speed_scaled"), 50, 60)(b)
+    torch.testing.assert_close(speed.loc[:, -1], 3 * speed.loc[:, 0])  # factors 0.5 … 1.5
+
+
+def test_bad_configs():
+    with pytest.raises(PctpError, match="unknown key 'hiden_dim'"):
+        load_dataclass(ModelConfig, {"hiden_dim": 32}, "run.toml", "model")
+    with pytest.raises(PctpError, match="run.toml.*use_pp"):
+        load_dataclass(ModelConfig, {"use_pp": False}, "run.toml")
+    with pytest.raises(PctpError, match="hidden_dim = 30 is not divisible"):
+        load_dataclass(ModelConfig, {"hidden_dim": 30, "num_heads": 4}, "run.toml")
+    with pytest.raises(PctpError, match=r"pivot_schedule = \[6, 2\]"):
+        load_dataclass(ModelConfig, {"pivot_schedule": [6, 2]}, "run.toml")
+    cfg = load_dataclass(ModelConfig, {"pivot_schedule": [1, 2, 7]}, "run.toml")
+    with pytest.raises(
+        PctpError, match=r"pivot_schedule \[1, 2, 7\]: 7 pivots do not divide the horizon of 60"
+    ):
+        build_model(cfg, 50, 60)
+    with pytest.raises(PctpError, match="num_propose_steps = 7"):
+        build_model(tiny(method="qcnet", num_propose_steps=7), 50, 60)
+    build_model(cfg, 50, 70)  # 7 divides 70
+
+
+def test_history_and_horizon_mismatch(batch):
+    model = build_model(tiny(), 40, 60)
+    with pytest.raises(PctpError, match="history"):
+        model(batch)
+    model = build_model(tiny(), 50, 30)
+    pred = model(batch)
+    with pytest.raises(PctpError, match="horizon"):
+        model.loss(batch, pred)
