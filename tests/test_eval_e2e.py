@@ -1,0 +1,119 @@
+"""End to end on a real (tiny) SUMO dataset: one sweep command trains and evaluates every cell, a rerun
+skips them, `eval` reproduces a cell's numbers and writes a submission av2 reads, `viz` draws a PNG."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from pctp_sumo.cli import main
+from pctp_sumo.errors import PctpError
+from pctp_sumo.evaluation.submission import read_submission
+
+REPO = Path(__file__).resolve().parents[1]
+
+SPEC = """
+title = "tiny end-to-end sweep"
+preset = "tiny"
+horizons_s = [3, 6]
+methods = ["pctp", "cv"]
+schedules = [[1]]
+schedule_horizons_s = [6]
+seeds = [0]
+
+[data]
+path = "{data}"
+recipe = "{recipe}"
+
+[train]
+epochs = 1
+"""
+
+
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    torch.set_num_threads(1)
+    root = tmp_path_factory.mktemp("e2e")
+    data = root / "data"
+    spec = root / "tiny_sweep.toml"
+    spec.write_text(SPEC.format(data=data, recipe=REPO / "datasets" / "tiny.toml"))
+    assert main(["sweep", str(spec), "--out", str(root / "report"), "--quiet"]) == 0
+    return {"root": root, "data": data, "spec": spec, "report": root / "report"}
+
+
+def test_sweep_writes_a_report_with_every_cell(swept: dict[str, Path]) -> None:
+    report = swept["report"]
+    cells = sorted(p.name for p in (report / "cells").iterdir())
+    assert cells == [
+        "h030-cv-seed0",
+        "h030-pctp-s1_3-seed0",
+        "h060-cv-seed0",
+        "h060-pctp-s1-seed0",
+        "h060-pctp-s1_2_6-seed0",
+    ]
+    md = (report / "report.md").read_text()
+    assert "5 of 5 cells finished" in md and "Pivot schedule ablation" in md
+    for png in ("metric_vs_horizon.png", "gain_vs_horizon.png", "schedules.png", "metric_vs_cut.png"):
+        assert (report / png).read_bytes()[:4] == b"\x89PNG"
+    res = json.loads((report / "cells" / "h030-pctp-s1_3-seed0" / "metrics.json").read_text())
+    assert list(res["by_cut"]) == ["10", "20", "30"] and res["rows"] == 4
+
+
+def test_rerun_skips_finished_cells(swept: dict[str, Path], capsys: pytest.CaptureFixture) -> None:
+    done = swept["report"] / "cells" / "h060-cv-seed0" / "metrics.json"
+    before = done.stat().st_mtime_ns
+    assert main(["sweep", str(swept["spec"]), "--out", str(swept["report"])]) == 0
+    out = capsys.readouterr().out
+    assert out.count(": done") == 5 and "running" not in out
+    assert done.stat().st_mtime_ns == before
+
+
+def test_eval_reproduces_the_cell_and_writes_a_submission(swept: dict[str, Path], tmp_path: Path) -> None:
+    cell = swept["report"] / "cells" / "h060-pctp-s1_2_6-seed0"
+    out = tmp_path / "m.csv"
+    assert main(["eval", "--run", str(cell / "run"), "--out", str(out)]) == 0
+    payload = json.loads(out.with_suffix(".json").read_text())
+    cell_metrics = json.loads((cell / "metrics.json").read_text())["by_cut"]["60"]
+    assert payload["metrics"]["minFDE_6"] == pytest.approx(cell_metrics["minFDE_6"], abs=1e-9)
+    assert set(payload["by_behaviour"]) and set(payload["by_object_type"]) == {"vehicle"}
+    sub = read_submission(tmp_path / "m.submission.parquet")
+    assert sub.loc.shape == (4, 6, 60, 2)
+    from av2.datasets.motion_forecasting.eval.submission import ChallengeSubmission
+
+    with pytest.warns():  # av2 0.3.6's own pandas deprecation warning
+        assert len(ChallengeSubmission.from_parquet(tmp_path / "m.submission.parquet").predictions) == 4
+
+
+def test_viz_draws_the_scenario_with_predictions(swept: dict[str, Path], tmp_path: Path) -> None:
+    scenario = sorted((swept["data"] / "val").iterdir())[0]
+    run = swept["report"] / "cells" / "h060-pctp-s1_2_6-seed0" / "run"
+    out = tmp_path / "v.png"
+    assert main(["viz", str(scenario), "--run", str(run), "--out", str(out)]) == 0
+    assert out.read_bytes()[:4] == b"\x89PNG" and out.stat().st_size > 20_000
+    with pytest.raises(PctpError, match="SCENARIO_DIR"):
+        from pctp_sumo.evaluation import visualize
+
+        visualize(swept["data"] / "val", out=tmp_path / "x.png")
+
+
+def test_spec_with_too_long_horizon_is_refused(swept: dict[str, Path], tmp_path: Path) -> None:
+    spec = tmp_path / "long.toml"
+    spec.write_text(swept["spec"].read_text().replace("horizons_s = [3, 6]", "horizons_s = [6, 12]"))
+    with pytest.raises(PctpError, match="exceeds the 60 future steps"):
+        from pctp_sumo.evaluation import run_sweep
+
+        run_sweep(spec, out=tmp_path / "r", progress=False)
+
+
+def test_existing_dataset_is_not_regenerated(swept: dict[str, Path], monkeypatch: pytest.MonkeyPatch) -> None:
+    import pctp_sumo.generation
+    from pctp_sumo.evaluation.sweep import ensure_data, load_spec
+
+    def refuse(*args: object, **kwargs: object) -> None:
+        raise AssertionError("generate called for a dataset that exists")
+
+    monkeypatch.setattr(pctp_sumo.generation, "generate", refuse)
+    assert ensure_data(load_spec(swept["spec"]), swept["spec"], progress=False) == swept["data"]
