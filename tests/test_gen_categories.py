@@ -29,16 +29,12 @@ def test_turns(turn: float, label: Behaviour) -> None:
     assert behaviour(*arc(turn), None, H) == label
 
 
-def test_lane_changes_use_sumo_lane_index() -> None:
+def test_lane_changes_from_sumo_events() -> None:
     pos, head, spd = arc(0)
-    lanes = ["e1_0"] * 70 + [":j_0_0"] * 5 + ["e1_1"] * 35
-    assert behaviour(pos, head, spd, lanes, H) == Behaviour.STRAIGHT  # via a junction: not a lane change
-    lanes = ["e1_0"] * 70 + ["e1_1"] * 40
-    assert behaviour(pos, head, spd, lanes, H) == Behaviour.LANE_CHANGE_LEFT
-    lanes = ["e1_2"] * 80 + ["e1_1"] * 30
-    assert behaviour(pos, head, spd, lanes, H) == Behaviour.LANE_CHANGE_RIGHT
-    lanes = ["e1_2"] * 30 + ["e1_1"] * 80  # before the future starts: ignored
-    assert behaviour(pos, head, spd, lanes, H) == Behaviour.STRAIGHT
+    assert behaviour(pos, head, spd, np.array([1]), H) == Behaviour.LANE_CHANGE_LEFT
+    assert behaviour(pos, head, spd, np.array([-1, 1]), H) == Behaviour.LANE_CHANGE_RIGHT
+    assert behaviour(pos, head, spd, np.array([], dtype=int), H) == Behaviour.STRAIGHT
+    assert behaviour(*arc(90), np.array([1]), H) == Behaviour.LEFT_TURN  # a turn wins over a lane change
 
 
 def test_stop_and_go_and_stationary() -> None:

@@ -8,16 +8,15 @@ The ego is ``UNSCORED_TRACK`` and the focal agent ``FOCAL_TRACK``, as in AV2's r
 
 Behaviour (our label, from the focal agent's *future*), first match wins: ``stationary`` (moves < 1 m),
 ``u_turn`` (|Δheading| > 150°), ``left_turn`` / ``right_turn`` (Δheading > +35° / < −35°, CCW positive),
-``lane_change_left`` / ``lane_change_right`` (moves to a higher / lower lane index of the same SUMO edge;
-index 0 is the rightmost lane), ``stop_and_go`` (slower than 0.5 m/s and faster than 3 m/s within the
-future), else ``straight``.
+``lane_change_left`` / ``lane_change_right`` (SUMO's lane-change output reports a change to the
+left / right during the future; turns through junctions are not lane changes), ``stop_and_go``
+(slower than 0.5 m/s and faster than 3 m/s within the future), else ``straight``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from pctp_sumo.scenarios.frames import wrap_angle
 from pctp_sumo.scenarios.types import Behaviour, ObjectType, TrackCategory
 
 DYNAMIC = {
@@ -50,39 +49,26 @@ def behaviour(
     position: np.ndarray,
     heading: np.ndarray,
     speed: np.ndarray,
-    lanes: list[str] | None,
+    lane_changes: np.ndarray | None,
     num_observed: int,
 ) -> Behaviour:
-    """Label a fully observed track ((T,2) positions, (T,) headings and speeds, optional SUMO lane ids)."""
+    """Label a fully observed track: (T,2) positions, (T,) headings and speeds, and the directions
+    (+1 left, -1 right, in time order) of the lane changes SUMO reported during its future."""
     fut = slice(num_observed - 1, None)
     p = position[fut]
     if np.linalg.norm(np.diff(p, axis=0), axis=1).sum() < 1.0:
         return Behaviour.STATIONARY
-    dh = float(np.sum(wrap_angle(np.diff(np.unwrap(heading[fut])))))
+    h = np.unwrap(heading[fut])
+    dh = float(h[-1] - h[0])
     if abs(dh) > np.radians(150):
         return Behaviour.U_TURN
     if dh > np.radians(35):
         return Behaviour.LEFT_TURN
     if dh < -np.radians(35):
         return Behaviour.RIGHT_TURN
-    if lanes is not None:
-        change = _lane_change(lanes[num_observed - 1 :])
-        if change is not None:
-            return change
+    if lane_changes is not None and len(lane_changes):
+        return Behaviour.LANE_CHANGE_LEFT if lane_changes[0] > 0 else Behaviour.LANE_CHANGE_RIGHT
     s = speed[fut]
     if s.min() < 0.5 and s.max() > 3.0:
         return Behaviour.STOP_AND_GO
     return Behaviour.STRAIGHT
-
-
-def _lane_change(lanes: list[str]) -> Behaviour | None:
-    prev: tuple[str, int] | None = None
-    for lane in lanes:
-        if lane.startswith(":") or "_" not in lane:
-            continue  # junction-internal lanes are turns, not lane changes
-        edge, _, idx = lane.rpartition("_")
-        cur = (edge, int(idx))
-        if prev is not None and prev[0] == cur[0] and prev[1] != cur[1]:
-            return Behaviour.LANE_CHANGE_LEFT if cur[1] > prev[1] else Behaviour.LANE_CHANGE_RIGHT
-        prev = cur
-    return None

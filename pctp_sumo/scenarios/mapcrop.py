@@ -195,8 +195,13 @@ class NetworkMap:
         worst case), so the test is cheap for thousands of positions.
         """
         cell = 10.0
-        snapped = np.unique(np.round(np.asarray(points) / cell), axis=0) * cell
-        r = radius + cell * 0.7072
+        # every 4th state is enough: consecutive states are < 10 m apart, which the slack below covers
+        grid = np.round(np.asarray(points)[::4] / cell).astype(np.int64)
+        keys = np.unique(grid[:, 0] * 1_000_003 + grid[:, 1])  # 1-D unique: far cheaper than axis=0
+        snapped = np.stack([np.floor_divide(keys + 500_001, 1_000_003), 0 * keys], axis=1).astype(np.float64)
+        snapped[:, 1] = keys - snapped[:, 0].astype(np.int64) * 1_000_003
+        snapped *= cell
+        r = radius + cell * 0.7072 + 10.0
         parts = []
         for key, frags, box in (
             ("pedestrian_crossings", self.crossing_json, self.crossing_box),

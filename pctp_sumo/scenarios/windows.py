@@ -86,12 +86,12 @@ def _ranges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 
 
 def cut_scenarios(
-    rec: RunRecord, recipe: WindowRecipe, id_prefix: str, city: str, start_step_ns: int, seed: int, quota: int
+    rec: RunRecord, recipe: WindowRecipe, id_prefix: str, city: str, seed: int, quota: int
 ) -> Iterator[tuple[Scenario, np.ndarray, ScenarioInfo]]:
     """Yield up to ``quota`` (scenario, positions for the map crop, info), in a deterministic order.
 
-    ``id_prefix`` makes scenario ids unique across the dataset (uuid5 of prefix/window/focal);
-    ``start_step_ns`` is the simulation time of the run's step 0 in ns.
+    ``id_prefix`` makes scenario ids unique across the dataset (uuid5 of prefix/window/focal); the
+    start timestamp is the simulation time of the window's first step.
     """
     T, H = recipe.steps, recipe.history
     rng = np.random.default_rng(seed)
@@ -102,7 +102,6 @@ def cut_scenarios(
     order = np.lexsort((rec.step, rec.obj))
     key = rec.obj[order] * K + rec.step[order]
     pos, head, vel, spd = rec.position[order], rec.heading[order], rec.velocity[order], rec.speed[order]
-    lane = rec.lane[order]
     obj_s, step_s = rec.obj[order], rec.step[order]
     objs = np.arange(n_obj)
     types = rec.object_types
@@ -165,13 +164,11 @@ def cut_scenarios(
                     p = p + noise_rng.normal(0.0, recipe.position_noise, p.shape)
                 tracks.append(Track(tid, types[o], cat, steps, p, head[r], vel[r]))
             fr = np.arange(lo[focal], hi[focal])
-            lanes = None
-            if lane[fr[0]] >= 0:
-                lanes = [rec.lane_ids[i] for i in lane[fr]]
-            label = behaviour(pos[fr], head[fr], spd[fr], lanes, H)
+            lc = (rec.lc_obj == focal) & (rec.lc_step >= t0 + H) & (rec.lc_step < t0 + T)
+            label = behaviour(pos[fr], head[fr], spd[fr], rec.lc_dir[lc][np.argsort(rec.lc_step[lc])], H)
             scenario = Scenario(
                 scenario_id=sid, tracks=tracks, focal_track_id=str(focal), city_name=city,
-                start_timestamp_ns=start_step_ns + t0 * STEP_NS, num_timestamps=T, num_observed=H,
+                start_timestamp_ns=rec.first_step_ns + t0 * STEP_NS, num_timestamps=T, num_observed=H,
             )  # fmt: skip
             info = ScenarioInfo(
                 sid, t0, str(focal), label, types[focal], len(tracks),

@@ -18,7 +18,6 @@ from pathlib import Path
 from pctp_sumo.scenarios.export import write_scenario_files
 from pctp_sumo.scenarios.manifest import write_shard
 from pctp_sumo.scenarios.mapcrop import NetworkMap
-from pctp_sumo.scenarios.types import STEP_NS
 from pctp_sumo.scenarios.windows import cut_scenarios
 from pctp_sumo.sim.demand import write_demand
 from pctp_sumo.sim.networks import NetworkRecipe, build_network
@@ -40,7 +39,7 @@ class RunTask:
     out: Path
 
 
-@lru_cache(maxsize=4)
+@lru_cache(maxsize=32)  # a worker cycles through all networks of a recipe
 def _network_map(net: Path) -> NetworkMap:
     return NetworkMap.from_net_xml(net)
 
@@ -63,12 +62,11 @@ def execute(task: RunTask) -> tuple[str, int]:
         )
         rec = simulate(net, routes, task.seed, recipe.warmup_s, recipe.record_s)
         assert rec is not None
-        start_ns = int(round(recipe.warmup_s * 10)) * STEP_NS
         prefix = f"{recipe.digest()}/{task.run_id}"
         staged = staging / task.split
         infos = []
         for scenario, points, info in cut_scenarios(
-            rec, recipe.window, prefix, task.network.name, start_ns, task.seed, task.quota
+            rec, recipe.window, prefix, task.network.name, task.seed, task.quota
         ):
             map_bytes = netmap.local_map_json(points, recipe.window.map_radius)
             write_scenario_files(staged / scenario.scenario_id, scenario, map_bytes)

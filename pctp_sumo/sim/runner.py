@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,7 +20,7 @@ import numpy as np
 
 from pctp_sumo.errors import PctpError
 from pctp_sumo.scenarios.frames import sumo_to_av2
-from pctp_sumo.scenarios.types import ObjectType
+from pctp_sumo.scenarios.types import STEP_NS, ObjectType
 
 STEP_S = 0.1
 
@@ -37,9 +38,10 @@ _VCLASS_TYPES = {
 class RunRecord:
     """All states of one run after warm-up, in AV2 conventions, rows in step order.
 
-    ``step`` counts 0.1 s steps from the end of the warm-up; ``obj`` indexes the object tables;
-    ``lane`` indexes ``lane_ids`` (-1 for persons). Positions are box centres (metres, network frame),
-    headings radians CCW from +x, velocities m/s vectors.
+    ``step`` counts 0.1 s steps from the end of the warm-up (step 0 is simulation time
+    ``first_step_ns``); ``obj`` indexes the object tables. Positions are box centres (metres, network
+    frame), headings radians CCW from +x, velocities m/s vectors. Lane changes come from SUMO's own
+    lane-change output: object, step and direction (+1 left, -1 right).
     """
 
     step: np.ndarray  # (N,) int64
@@ -48,23 +50,27 @@ class RunRecord:
     heading: np.ndarray  # (N,) float64
     velocity: np.ndarray  # (N, 2) float64
     speed: np.ndarray  # (N,) float64
-    lane: np.ndarray  # (N,) int64
     object_ids: list[str]  # SUMO id (+ "#k" after the k-th teleport)
     object_types: list[ObjectType]
     object_vclass: list[str]
-    lane_ids: list[str]
     num_steps: int
+    first_step_ns: int
+    lc_obj: np.ndarray  # (C,) int64
+    lc_step: np.ndarray  # (C,) int64
+    lc_dir: np.ndarray  # (C,) int64
 
 
-def _sumo_args(net: Path, route_files: list[Path], seed: int, end_s: float, error_log: Path) -> list[str]:
+def _sumo_args(net: Path, route_files: list[Path], seed: int, end_s: float, tmp: Path) -> list[str]:
     return ["sumo", "-n", str(net), "-r", ",".join(map(str, route_files)),
             "--step-length", f"{STEP_S}", "--seed", str(seed % 2**31),
             "--begin", "0", "--end", f"{end_s:.1f}",
-            "--no-step-log", "--no-warnings", "--duration-log.disable", "--error-log", str(error_log),
+            "--no-step-log", "--no-warnings", "--duration-log.disable",
+            "--error-log", str(tmp / "errors.log"),
             "--ignore-route-errors", "--time-to-teleport", "120", "--collision.action", "warn",
             "--pedestrian.model", "striping", "--default.action-step-length", "0.1",
             # continuous lane changes (3 s) instead of a 3 m sideways jump in one step
-            "--lanechange.duration", "3"]  # fmt: skip
+            "--lanechange.duration", "3", "--lanechange-output", str(tmp / "lanechanges.xml"),
+            "--lanechange-output.started"]  # fmt: skip
 
 
 @contextlib.contextmanager
@@ -95,21 +101,52 @@ def simulate(
 
     warm_steps = int(round(warmup_s / STEP_S))
     rec_steps = int(round(record_s / STEP_S))
-    with tempfile.TemporaryDirectory(prefix="pctp-sumo-") as tmp:
-        error_log = Path(tmp) / "errors.log"
+    with tempfile.TemporaryDirectory(prefix="pctp-sumo-") as tmp_name:
+        tmp = Path(tmp_name)
+        args = _sumo_args(net, route_files, seed, warmup_s + record_s + 1, tmp)
+        if plain:
+            args = args[: args.index("--lanechange-output")]
         try:
             with _quiet_fds():
-                libsumo.start(_sumo_args(net, route_files, seed, warmup_s + record_s + 1, error_log))
+                libsumo.start(args)
         except Exception as e:
-            text = error_log.read_text().strip() if error_log.is_file() else ""
+            log = tmp / "errors.log"
+            text = log.read_text().strip() if log.is_file() else ""
             why = next((ln for ln in text.splitlines() if "rror" in ln), text or str(e))
             raise PctpError(f"{net}: SUMO failed to start: {why.strip()}") from None
         try:
             with _quiet_fds():
-                return _loop(libsumo, warm_steps, rec_steps, plain)
+                rec = _loop(libsumo, warm_steps, rec_steps, plain)
         finally:
             with contextlib.suppress(Exception), _quiet_fds():
                 libsumo.close()
+        if rec is not None:
+            _add_lane_changes(rec, tmp / "lanechanges.xml", warm_steps)
+        return rec
+
+
+def _add_lane_changes(rec: RunRecord, path: Path, warm_steps: int) -> None:
+    """Attach SUMO's lane-change events to the recorded objects (by id and time)."""
+    by_id: dict[str, list[int]] = {}
+    for o, sid in enumerate(rec.object_ids):
+        by_id.setdefault(sid.split("#")[0], []).append(o)
+    first = np.full(len(rec.object_ids), np.iinfo(np.int64).max)
+    np.minimum.at(first, rec.obj, rec.step)
+    objs, steps, dirs = [], [], []
+    if path.is_file() and path.stat().st_size:
+        for _, el in ET.iterparse(path):
+            if el.tag != "change":
+                continue
+            step = int(round(float(el.get("time", "0")) / STEP_S)) - warm_steps - 1
+            cands = [o for o in by_id.get(el.get("id", ""), []) if first[o] <= step]
+            if cands and 0 <= step < rec.num_steps:
+                objs.append(cands[-1])
+                steps.append(step)
+                dirs.append(1 if int(el.get("dir", "0")) > 0 else -1)
+            el.clear()
+    rec.lc_obj = np.array(objs, dtype=np.int64)
+    rec.lc_step = np.array(steps, dtype=np.int64)
+    rec.lc_dir = np.array(dirs, dtype=np.int64)
 
 
 def _loop(libsumo, warm_steps: int, rec_steps: int, plain: bool) -> RunRecord | None:  # noqa: ANN001
@@ -121,10 +158,10 @@ def _loop(libsumo, warm_steps: int, rec_steps: int, plain: bool) -> RunRecord | 
         for _ in range(rec_steps):
             step_fn()
         return None
-    v_pos, v_ang, v_spd, v_lane = veh.getPosition, veh.getAngle, veh.getSpeed, veh.getLaneID
+    v_pos, v_ang, v_spd = veh.getPosition, veh.getAngle, veh.getSpeed
     p_pos, p_ang, p_spd = per.getPosition, per.getAngle, per.getSpeed
+    v_ids, p_ids, teleporting = veh.getIDList, per.getIDList, sim.getStartingTeleportIDList
     index: dict[str, int] = {}
-    lane_index: dict[str, int] = {}
     ids: list[str] = []
     types: list[ObjectType] = []
     vclasses: list[str] = []
@@ -134,10 +171,10 @@ def _loop(libsumo, warm_steps: int, rec_steps: int, plain: bool) -> RunRecord | 
     append = rows.append
     for s in range(rec_steps):
         step_fn()
-        for vid in sim.getStartingTeleportIDList():
+        for vid in teleporting():
             teleports[vid] = teleports.get(vid, 0) + 1
             index.pop(vid, None)
-        for vid in veh.getIDList():
+        for vid in v_ids():
             o = index.get(vid)
             if o is None:
                 o = index[vid] = len(ids)
@@ -147,13 +184,8 @@ def _loop(libsumo, warm_steps: int, rec_steps: int, plain: bool) -> RunRecord | 
                 vclasses.append(vc)
                 types.append(_VCLASS_TYPES.get(vc, ObjectType.VEHICLE))
                 lengths.append(veh.getLength(vid))
-            lane = v_lane(vid)
-            li = lane_index.get(lane)
-            if li is None:
-                li = lane_index[lane] = len(lane_index)
-            x, y = v_pos(vid)
-            append((s, o, x, y, v_ang(vid), v_spd(vid), li))
-        for pid in per.getIDList():
+            append((s, o, *v_pos(vid), v_ang(vid), v_spd(vid)))
+        for pid in p_ids():
             key = "p:" + pid
             o = index.get(key)
             if o is None:
@@ -162,27 +194,14 @@ def _loop(libsumo, warm_steps: int, rec_steps: int, plain: bool) -> RunRecord | 
                 vclasses.append("pedestrian")
                 types.append(ObjectType.PEDESTRIAN)
                 lengths.append(per.getLength(pid))
-            x, y = p_pos(pid)
-            append((s, o, x, y, p_ang(pid), p_spd(pid), -1))
-    if not rows:
-        return RunRecord(
-            np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2)),
-            np.zeros(0), np.zeros(0, np.int64), ids, types, vclasses, list(lane_index), rec_steps,
-        )  # fmt: skip
-    arr = np.array(rows, dtype=np.float64)
+            append((s, o, *p_pos(pid), p_ang(pid), p_spd(pid)))
+    arr = np.array(rows, dtype=np.float64).reshape(-1, 6)
     obj = arr[:, 1].astype(np.int64)
     centre, heading, velocity = sumo_to_av2(arr[:, 2:4], arr[:, 4], arr[:, 5], np.asarray(lengths)[obj])
+    empty = np.zeros(0, dtype=np.int64)
     return RunRecord(
-        step=arr[:, 0].astype(np.int64),
-        obj=obj,
-        position=centre,
-        heading=heading,
-        velocity=velocity,
-        speed=arr[:, 5].copy(),
-        lane=arr[:, 6].astype(np.int64),
-        object_ids=ids,
-        object_types=types,
-        object_vclass=vclasses,
-        lane_ids=list(lane_index),
-        num_steps=rec_steps,
-    )
+        step=arr[:, 0].astype(np.int64), obj=obj, position=centre, heading=heading, velocity=velocity,
+        speed=arr[:, 5].copy(), object_ids=ids, object_types=types, object_vclass=vclasses,
+        num_steps=rec_steps, first_step_ns=(warm_steps + 1) * STEP_NS,
+        lc_obj=empty, lc_step=empty, lc_dir=empty,
+    )  # fmt: skip

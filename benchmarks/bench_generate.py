@@ -1,0 +1,84 @@
+"""Generation speed: scenarios/s with 1 and 2 workers, and the ratio to plain SUMO on the same traffic.
+
+    python benchmarks/bench_generate.py [--scenarios 1000] [--recipe datasets/NAME.toml] [--workers 2]
+
+"Plain SUMO" runs every planned run's simulation (same network, demand, seed, warm-up and recorded
+length) under libsumo with no queries and no output, one after another in this process; the ratio
+compares it with a 1-worker generation (same CPU budget). Network builds are cached before timing.
+Also printed: where the 1-worker time goes (demand, simulation with recording, cutting+export).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+from pctp_sumo.generation import generate, plan_runs
+from pctp_sumo.sim.demand import write_demand
+from pctp_sumo.sim.networks import build_network, resolve_network
+from pctp_sumo.sim.recipe import load_recipe, with_overrides
+from pctp_sumo.sim.runner import simulate
+
+
+def plain_sumo_seconds(recipe_path: str | None, scenarios: int) -> tuple[float, float, int]:
+    """(seconds of plain SUMO over all planned runs, seconds spent writing their demand, runs)."""
+    recipe, base = load_recipe(recipe_path)
+    recipe = with_overrides(recipe, scenarios, None)
+    nets = [resolve_network(ref, base) for ref in recipe.networks]
+    with tempfile.TemporaryDirectory() as tmp:
+        tasks, _ = plan_runs(recipe, nets, Path(tmp), {})
+        sim_s = demand_s = 0.0
+        for t in tasks:
+            net = build_network(t.network)
+            d = Path(tmp) / t.run_id
+            d.mkdir()
+            t0 = time.perf_counter()
+            routes = write_demand(
+                net, recipe.demand_for(t.network.name), t.seed, recipe.warmup_s + recipe.record_s, d
+            )
+            t1 = time.perf_counter()
+            simulate(net, routes, t.seed, recipe.warmup_s, recipe.record_s, plain=True)
+            sim_s += time.perf_counter() - t1
+            demand_s += t1 - t0
+    return sim_s, demand_s, len(tasks)
+
+
+def timed_generate(recipe: str | None, scenarios: int, workers: int) -> tuple[float, int, int]:
+    out = Path(tempfile.mkdtemp(prefix="bench-gen-"))
+    try:
+        t0 = time.perf_counter()
+        summary = generate(recipe, out / "d", scenarios=scenarios, workers=workers, progress=False)
+        return time.perf_counter() - t0, summary["scenarios"], summary["disk_bytes"]
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--recipe", default=None, help="dataset recipe (default: the embedded mix)")
+    ap.add_argument("--scenarios", type=int, default=1000)
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args()
+    print(f"cpus={os.cpu_count()} recipe={args.recipe or '<embedded default>'} scenarios={args.scenarios}")
+    # build/cache networks and warm the OS file cache outside the timings
+    timed_generate(args.recipe, min(args.scenarios, 12), 1)
+    sim_s, demand_s, runs = plain_sumo_seconds(args.recipe, args.scenarios)
+    print(f"plain SUMO (no queries, no output), {runs} runs in one process: {sim_s:.2f} s "
+          f"(+ {demand_s:.2f} s writing their demand with randomTrips/duarouter)")  # fmt: skip
+    t1, n1, disk = timed_generate(args.recipe, args.scenarios, 1)
+    print(f"generate, 1 worker : {n1} scenarios in {t1:.2f} s = {n1 / t1:.1f} scenarios/s")
+    tw, nw, _ = timed_generate(args.recipe, args.scenarios, args.workers)
+    print(f"generate, {args.workers} workers: {nw} scenarios in {tw:.2f} s = {nw / tw:.1f} scenarios/s "
+          f"(speed-up {t1 / tw:.2f}x)")  # fmt: skip
+    print(f"ratio generate(1 worker) / plain SUMO: {t1 / sim_s:.2f}x "
+          f"(/ plain SUMO + demand: {t1 / (sim_s + demand_s):.2f}x)")  # fmt: skip
+    print(f"disk: {disk / n1 / 1e3:.0f} kB per scenario; 250,000 scenarios at {nw / tw:.0f}/s "
+          f"would take {250_000 / (nw / tw) / 60:.0f} min")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
