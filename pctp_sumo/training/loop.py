@@ -127,7 +127,10 @@ def _open_data(data: Path, run: RunConfig, info: D.DistInfo, progress: bool) -> 
 def _evaluate(model, val: SceneCache, horizon: int, run: RunConfig, device) -> dict[str, float]:
     from pctp_sumo.evaluation.metrics import compute_metrics
 
-    preds = collect_predictions(model, val, horizon, batch_size=run.train.val_batch_size, device=device)
+    # Evaluation must not move the training RNG (its DataLoader draws a seed), or a resumed run would
+    # continue from another random state than the uninterrupted one.
+    with torch.random.fork_rng(devices=[device] if torch.device(device).type == "cuda" else []):
+        preds = collect_predictions(model, val, horizon, batch_size=run.train.val_batch_size, device=device)
     metrics = compute_metrics(preds.loc, preds.prob, preds.target, preds.target_valid, ks=(1, 6))
     return {f"val_{k}": float(v) for k, v in metrics.items()}
 
@@ -295,12 +298,11 @@ def _train(
             scheduler.step()
             step += 1
             n_batches += 1
-            for k, v in {"loss": float(loss.detach()), **{k: float(v) for k, v in parts.items()}}.items():
+            loss_value = float(loss.detach())
+            for k, v in {"loss": loss_value, **{k: float(v) for k, v in parts.items()}}.items():
                 sums[k] = sums.get(k, 0.0) + v
             bar.update()
-            bar.set_postfix(
-                epoch=epoch + 1, loss=f"{float(loss):.3f}", lr=f"{scheduler.get_last_lr()[0]:.2e}"
-            )
+            bar.set_postfix(epoch=epoch + 1, loss=f"{loss_value:.3f}", lr=f"{scheduler.get_last_lr()[0]:.2e}")
         keys = sorted(sums)
         totals = D.all_reduce_sum(
             info, torch.tensor([sums[k] for k in keys] + [n_batches], dtype=torch.float64)
