@@ -1,0 +1,37 @@
+"""Two-process CPU training with torchrun (DDP, gloo) follows the one-process curve.
+
+The fixture scenes all have the same agent layout, so each process's mean loss over half the batch
+averages to the one-process mean over the whole batch: the curves agree to float rounding.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+from test_data_fixtures import write_dataset
+
+from pctp_sumo.training import train
+from pctp_sumo.training.checkpoint import read_log_csv
+
+
+def test_two_process_torchrun_matches_one_process(tmp_path):
+    data = write_dataset(tmp_path / "ds", {"train": 8, "val": 4})
+    cfg = tmp_path / "tiny2.toml"
+    cfg.write_text('preset = "tiny"\n[train]\nepochs = 2\n')
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--standalone"]
+    cmd += ["-m", "pctp_sumo.cli", "train", "--data", str(data), "--config", str(cfg)]
+    cmd += ["--out", str(tmp_path / "ddp"), "--quiet"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=240, env=env)
+    assert res.returncode == 0, res.stderr[-3000:]
+    two = read_log_csv(tmp_path / "ddp" / "log.csv")
+    one = read_log_csv(train(data, cfg, tmp_path / "one", progress=False) / "log.csv")
+    assert [r["step"] for r in two] == [r["step"] for r in one] == ["2", "4"]
+    for a, b in zip(one, two):
+        for key in ("train_loss", "val_minFDE_6", "val_brier_minFDE_6"):
+            assert float(b[key]) == pytest.approx(float(a[key]), rel=1e-3), key
+    # only rank 0 writes: one log line per epoch
+    assert (tmp_path / "ddp" / "train.log").read_text().count("epoch=") == 2
