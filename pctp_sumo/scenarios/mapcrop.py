@@ -188,6 +188,11 @@ class NetworkMap:
             sumo_lane_index=ids,
         )  # fmt: skip
 
+    def __post_init__(self) -> None:
+        # '"<id>":{...}' once per element, so a local map is a bytes join
+        self._keyed = [[b'"%d":%s' % (_id_of(f), f) for f in frags]
+                       for frags in (self.crossing_json, self.lane_json, self.area_json)]  # fmt: skip
+
     def local_map_json(self, points: np.ndarray, radius: float) -> bytes:
         """AV2 map JSON of the elements within ``radius`` metres of any of ``points`` ((P, 2), metres).
 
@@ -198,19 +203,17 @@ class NetworkMap:
         # every 4th state is enough: consecutive states are < 10 m apart, which the slack below covers
         grid = np.round(np.asarray(points)[::4] / cell).astype(np.int64)
         keys = np.unique(grid[:, 0] * 1_000_003 + grid[:, 1])  # 1-D unique: far cheaper than axis=0
-        snapped = np.stack([np.floor_divide(keys + 500_001, 1_000_003), 0 * keys], axis=1).astype(np.float64)
-        snapped[:, 1] = keys - snapped[:, 0].astype(np.int64) * 1_000_003
-        snapped *= cell
+        gx = np.floor_divide(keys + 500_001, 1_000_003)
+        snapped = np.stack([gx, keys - gx * 1_000_003], axis=1).astype(np.float64) * cell
         r = radius + cell * 0.7072 + 10.0
         parts = []
-        for key, frags, box in (
-            ("pedestrian_crossings", self.crossing_json, self.crossing_box),
-            ("lane_segments", self.lane_json, self.lane_box),
-            ("drivable_areas", self.area_json, self.area_box),
+        for key, keyed, box in (
+            (b"pedestrian_crossings", self._keyed[0], self.crossing_box),
+            (b"lane_segments", self._keyed[1], self.lane_box),
+            (b"drivable_areas", self._keyed[2], self.area_box),
         ):
             keep = _near_boxes(box, snapped, r)
-            body = b",".join(b'"%d":%s' % (_id_of(frags[k]), frags[k]) for k in keep)
-            parts.append(b'"%s":{%s}' % (key.encode(), body))
+            parts.append(b'"%s":{%s}' % (key, b",".join([keyed[k] for k in keep])))
         return b"{" + b",".join(parts) + b"}"
 
 
@@ -223,8 +226,14 @@ def _near_boxes(box: np.ndarray, points: np.ndarray, radius: float) -> np.ndarra
     """Indices of boxes within ``radius`` of any point (exact point-to-box distance)."""
     if len(box) == 0 or len(points) == 0:
         return np.zeros(0, dtype=np.int64)
+    # boxes clear of the points' own bounding box (+radius) cannot be near any point
+    lo, hi = points.min(axis=0) - radius, points.max(axis=0) + radius
+    cand = np.flatnonzero(
+        (box[:, 2] >= lo[0]) & (box[:, 0] <= hi[0]) & (box[:, 3] >= lo[1]) & (box[:, 1] <= hi[1])
+    )
+    box = box[cand]
     px, py = points[:, 0][None, :], points[:, 1][None, :]
     dx = np.maximum(np.maximum(box[:, 0:1] - px, px - box[:, 2:3]), 0.0)
     dy = np.maximum(np.maximum(box[:, 1:2] - py, py - box[:, 3:4]), 0.0)
     near = (dx * dx + dy * dy <= radius * radius).any(axis=1)
-    return np.flatnonzero(near)
+    return cand[near]

@@ -124,46 +124,49 @@ def cut_scenarios(
         d2 = ((pos[rows] - av_pos[row_t]) ** 2).sum(axis=1)
         inr = d2 <= recipe.observation_range**2
         in_count = np.bincount(row_obj[inr], minlength=n_obj)
-        start_pos = pos[lo[objs].clip(max=len(pos) - 1)]
-        end_pos = pos[(hi[objs] - 1).clip(min=0)]
-        moved = np.linalg.norm(end_pos - start_pos, axis=1) >= recipe.min_focal_displacement
-        cands = np.flatnonzero((in_count == T) & (count == T) & moved & focal_ok & (objs != av))
+        full = np.flatnonzero((in_count == T) & (count == T) & focal_ok & (objs != av))
+        moved = np.linalg.norm(pos[hi[full] - 1] - pos[lo[full]], axis=1) >= recipe.min_focal_displacement
+        cands = full[moved]
         if len(cands) == 0:
             continue
         focals = rng.choice(cands, size=min(recipe.focal_per_window, len(cands)), replace=False)
-        # the same context tracks serve every focal agent of this window
+        # context tracks are shared by every focal agent of this window: cut them once, as views
         keep = rows[inr]
         kobj = row_obj[inr]
-        bounds = np.flatnonzero(np.diff(kobj)) + 1
-        groups = np.split(np.arange(len(keep)), bounds)
+        k_pos, k_head, k_vel, k_step = pos[keep], head[keep], vel[keep], step_s[keep] - t0
+        starts = np.concatenate([[0], np.flatnonzero(np.diff(kobj)) + 1])
+        ends = np.concatenate([starts[1:], [len(keep)]])
+        group_obj = kobj[starts].tolist()
+        base_cat = [
+            TrackCategory.UNSCORED_TRACK
+            if o == av
+            else track_category(k_step[a:b], types[o], H, T, recipe.fragment_steps)
+            for o, a, b in zip(group_obj, starts.tolist(), ends.tolist())
+        ]
         for focal in sorted(int(f) for f in focals):
             if made >= quota:
                 return
             sid = str(uuid.uuid5(NAMESPACE, f"{id_prefix}/{t0}/{focal}"))
-            noise_rng = np.random.default_rng([seed, t0, focal])
+            noise_rng = np.random.default_rng([seed, t0, focal]) if recipe.position_noise > 0 else None
             tracks: list[Track] = []
             counts = {
                 TrackCategory.SCORED_TRACK: 0,
                 TrackCategory.UNSCORED_TRACK: 0,
                 TrackCategory.TRACK_FRAGMENT: 0,
             }
-            for g in groups:
-                o = int(kobj[g[0]])
-                r = keep[g]
-                steps = step_s[r] - t0
+            for o, a, b, cat in zip(group_obj, starts.tolist(), ends.tolist(), base_cat):
                 if o == av:
-                    tid, cat = AV_TRACK_ID, TrackCategory.UNSCORED_TRACK
+                    tid = AV_TRACK_ID
                 elif o == focal:
                     tid, cat = str(o), TrackCategory.FOCAL_TRACK
                 else:
                     tid = str(o)
-                    cat = track_category(steps, types[o], H, T, recipe.fragment_steps)
                     counts[cat] += 1
-                p = pos[r]
-                if recipe.position_noise > 0:
+                p = k_pos[a:b]
+                if noise_rng is not None:
                     p = p + noise_rng.normal(0.0, recipe.position_noise, p.shape)
-                tracks.append(Track(tid, types[o], cat, steps, p, head[r], vel[r]))
-            fr = np.arange(lo[focal], hi[focal])
+                tracks.append(Track(tid, types[o], cat, k_step[a:b], p, k_head[a:b], k_vel[a:b]))
+            fr = slice(lo[focal], hi[focal])
             lc = (rec.lc_obj == focal) & (rec.lc_step >= t0 + H) & (rec.lc_step < t0 + T)
             label = behaviour(pos[fr], head[fr], spd[fr], rec.lc_dir[lc][np.argsort(rec.lc_step[lc])], H)
             scenario = Scenario(
@@ -176,4 +179,4 @@ def cut_scenarios(
                 counts[TrackCategory.TRACK_FRAGMENT],
             )  # fmt: skip
             made += 1
-            yield scenario, pos[keep], info
+            yield scenario, k_pos, info

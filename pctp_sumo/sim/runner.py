@@ -149,6 +149,20 @@ def _add_lane_changes(rec: RunRecord, path: Path, warm_steps: int) -> None:
     rec.lc_dir = np.array(dirs, dtype=np.int64)
 
 
+def _getters(libsumo) -> dict:  # noqa: ANN001
+    """The per-state getters. libsumo's public ones are one-line Python wrappers around its C
+    extension; calling the extension directly saves a Python frame per call (about a third of the
+    cost of recording, measured), with the public API as the fallback should a release rename them."""
+    names = ("vehicle_getPosition", "vehicle_getAngle", "vehicle_getSpeed",
+             "person_getPosition", "person_getAngle", "person_getSpeed")  # fmt: skip
+    ext = getattr(libsumo, "_libsumo", None)
+    out = {}
+    for name in names:
+        domain, fn = name.split("_", 1)
+        out[name] = getattr(ext, name, None) or getattr(getattr(libsumo, domain), fn)
+    return out
+
+
 def _loop(libsumo, warm_steps: int, rec_steps: int, plain: bool) -> RunRecord | None:  # noqa: ANN001
     sim, veh, per = libsumo.simulation, libsumo.vehicle, libsumo.person
     step_fn = libsumo.simulationStep
@@ -158,8 +172,9 @@ def _loop(libsumo, warm_steps: int, rec_steps: int, plain: bool) -> RunRecord | 
         for _ in range(rec_steps):
             step_fn()
         return None
-    v_pos, v_ang, v_spd = veh.getPosition, veh.getAngle, veh.getSpeed
-    p_pos, p_ang, p_spd = per.getPosition, per.getAngle, per.getSpeed
+    g = _getters(libsumo)
+    v_pos, v_ang, v_spd = g["vehicle_getPosition"], g["vehicle_getAngle"], g["vehicle_getSpeed"]
+    p_pos, p_ang, p_spd = g["person_getPosition"], g["person_getAngle"], g["person_getSpeed"]
     v_ids, p_ids, teleporting = veh.getIDList, per.getIDList, sim.getStartingTeleportIDList
     index: dict[str, int] = {}
     ids: list[str] = []
