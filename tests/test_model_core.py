@@ -224,3 +224,42 @@ def test_history_and_horizon_mismatch(batch):
     pred = model(batch)
     with pytest.raises(PctpError, match="horizon"):
         model.loss(batch, pred)
+
+
+def test_paper_preset_sizes():
+    """QCNet-style baseline at QCNet's size counts within 10 % of 7.66 M; PCTP adds less than +27 %."""
+    count = {
+        m: sum(
+            p.numel()
+            for p in build_model(dataclasses.replace(PRESETS["paper"], method=m), 50, 60).parameters()
+        )
+        for m in ("qcnet", "pctp")
+    }
+    assert abs(count["qcnet"] / 7_660_673 - 1) < 0.10
+    assert count["pctp"] / count["qcnet"] - 1 < 0.27
+
+
+def test_scene_without_map_or_neighbours():
+    b = synthetic_batch(num_scenes=1, horizon=60, num_agents=1, num_polygons=2)
+    empty_map = dataclasses.replace(
+        b,
+        polygon_batch=b.polygon_batch[:0],
+        point_polygon=b.point_polygon[:0],
+        polygon_edge_index=b.polygon_edge_index[:, :0],
+        polygon_edge_type=b.polygon_edge_type[:0],
+        polygon_position=b.polygon_position[:0],
+        polygon_orientation=b.polygon_orientation[:0],
+        polygon_type=b.polygon_type[:0],
+        polygon_is_intersection=b.polygon_is_intersection[:0],
+        point_position=b.point_position[:0],
+        point_orientation=b.point_orientation[:0],
+        point_magnitude=b.point_magnitude[:0],
+        point_type=b.point_type[:0],
+        point_side=b.point_side[:0],
+    )
+    for method in ("pctp", "qcnet"):
+        model = build_model(tiny(method=method), 50, 60)
+        pred = model(empty_map)
+        total, _ = model.loss(empty_map, pred)
+        total.backward()
+        assert torch.isfinite(pred.loc).all() and torch.isfinite(total)
