@@ -4,7 +4,8 @@ A window is ``history + future`` consecutive steps; windows start every ``stride
 In each window one vehicle present throughout becomes the ego ``"AV"``; tracks exist only at steps
 where they are within ``observation_range`` metres of the AV (as a sensor range). Up to
 ``focal_per_window`` focal agents are drawn among the objects that stay in range for the whole window
-and move at least ``min_focal_displacement`` metres; each (window, focal) pair is one scenario. Splits
+and move at least ``min_focal_displacement`` metres during the future; each (window, focal) pair is
+one scenario. Splits
 are made by run elsewhere, so overlapping windows of one run never feed two splits.
 """
 
@@ -125,7 +126,9 @@ def cut_scenarios(
         inr = d2 <= recipe.observation_range**2
         in_count = np.bincount(row_obj[inr], minlength=n_obj)
         full = np.flatnonzero((in_count == T) & (count == T) & focal_ok & (objs != av))
-        moved = np.linalg.norm(pos[hi[full] - 1] - pos[lo[full]], axis=1) >= recipe.min_focal_displacement
+        moved = (
+            np.linalg.norm(pos[hi[full] - 1] - pos[lo[full] + H - 1], axis=1) >= recipe.min_focal_displacement
+        )
         cands = full[moved]
         if len(cands) == 0:
             continue
