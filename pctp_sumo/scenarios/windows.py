@@ -5,8 +5,8 @@ In each window one vehicle present throughout becomes the ego ``"AV"``; tracks e
 where they are within ``observation_range`` metres of the AV (as a sensor range). Up to
 ``focal_per_window`` focal agents are drawn among the objects that stay in range for the whole window
 and move at least ``min_focal_displacement`` metres during the future; each (window, focal) pair is
-one scenario. Splits
-are made by run elsewhere, so overlapping windows of one run never feed two splits.
+one scenario. Splits are made by run elsewhere, so overlapping windows of one run never feed two
+splits.
 """
 
 from __future__ import annotations
