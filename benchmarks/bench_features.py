@@ -3,6 +3,8 @@ ratio to QCNet's ~76 ms per scenario (its ``process`` step; the target is >= 10x
 
     python benchmarks/bench_features.py --data DIR [--split train] [--limit 200]
 
+Stages are timed in CPU time of this process (``time.process_time``): on the shared 2-core machine
+wall time mostly measures the other jobs. The wall-clock total is printed beside it.
 Without ``--data`` it times the hand-made test scenarios (small maps: a lower bound on the cost).
 Also times the whole parallel cache build with ``--workers`` processes.
 """
@@ -42,22 +44,26 @@ def main() -> None:
         print("no --data: timing the hand-made test scenarios")
     files = list_scenarios(args.data, args.split)[: args.limit]
     stages = {"read_parquet": [], "read_map": [], "features": []}
+    walls = []
     sizes = []
+    clock = time.process_time
     for _ in range(args.repeat):
         for kind in stages:
             stages[kind].append(0.0)
+        w0 = time.perf_counter()
         for f in files:
-            t0 = time.perf_counter()
+            t0 = clock()
             sc = read_scenario(f.parquet)
-            t1 = time.perf_counter()
+            t1 = clock()
             m = read_map(f.map_json)
-            t2 = time.perf_counter()
+            t2 = clock()
             feats = build_features(sc, m)
-            t3 = time.perf_counter()
+            t3 = clock()
             stages["read_parquet"][-1] += t1 - t0
             stages["read_map"][-1] += t2 - t1
             stages["features"][-1] += t3 - t2
             sizes.append((len(feats.agent_type), len(feats.polygon_type), len(feats.point_type)))
+        walls.append(time.perf_counter() - w0)
     n = len(files)
     best = {k: min(v) / n * 1e3 for k, v in stages.items()}
     total = sum(best.values())
@@ -67,7 +73,10 @@ def main() -> None:
     )
     for k, v in best.items():
         print(f"  {k:13s} {v:7.2f} ms/scenario")
-    print(f"  total         {total:7.2f} ms/scenario (one core, best of {args.repeat})")
+    print(
+        f"  total         {total:7.2f} ms/scenario CPU (one core, best of {args.repeat}); "
+        f"wall {min(walls) / n * 1e3:.2f} ms/scenario"
+    )
     print(f"  QCNet ~{QCNET_MS:.0f} ms/scenario -> {QCNET_MS / total:.1f}x faster (target >= 10x)")
     with tempfile.TemporaryDirectory() as cache_root:
         t0 = time.perf_counter()

@@ -53,6 +53,8 @@ _COLUMNS = (
     "city",
 )
 _OBJECT_TYPES = {t.value: t for t in ObjectType}
+_LANE_TYPES = {t.value: t for t in LaneType}
+_MARK_TYPES = {t.value: t for t in LaneMarkType}
 
 
 @dataclass(frozen=True)
@@ -87,7 +89,9 @@ def read_scenario(path: str | Path, num_observed: int = 50) -> Scenario:
     """Read ``scenario_<id>.parquet`` into a ``Scenario`` (tracks sorted by id, states by timestep)."""
     path = Path(path)
     try:
-        table = pq.read_table(path, columns=list(_COLUMNS))
+        # One thread: feature building runs one scenario per process, in parallel over scenarios.
+        table = pq.ParquetFile(path).read(columns=list(_COLUMNS), use_threads=False)
+        table = table.sort_by([("track_id", "ascending"), ("timestep", "ascending")])
     except (OSError, pa.ArrowException) as e:
         raise PctpError(f"{path}: not a readable scenario Parquet file: {e}") from None
     if table.num_rows == 0:
@@ -96,15 +100,16 @@ def read_scenario(path: str | Path, num_observed: int = 50) -> Scenario:
         col = {name: table.column(name).to_numpy() for name in _COLUMNS}
     except (pa.ArrowException, ValueError) as e:
         raise PctpError(f"{path}: bad column: {e}") from None
-    track_ids, inverse = np.unique(col["track_id"].astype(str), return_inverse=True)
+    # Rows are sorted by (track_id, timestep) in Arrow (byte order = av2's string order).
+    ids = col["track_id"]
+    starts = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])
+    bounds = np.r_[starts, len(ids)]
+    track_ids = ids[starts]
     timestep = col["timestep"].astype(np.int64)
-    order = np.lexsort((timestep, inverse))
-    bounds = np.searchsorted(inverse[order], np.arange(len(track_ids) + 1))
-    position = np.stack([col["position_x"], col["position_y"]], axis=1).astype(np.float64)[order]
-    velocity = np.stack([col["velocity_x"], col["velocity_y"]], axis=1).astype(np.float64)[order]
-    heading = col["heading"].astype(np.float64)[order]
-    timestep = timestep[order]
-    obj_type, category = col["object_type"][order], col["object_category"][order]
+    position = np.stack([col["position_x"], col["position_y"]], axis=1).astype(np.float64)
+    velocity = np.stack([col["velocity_x"], col["velocity_y"]], axis=1).astype(np.float64)
+    heading = col["heading"].astype(np.float64)
+    obj_type, category = col["object_type"], col["object_category"]
     tracks = []
     for i, tid in enumerate(track_ids):
         a, b = bounds[i], bounds[i + 1]
@@ -131,8 +136,12 @@ def read_scenario(path: str | Path, num_observed: int = 50) -> Scenario:
     )
 
 
-def _polyline(points: list[dict]) -> np.ndarray:
-    return np.array([(p["x"], p["y"], p["z"]) for p in points], dtype=np.float64).reshape(-1, 3)
+def _polylines(lines: list[list[dict]]) -> list[np.ndarray]:
+    """Many JSON point lists → (P, 3) float64 arrays, built as one array and split into views (one
+    numpy call per map instead of one per polyline)."""
+    flat = np.array([(p["x"], p["y"], p["z"]) for line in lines for p in line], dtype=np.float64)
+    flat = flat.reshape(-1, 3)
+    return np.split(flat, np.cumsum([len(line) for line in lines])[:-1]) if lines else []
 
 
 def _centerline(left: np.ndarray, right: np.ndarray, num: int = 10) -> np.ndarray:
@@ -159,31 +168,36 @@ def read_map(path: str | Path) -> StaticMap:
     except orjson.JSONDecodeError as e:
         raise PctpError(f"{path}: not valid JSON: {e}") from None
     try:
+        lane_dicts = list(data["lane_segments"].values())
+        area_dicts = list(data["drivable_areas"].values())
+        cross_dicts = list(data.get("pedestrian_crossings", {}).values())
+        has_cl = [bool(d.get("centerline")) for d in lane_dicts]
+        raw = [d[k] for d in lane_dicts for k in ("left_lane_boundary", "right_lane_boundary")]
+        raw += [d["centerline"] for d, c in zip(lane_dicts, has_cl) if c]
+        raw += [d["area_boundary"] for d in area_dicts]
+        raw += [d[k] for d in cross_dicts for k in ("edge1", "edge2")]
+        arrays = iter(_polylines(raw))
+        bounds = [(next(arrays), next(arrays)) for _ in lane_dicts]
+        centerlines = [next(arrays) if c else _centerline(*b) for c, b in zip(has_cl, bounds)]
         lanes = {}
-        for d in data["lane_segments"].values():
-            left, right = _polyline(d["left_lane_boundary"]), _polyline(d["right_lane_boundary"])
-            cl = _polyline(d["centerline"]) if d.get("centerline") else _centerline(left, right)
+        for d, (left, right), cl in zip(lane_dicts, bounds, centerlines):
             lanes[int(d["id"])] = LaneSegment(
                 id=int(d["id"]),
                 is_intersection=bool(d["is_intersection"]),
-                lane_type=LaneType(d["lane_type"]),
+                lane_type=_LANE_TYPES[d["lane_type"]],
                 left_boundary=left,
                 right_boundary=right,
                 centerline=cl,
-                left_mark_type=LaneMarkType(d["left_lane_mark_type"]),
-                right_mark_type=LaneMarkType(d["right_lane_mark_type"]),
+                left_mark_type=_MARK_TYPES[d["left_lane_mark_type"]],
+                right_mark_type=_MARK_TYPES[d["right_lane_mark_type"]],
                 predecessors=[int(i) for i in d["predecessors"]],
                 successors=[int(i) for i in d["successors"]],
                 left_neighbor_id=d["left_neighbor_id"],
                 right_neighbor_id=d["right_neighbor_id"],
             )
-        areas = {
-            int(d["id"]): DrivableArea(int(d["id"]), _polyline(d["area_boundary"]))
-            for d in data["drivable_areas"].values()
-        }
+        areas = {int(d["id"]): DrivableArea(int(d["id"]), next(arrays)) for d in area_dicts}
         crossings = {
-            int(d["id"]): PedestrianCrossing(int(d["id"]), _polyline(d["edge1"]), _polyline(d["edge2"]))
-            for d in data.get("pedestrian_crossings", {}).values()
+            int(d["id"]): PedestrianCrossing(int(d["id"]), next(arrays), next(arrays)) for d in cross_dicts
         }
     except (KeyError, TypeError, ValueError, AttributeError) as e:
         raise PctpError(f"{path}: not an AV2 map ({type(e).__name__}: {e})") from None
