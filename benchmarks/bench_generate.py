@@ -24,14 +24,20 @@ from pctp_sumo.sim.recipe import load_recipe, with_overrides
 from pctp_sumo.sim.runner import simulate
 
 
-def plain_sumo_seconds(recipe_path: str | None, scenarios: int) -> tuple[float, float, int]:
-    """(seconds of plain SUMO over all planned runs, seconds spent writing their demand, runs)."""
+def cpu_now() -> float:
+    """CPU seconds of this process and its finished children (duarouter, netconvert)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def plain_sumo_seconds(recipe_path: str | None, scenarios: int) -> tuple[float, float, float, int]:
+    """(wall s of plain SUMO over all planned runs, its CPU s, wall s writing their demand, runs)."""
     recipe, base = load_recipe(recipe_path)
     recipe = with_overrides(recipe, scenarios, None)
     nets = [resolve_network(ref, base) for ref in recipe.networks]
     with tempfile.TemporaryDirectory() as tmp:
         tasks, _ = plan_runs(recipe, nets, Path(tmp), {})
-        sim_s = demand_s = 0.0
+        sim_s = demand_s = cpu_s = 0.0
         for t in tasks:
             net = build_network(t.network)
             d = Path(tmp) / t.run_id
@@ -40,19 +46,21 @@ def plain_sumo_seconds(recipe_path: str | None, scenarios: int) -> tuple[float, 
             routes = write_demand(
                 net, recipe.demand_for(t.network.name), t.seed, recipe.warmup_s + recipe.record_s, d
             )
-            t1 = time.perf_counter()
+            t1, c1 = time.perf_counter(), cpu_now()
             simulate(net, routes, t.seed, recipe.warmup_s, recipe.record_s, plain=True)
             sim_s += time.perf_counter() - t1
+            cpu_s += cpu_now() - c1
             demand_s += t1 - t0
-    return sim_s, demand_s, len(tasks)
+    return sim_s, cpu_s, demand_s, len(tasks)
 
 
-def timed_generate(recipe: str | None, scenarios: int, workers: int) -> tuple[float, int, int]:
+def timed_generate(recipe: str | None, scenarios: int, workers: int) -> tuple[float, float, int, int]:
+    """(wall s, CPU s of this process and children — meaningful for 1 worker, scenarios, bytes)."""
     out = Path(tempfile.mkdtemp(prefix="bench-gen-"))
     try:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), cpu_now()
         summary = generate(recipe, out / "d", scenarios=scenarios, workers=workers, progress=False)
-        return time.perf_counter() - t0, summary["scenarios"], summary["disk_bytes"]
+        return time.perf_counter() - t0, cpu_now() - c0, summary["scenarios"], summary["disk_bytes"]
     finally:
         shutil.rmtree(out, ignore_errors=True)
 
@@ -66,16 +74,18 @@ def main() -> None:
     print(f"cpus={os.cpu_count()} recipe={args.recipe or '<embedded default>'} scenarios={args.scenarios}")
     # build/cache networks and warm the OS file cache outside the timings
     timed_generate(args.recipe, min(args.scenarios, 12), 1)
-    sim_s, demand_s, runs = plain_sumo_seconds(args.recipe, args.scenarios)
-    print(f"plain SUMO (no queries, no output), {runs} runs in one process: {sim_s:.2f} s "
-          f"(+ {demand_s:.2f} s writing their demand with randomTrips/duarouter)")  # fmt: skip
-    t1, n1, disk = timed_generate(args.recipe, args.scenarios, 1)
-    print(f"generate, 1 worker : {n1} scenarios in {t1:.2f} s = {n1 / t1:.1f} scenarios/s")
-    tw, nw, _ = timed_generate(args.recipe, args.scenarios, args.workers)
+    sim_s, sim_cpu, demand_s, runs = plain_sumo_seconds(args.recipe, args.scenarios)
+    print(f"plain SUMO (no queries, no output), {runs} runs in one process: {sim_s:.2f} s wall, "
+          f"{sim_cpu:.2f} s CPU (+ {demand_s:.2f} s for randomTrips/duarouter)")  # fmt: skip
+    t1, c1, n1, disk = timed_generate(args.recipe, args.scenarios, 1)
+    print(f"generate, 1 worker : {n1} scenarios in {t1:.2f} s = {n1 / t1:.1f} scenarios/s "
+          f"({c1:.2f} CPU s = {n1 / c1:.1f} scenarios per CPU second)")  # fmt: skip
+    tw, _, nw, _ = timed_generate(args.recipe, args.scenarios, args.workers)
     print(f"generate, {args.workers} workers: {nw} scenarios in {tw:.2f} s = {nw / tw:.1f} scenarios/s "
           f"(speed-up {t1 / tw:.2f}x)")  # fmt: skip
-    print(f"ratio generate(1 worker) / plain SUMO: {t1 / sim_s:.2f}x "
-          f"(/ plain SUMO + demand: {t1 / (sim_s + demand_s):.2f}x)")  # fmt: skip
+    print(f"ratio generate(1 worker) / plain SUMO: {t1 / sim_s:.2f}x wall, {c1 / sim_cpu:.2f}x CPU "
+          f"(/ plain SUMO + demand: {t1 / (sim_s + demand_s):.2f}x wall)")  # fmt: skip
+    print(f"load average while measuring: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     print(f"disk: {disk / n1 / 1e3:.0f} kB per scenario; 250,000 scenarios at {nw / tw:.0f}/s "
           f"would take {250_000 / (nw / tw) / 60:.0f} min")  # fmt: skip
 

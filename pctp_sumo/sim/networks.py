@@ -77,9 +77,9 @@ def sumo_home() -> Path:
 
 
 def sumo_version() -> str:
-    import libsumo
+    from pctp_sumo.sim.runner import import_libsumo
 
-    return str(libsumo.__version__)
+    return str(import_libsumo().__version__)
 
 
 def cache_dir() -> Path:

@@ -10,6 +10,7 @@ gets a new track from then on, so no track jumps across the map.
 from __future__ import annotations
 
 import contextlib
+import io
 import os
 import tempfile
 import xml.etree.ElementTree as ET
@@ -89,6 +90,14 @@ def _quiet_fds():
             os.close(fd)
 
 
+def import_libsumo():  # noqa: ANN201
+    """``import libsumo`` without its import-time chatter: libsumo 1.28 prints a pyarrow-version
+    warning to stdout when pyarrow is not the 23.x series it was built against."""
+    with contextlib.redirect_stdout(io.StringIO()):
+        import libsumo
+    return libsumo
+
+
 def simulate(
     net: Path, route_files: list[Path], seed: int, warmup_s: float, record_s: float, plain: bool = False
 ) -> RunRecord | None:
@@ -97,8 +106,7 @@ def simulate(
     With ``plain=True`` nothing is queried or recorded (the baseline for "SUMO's own time") and
     ``None`` is returned. SUMO failing to start raises PctpError quoting SUMO's error text.
     """
-    import libsumo
-
+    libsumo = import_libsumo()
     warm_steps = int(round(warmup_s / STEP_S))
     rec_steps = int(round(record_s / STEP_S))
     with tempfile.TemporaryDirectory(prefix="pctp-sumo-") as tmp_name:
