@@ -86,6 +86,70 @@ def _ranges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return starts + np.arange(total)
 
 
+@dataclass
+class _Window:
+    t0: int
+    av: int
+    focals: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    rows: np.ndarray
+    row_obj: np.ndarray
+    inr: np.ndarray
+
+
+class _Run:
+    """A run's states sorted by (object, step), with what every window needs."""
+
+    def __init__(self, rec: RunRecord, recipe: WindowRecipe) -> None:
+        self.rec, self.recipe = rec, recipe
+        self.K = rec.num_steps + 1
+        order = np.lexsort((rec.step, rec.obj))
+        self.key = rec.obj[order] * self.K + rec.step[order]
+        self.pos, self.head = rec.position[order], rec.heading[order]
+        self.vel, self.spd = rec.velocity[order], rec.speed[order]
+        self.obj_s, self.step_s = rec.obj[order], rec.step[order]
+        self.objs = np.arange(len(rec.object_ids))
+        self.is_car = np.array([v == "passenger" for v in rec.object_vclass], dtype=bool)
+        self.focal_ok = np.array([t.value in recipe.focal_types for t in rec.object_types], dtype=bool)
+
+    def windows(self, seed: int) -> Iterator[_Window]:
+        """Windows with an AV and at least one focal agent; each window draws from its own seeded
+        generator, so a window's choice does not depend on how long the run was recorded."""
+        rec, recipe, objs, K = self.rec, self.recipe, self.objs, self.K
+        T, H = recipe.steps, recipe.history
+        if len(objs) == 0 or rec.num_steps < T:
+            return
+        for t0 in range(0, rec.num_steps - T + 1, recipe.stride):
+            rng = np.random.default_rng([seed, t0])
+            lo = np.searchsorted(self.key, objs * K + t0)
+            hi = np.searchsorted(self.key, objs * K + t0 + T)
+            count = hi - lo
+            av_cands = np.flatnonzero((count == T) & self.is_car)
+            if len(av_cands) == 0:
+                continue
+            av = int(rng.choice(av_cands))
+            present = np.flatnonzero(count > 0)
+            rows = _ranges(lo[present], hi[present])
+            row_obj = self.obj_s[rows]
+            av_pos = self.pos[lo[av] : hi[av]]
+            d2 = ((self.pos[rows] - av_pos[self.step_s[rows] - t0]) ** 2).sum(axis=1)
+            inr = d2 <= recipe.observation_range**2
+            in_count = np.bincount(row_obj[inr], minlength=len(objs))
+            full = np.flatnonzero((in_count == T) & (count == T) & self.focal_ok & (objs != av))
+            shift = np.linalg.norm(self.pos[hi[full] - 1] - self.pos[lo[full] + H - 1], axis=1)
+            cands = full[shift >= recipe.min_focal_displacement]
+            if len(cands) == 0:
+                continue
+            focals = rng.choice(cands, size=min(recipe.focal_per_window, len(cands)), replace=False)
+            yield _Window(t0, av, np.sort(focals), lo, hi, rows, row_obj, inr)
+
+
+def count_scenarios(rec: RunRecord, recipe: WindowRecipe, seed: int) -> int:
+    """How many scenarios ``cut_scenarios`` would yield from ``rec`` with no quota."""
+    return sum(len(w.focals) for w in _Run(rec, recipe).windows(seed))
+
+
 def cut_scenarios(
     rec: RunRecord, recipe: WindowRecipe, id_prefix: str, city: str, seed: int, quota: int
 ) -> Iterator[tuple[Scenario, np.ndarray, ScenarioInfo]]:
@@ -95,44 +159,21 @@ def cut_scenarios(
     start timestamp is the simulation time of the window's first step.
     """
     T, H = recipe.steps, recipe.history
-    rng = np.random.default_rng(seed)
-    n_obj = len(rec.object_ids)
-    if n_obj == 0 or rec.num_steps < T:
-        return
-    K = rec.num_steps + 1
-    order = np.lexsort((rec.step, rec.obj))
-    key = rec.obj[order] * K + rec.step[order]
-    pos, head, vel, spd = rec.position[order], rec.heading[order], rec.velocity[order], rec.speed[order]
-    obj_s, step_s = rec.obj[order], rec.step[order]
-    objs = np.arange(n_obj)
+    run = _Run(rec, recipe)
+    pos, head, vel, spd, step_s = run.pos, run.head, run.vel, run.spd, run.step_s
     types = rec.object_types
-    is_car = np.array([v == "passenger" for v in rec.object_vclass])
-    focal_ok = np.array([t.value in recipe.focal_types for t in types])
     made = 0
-    for t0 in range(0, rec.num_steps - T + 1, recipe.stride):
-        lo = np.searchsorted(key, objs * K + t0)
-        hi = np.searchsorted(key, objs * K + t0 + T)
-        count = hi - lo
-        av_cands = np.flatnonzero((count == T) & is_car)
-        if len(av_cands) == 0:
-            continue
-        av = int(rng.choice(av_cands))
-        present = np.flatnonzero(count > 0)
-        rows = _ranges(lo[present], hi[present])
-        row_obj = obj_s[rows]
-        row_t = step_s[rows] - t0
-        av_pos = pos[lo[av] : hi[av]]
-        d2 = ((pos[rows] - av_pos[row_t]) ** 2).sum(axis=1)
-        inr = d2 <= recipe.observation_range**2
-        in_count = np.bincount(row_obj[inr], minlength=n_obj)
-        full = np.flatnonzero((in_count == T) & (count == T) & focal_ok & (objs != av))
-        moved = (
-            np.linalg.norm(pos[hi[full] - 1] - pos[lo[full] + H - 1], axis=1) >= recipe.min_focal_displacement
+    for w in run.windows(seed):
+        t0, av, focals, lo, hi, rows, row_obj, inr = (
+            w.t0,
+            w.av,
+            w.focals,
+            w.lo,
+            w.hi,
+            w.rows,
+            w.row_obj,
+            w.inr,
         )
-        cands = full[moved]
-        if len(cands) == 0:
-            continue
-        focals = rng.choice(cands, size=min(recipe.focal_per_window, len(cands)), replace=False)
         # context tracks are shared by every focal agent of this window: cut them once, as views
         keep = rows[inr]
         kobj = row_obj[inr]

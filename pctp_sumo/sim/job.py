@@ -18,7 +18,7 @@ from pathlib import Path
 from pctp_sumo.scenarios.export import write_scenario_files
 from pctp_sumo.scenarios.manifest import write_shard
 from pctp_sumo.scenarios.mapcrop import NetworkMap
-from pctp_sumo.scenarios.windows import cut_scenarios
+from pctp_sumo.scenarios.windows import count_scenarios, cut_scenarios
 from pctp_sumo.sim.demand import write_demand
 from pctp_sumo.sim.networks import NetworkRecipe, build_network
 from pctp_sumo.sim.recipe import DatasetRecipe
@@ -60,7 +60,11 @@ def execute(task: RunTask) -> tuple[str, int]:
             recipe.warmup_s + recipe.record_s,
             staging / "sumo",
         )
-        rec = simulate(net, routes, task.seed, recipe.warmup_s, recipe.record_s)
+        rec = simulate(
+            net, routes, task.seed, recipe.warmup_s, recipe.record_s,
+            enough=lambda r: count_scenarios(r, recipe.window, task.seed) >= task.quota,
+            max_record_s=recipe.record_s * recipe.record_limit / recipe.record_margin,
+        )  # fmt: skip
         assert rec is not None
         prefix = f"{recipe.digest()}/{task.run_id}"
         staged = staging / task.split

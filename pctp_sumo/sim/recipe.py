@@ -56,8 +56,9 @@ class DatasetRecipe:
 
     ``networks`` are names in ``networks/`` or paths to ``.toml``/``.net.xml``/``.osm`` files (relative
     to the recipe); runs cycle through them. ``network_demand`` replaces ``demand`` for the named
-    networks. Each run simulates ``warmup_s`` seconds, then long enough to cut ``scenarios_per_run``
-    scenarios (``record_margin`` × the minimum, since some windows yield fewer focal agents).
+    networks. Each run simulates ``warmup_s`` seconds, then records ``record_margin`` × the minimum
+    time that ``scenarios_per_run`` scenarios need (some windows yield fewer focal agents), and goes on
+    recording while it cannot yet cut its quota, up to ``record_limit`` × that minimum.
     """
 
     name: str
@@ -66,7 +67,8 @@ class DatasetRecipe:
     scenarios: SplitCounts = field(default_factory=SplitCounts)
     scenarios_per_run: int = 100
     warmup_s: float = 60.0
-    record_margin: float = 1.5
+    record_margin: float = 1.2
+    record_limit: float = 4.0
     demand: DemandRecipe = field(default_factory=DemandRecipe)
     network_demand: dict[str, DemandRecipe] = field(default_factory=dict)
     window: WindowRecipe = field(default_factory=WindowRecipe)
@@ -74,8 +76,14 @@ class DatasetRecipe:
     def __post_init__(self) -> None:
         if not self.networks:
             raise ValueError("networks: at least one network is required")
-        if self.scenarios_per_run < 1 or self.warmup_s < 0 or self.record_margin < 1:
-            raise ValueError("scenarios_per_run >= 1, warmup_s >= 0 and record_margin >= 1 required")
+        if (
+            self.scenarios_per_run < 1
+            or self.warmup_s < 0
+            or not 1 <= self.record_margin <= self.record_limit
+        ):
+            raise ValueError(
+                "scenarios_per_run >= 1, warmup_s >= 0 and 1 <= record_margin <= record_limit required"
+            )
 
     @property
     def record_s(self) -> float:

@@ -14,6 +14,7 @@ import io
 import os
 import tempfile
 import xml.etree.ElementTree as ET
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -99,19 +100,30 @@ def import_libsumo():  # noqa: ANN201
 
 
 def simulate(
-    net: Path, route_files: list[Path], seed: int, warmup_s: float, record_s: float, plain: bool = False
+    net: Path,
+    route_files: list[Path],
+    seed: int,
+    warmup_s: float,
+    record_s: float,
+    plain: bool = False,
+    enough: Callable[[RunRecord], bool] | None = None,
+    max_record_s: float | None = None,
 ) -> RunRecord | None:
-    """Run SUMO for ``warmup_s + record_s`` seconds and record every object after the warm-up.
+    """Run SUMO for ``warmup_s`` seconds, then record every object for ``record_s`` seconds.
 
-    With ``plain=True`` nothing is queried or recorded (the baseline for "SUMO's own time") and
-    ``None`` is returned. SUMO failing to start raises PctpError quoting SUMO's error text.
+    With ``enough``, recording goes on in further half-``record_s`` chunks while ``enough(record so
+    far)`` is false, up to ``max_record_s`` in all: a run continues its own simulation until it can
+    yield its quota, instead of leaving a shortfall for another run. With ``plain=True`` nothing is
+    queried or recorded (the baseline for "SUMO's own time") and ``None`` is returned. SUMO failing
+    to start raises PctpError quoting SUMO's error text.
     """
     libsumo = import_libsumo()
     warm_steps = int(round(warmup_s / STEP_S))
     rec_steps = int(round(record_s / STEP_S))
+    max_steps = max(rec_steps, int(round((max_record_s or record_s) / STEP_S)))
     with tempfile.TemporaryDirectory(prefix="pctp-sumo-") as tmp_name:
         tmp = Path(tmp_name)
-        args = _sumo_args(net, route_files, seed, warmup_s + record_s + 1, tmp)
+        args = _sumo_args(net, route_files, seed, (warm_steps + max_steps) * STEP_S + 1, tmp)
         if plain:
             args = args[: args.index("--lanechange-output")]
         try:
@@ -124,12 +136,21 @@ def simulate(
             raise PctpError(f"{net}: SUMO failed to start: {why.strip()}") from None
         try:
             with _quiet_fds():
-                rec = _loop(libsumo, warm_steps, rec_steps, plain)
+                for _ in range(warm_steps):
+                    libsumo.simulationStep()
+                if plain:
+                    for _ in range(rec_steps):
+                        libsumo.simulationStep()
+                    return None
+                recorder = _Recorder(libsumo, warm_steps)
+                recorder.record(rec_steps)
+                while enough is not None and recorder.steps < max_steps and not enough(recorder.snapshot()):
+                    recorder.record(min(max(rec_steps // 2, 1), max_steps - recorder.steps))
         finally:
             with contextlib.suppress(Exception), _quiet_fds():
                 libsumo.close()
-        if rec is not None:
-            _add_lane_changes(rec, tmp / "lanechanges.xml", warm_steps)
+        rec = recorder.snapshot()
+        _add_lane_changes(rec, tmp / "lanechanges.xml", warm_steps)
         return rec
 
 
@@ -171,60 +192,74 @@ def _getters(libsumo) -> dict:  # noqa: ANN001
     return out
 
 
-def _loop(libsumo, warm_steps: int, rec_steps: int, plain: bool) -> RunRecord | None:  # noqa: ANN001
-    sim, veh, per = libsumo.simulation, libsumo.vehicle, libsumo.person
-    step_fn = libsumo.simulationStep
-    for _ in range(warm_steps):
-        step_fn()
-    if plain:
-        for _ in range(rec_steps):
+class _Recorder:
+    """Accumulates per-state rows step by step; ``snapshot`` turns them into a RunRecord."""
+
+    def __init__(self, libsumo, warm_steps: int) -> None:  # noqa: ANN001
+        self.libsumo = libsumo
+        self.warm_steps = warm_steps
+        self.steps = 0
+        self.index: dict[str, int] = {}
+        self.ids: list[str] = []
+        self.types: list[ObjectType] = []
+        self.vclasses: list[str] = []
+        self.lengths: list[float] = []
+        self.teleports: dict[str, int] = {}
+        self.rows: list[tuple] = []
+        self._arrays: list[np.ndarray] = []
+
+    def record(self, n: int) -> None:
+        libsumo = self.libsumo
+        sim, veh, per = libsumo.simulation, libsumo.vehicle, libsumo.person
+        step_fn = libsumo.simulationStep
+        g = _getters(libsumo)
+        v_pos, v_ang, v_spd = g["vehicle_getPosition"], g["vehicle_getAngle"], g["vehicle_getSpeed"]
+        p_pos, p_ang, p_spd = g["person_getPosition"], g["person_getAngle"], g["person_getSpeed"]
+        v_ids, p_ids, teleporting = veh.getIDList, per.getIDList, sim.getStartingTeleportIDList
+        index, ids, types, vclasses, lengths = self.index, self.ids, self.types, self.vclasses, self.lengths
+        teleports = self.teleports
+        rows: list[tuple] = []
+        append = rows.append
+        for s in range(self.steps, self.steps + n):
             step_fn()
-        return None
-    g = _getters(libsumo)
-    v_pos, v_ang, v_spd = g["vehicle_getPosition"], g["vehicle_getAngle"], g["vehicle_getSpeed"]
-    p_pos, p_ang, p_spd = g["person_getPosition"], g["person_getAngle"], g["person_getSpeed"]
-    v_ids, p_ids, teleporting = veh.getIDList, per.getIDList, sim.getStartingTeleportIDList
-    index: dict[str, int] = {}
-    ids: list[str] = []
-    types: list[ObjectType] = []
-    vclasses: list[str] = []
-    lengths: list[float] = []
-    teleports: dict[str, int] = {}
-    rows: list[tuple] = []
-    append = rows.append
-    for s in range(rec_steps):
-        step_fn()
-        for vid in teleporting():
-            teleports[vid] = teleports.get(vid, 0) + 1
-            index.pop(vid, None)
-        for vid in v_ids():
-            o = index.get(vid)
-            if o is None:
-                o = index[vid] = len(ids)
-                k = teleports.get(vid, 0)
-                ids.append(f"{vid}#{k}" if k else vid)
-                vc = veh.getVehicleClass(vid)
-                vclasses.append(vc)
-                types.append(_VCLASS_TYPES.get(vc, ObjectType.VEHICLE))
-                lengths.append(veh.getLength(vid))
-            append((s, o, *v_pos(vid), v_ang(vid), v_spd(vid)))
-        for pid in p_ids():
-            key = "p:" + pid
-            o = index.get(key)
-            if o is None:
-                o = index[key] = len(ids)
-                ids.append(pid)
-                vclasses.append("pedestrian")
-                types.append(ObjectType.PEDESTRIAN)
-                lengths.append(per.getLength(pid))
-            append((s, o, *p_pos(pid), p_ang(pid), p_spd(pid)))
-    arr = np.array(rows, dtype=np.float64).reshape(-1, 6)
-    obj = arr[:, 1].astype(np.int64)
-    centre, heading, velocity = sumo_to_av2(arr[:, 2:4], arr[:, 4], arr[:, 5], np.asarray(lengths)[obj])
-    empty = np.zeros(0, dtype=np.int64)
-    return RunRecord(
-        step=arr[:, 0].astype(np.int64), obj=obj, position=centre, heading=heading, velocity=velocity,
-        speed=arr[:, 5].copy(), object_ids=ids, object_types=types, object_vclass=vclasses,
-        num_steps=rec_steps, first_step_ns=(warm_steps + 1) * STEP_NS,
-        lc_obj=empty, lc_step=empty, lc_dir=empty,
-    )  # fmt: skip
+            for vid in teleporting():
+                teleports[vid] = teleports.get(vid, 0) + 1
+                index.pop(vid, None)
+            for vid in v_ids():
+                o = index.get(vid)
+                if o is None:
+                    o = index[vid] = len(ids)
+                    k = teleports.get(vid, 0)
+                    ids.append(f"{vid}#{k}" if k else vid)
+                    vc = veh.getVehicleClass(vid)
+                    vclasses.append(vc)
+                    types.append(_VCLASS_TYPES.get(vc, ObjectType.VEHICLE))
+                    lengths.append(veh.getLength(vid))
+                append((s, o, *v_pos(vid), v_ang(vid), v_spd(vid)))
+            for pid in p_ids():
+                key = "p:" + pid
+                o = index.get(key)
+                if o is None:
+                    o = index[key] = len(ids)
+                    ids.append(pid)
+                    vclasses.append("pedestrian")
+                    types.append(ObjectType.PEDESTRIAN)
+                    lengths.append(per.getLength(pid))
+                append((s, o, *p_pos(pid), p_ang(pid), p_spd(pid)))
+        self.steps += n
+        self._arrays.append(np.array(rows, dtype=np.float64).reshape(-1, 6))
+
+    def snapshot(self) -> RunRecord:
+        arr = np.concatenate(self._arrays) if self._arrays else np.zeros((0, 6))
+        self._arrays = [arr]
+        obj = arr[:, 1].astype(np.int64)
+        centre, heading, velocity = sumo_to_av2(
+            arr[:, 2:4], arr[:, 4], arr[:, 5], np.asarray(self.lengths)[obj]
+        )
+        empty = np.zeros(0, dtype=np.int64)
+        return RunRecord(
+            step=arr[:, 0].astype(np.int64), obj=obj, position=centre, heading=heading, velocity=velocity,
+            speed=arr[:, 5].copy(), object_ids=list(self.ids), object_types=list(self.types),
+            object_vclass=list(self.vclasses), num_steps=self.steps,
+            first_step_ns=(self.warm_steps + 1) * STEP_NS, lc_obj=empty, lc_step=empty, lc_dir=empty,
+        )  # fmt: skip

@@ -1,0 +1,1 @@
+"""SUMO side of generation: networks, demand, one libsumo simulation per run, the run pool."""
