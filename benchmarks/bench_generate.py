@@ -1,11 +1,11 @@
 """Generation speed: scenarios/s with 1 and 2 workers, and the ratio to plain SUMO on the same traffic.
 
-    python benchmarks/bench_generate.py [--scenarios 1000] [--recipe datasets/NAME.toml] [--workers 2]
+    python benchmarks/bench_generate.py [--scenarios 1200] [--recipe datasets/av2mix.toml] [--workers 2]
 
-"Plain SUMO" runs every planned run's simulation (same network, demand, seed, warm-up and recorded
-length) under libsumo with no queries and no output, one after another in this process; the ratio
-compares it with a 1-worker generation (same CPU budget). Network builds are cached before timing.
-Also printed: where the 1-worker time goes (demand, simulation with recording, cutting+export).
+"Plain SUMO" re-runs the simulations of the 1-worker dataset (same networks, demand, seeds, warm-up
+and recorded lengths, from its manifest) under libsumo with no queries and no output, one after
+another in this process; the ratio compares it with that 1-worker generation (same CPU budget), in
+wall time and in CPU time (the machine may be shared). Network builds are cached before timing.
 """
 
 from __future__ import annotations
@@ -17,11 +17,15 @@ import tempfile
 import time
 from pathlib import Path
 
-from pctp_sumo.generation import generate, plan_runs
+import pyarrow.parquet as pq
+
+from pctp_sumo.generation import generate
 from pctp_sumo.sim.demand import write_demand
 from pctp_sumo.sim.networks import build_network, resolve_network
-from pctp_sumo.sim.recipe import load_recipe, with_overrides
+from pctp_sumo.sim.recipe import load_recipe
 from pctp_sumo.sim.runner import simulate
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def cpu_now() -> float:
@@ -30,57 +34,64 @@ def cpu_now() -> float:
     return t.user + t.system + t.children_user + t.children_system
 
 
-def plain_sumo_seconds(recipe_path: str | None, scenarios: int) -> tuple[float, float, float, int]:
-    """(wall s of plain SUMO over all planned runs, its CPU s, wall s writing their demand, runs)."""
+def plain_sumo_seconds(recipe_path: str | None, dataset: Path) -> tuple[float, float, float, int]:
+    """Re-simulate exactly the runs that generated ``dataset`` (same network, demand, seed, warm-up and
+    recorded length, read from its manifest) with no queries and no output, one after another here.
+
+    Returns (wall s of the simulations, their CPU s, wall s writing their demand, runs).
+    """
     recipe, base = load_recipe(recipe_path)
-    recipe = with_overrides(recipe, scenarios, None)
-    nets = [resolve_network(ref, base) for ref in recipe.networks]
+    nets = {n.name: n for n in (resolve_network(ref, base) for ref in recipe.networks)}
+    runs = pq.read_table(dataset / "manifest.parquet").to_pandas()
+    runs = runs.groupby("run_id", sort=True).first()
+    sim_s = demand_s = cpu_s = 0.0
     with tempfile.TemporaryDirectory() as tmp:
-        tasks, _ = plan_runs(recipe, nets, Path(tmp), {})
-        sim_s = demand_s = cpu_s = 0.0
-        for t in tasks:
-            net = build_network(t.network)
-            d = Path(tmp) / t.run_id
+        for run_id, r in runs.iterrows():
+            net = build_network(nets[r.network])
+            d = Path(tmp) / str(run_id)
             d.mkdir()
+            record_s = r.run_recorded_steps / 10.0
             t0 = time.perf_counter()
             routes = write_demand(
-                net, recipe.demand_for(t.network.name), t.seed, recipe.warmup_s + recipe.record_s, d
+                net, recipe.demand_for(r.network), int(r.run_seed), recipe.warmup_s + record_s, d
             )
             t1, c1 = time.perf_counter(), cpu_now()
-            simulate(net, routes, t.seed, recipe.warmup_s, recipe.record_s, plain=True)
+            simulate(net, routes, int(r.run_seed), recipe.warmup_s, record_s, plain=True)
             sim_s += time.perf_counter() - t1
             cpu_s += cpu_now() - c1
             demand_s += t1 - t0
-    return sim_s, cpu_s, demand_s, len(tasks)
+    return sim_s, cpu_s, demand_s, len(runs)
 
 
-def timed_generate(recipe: str | None, scenarios: int, workers: int) -> tuple[float, float, int, int]:
+def timed_generate(
+    recipe: str | None, scenarios: int, workers: int, out: Path
+) -> tuple[float, float, int, int]:
     """(wall s, CPU s of this process and children — meaningful for 1 worker, scenarios, bytes)."""
-    out = Path(tempfile.mkdtemp(prefix="bench-gen-"))
-    try:
-        t0, c0 = time.perf_counter(), cpu_now()
-        summary = generate(recipe, out / "d", scenarios=scenarios, workers=workers, progress=False)
-        return time.perf_counter() - t0, cpu_now() - c0, summary["scenarios"], summary["disk_bytes"]
-    finally:
-        shutil.rmtree(out, ignore_errors=True)
+    t0, c0 = time.perf_counter(), cpu_now()
+    summary = generate(recipe, out, scenarios=scenarios, workers=workers, progress=False)
+    return time.perf_counter() - t0, cpu_now() - c0, summary["scenarios"], summary["disk_bytes"]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--recipe", default=None, help="dataset recipe (default: the embedded mix)")
-    ap.add_argument("--scenarios", type=int, default=1000)
+    ap.add_argument("--recipe", default=str(REPO / "datasets" / "av2mix.toml"), help="dataset recipe")
+    ap.add_argument("--scenarios", type=int, default=1200, help="total, split as the recipe says")
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
     print(f"cpus={os.cpu_count()} recipe={args.recipe or '<embedded default>'} scenarios={args.scenarios}")
-    # build/cache networks and warm the OS file cache outside the timings
-    timed_generate(args.recipe, min(args.scenarios, 12), 1)
-    sim_s, sim_cpu, demand_s, runs = plain_sumo_seconds(args.recipe, args.scenarios)
-    print(f"plain SUMO (no queries, no output), {runs} runs in one process: {sim_s:.2f} s wall, "
-          f"{sim_cpu:.2f} s CPU (+ {demand_s:.2f} s for randomTrips/duarouter)")  # fmt: skip
-    t1, c1, n1, disk = timed_generate(args.recipe, args.scenarios, 1)
-    print(f"generate, 1 worker : {n1} scenarios in {t1:.2f} s = {n1 / t1:.1f} scenarios/s "
-          f"({c1:.2f} CPU s = {n1 / c1:.1f} scenarios per CPU second)")  # fmt: skip
-    tw, _, nw, _ = timed_generate(args.recipe, args.scenarios, args.workers)
+    tmp = Path(tempfile.mkdtemp(prefix="bench-gen-"))
+    try:
+        # build/cache networks and warm the OS file cache outside the timings
+        timed_generate(args.recipe, min(args.scenarios, 12), 1, tmp / "warm")
+        t1, c1, n1, disk = timed_generate(args.recipe, args.scenarios, 1, tmp / "one")
+        print(f"generate, 1 worker : {n1} scenarios in {t1:.2f} s = {n1 / t1:.1f} scenarios/s "
+              f"({c1:.2f} CPU s = {n1 / c1:.1f} scenarios per CPU second)")  # fmt: skip
+        sim_s, sim_cpu, demand_s, runs = plain_sumo_seconds(args.recipe, tmp / "one")
+        print(f"plain SUMO (no queries, no output), the same {runs} runs in one process: {sim_s:.2f} s wall, "
+              f"{sim_cpu:.2f} s CPU (+ {demand_s:.2f} s for randomTrips/duarouter)")  # fmt: skip
+        tw, _, nw, _ = timed_generate(args.recipe, args.scenarios, args.workers, tmp / "many")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
     print(f"generate, {args.workers} workers: {nw} scenarios in {tw:.2f} s = {nw / tw:.1f} scenarios/s "
           f"(speed-up {t1 / tw:.2f}x)")  # fmt: skip
     print(f"ratio generate(1 worker) / plain SUMO: {t1 / sim_s:.2f}x wall, {c1 / sim_cpu:.2f}x CPU "

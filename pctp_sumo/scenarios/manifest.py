@@ -35,11 +35,12 @@ SCHEMA = pa.schema(
         ("num_fragments", pa.int64()),
         ("history", pa.int64()),
         ("future", pa.int64()),
+        ("run_recorded_steps", pa.int64()),
     ]
 )
 
 
-def write_shard(path: Path, task: RunTask, infos: list[ScenarioInfo]) -> None:
+def write_shard(path: Path, task: RunTask, infos: list[ScenarioInfo], recorded_steps: int) -> None:
     n = len(infos)
     w = task.recipe.window
     cols = {
@@ -58,6 +59,7 @@ def write_shard(path: Path, task: RunTask, infos: list[ScenarioInfo]) -> None:
         "num_fragments": [i.num_fragments for i in infos],
         "history": [w.history] * n,
         "future": [w.future] * n,
+        "run_recorded_steps": [recorded_steps] * n,
     }
     pq.write_table(pa.table(cols, schema=SCHEMA), path)
 

@@ -76,7 +76,7 @@ def execute(task: RunTask) -> tuple[str, int]:
             write_scenario_files(staged / scenario.scenario_id, scenario, map_bytes)
             infos.append(info)
         shard = staging / "shard.parquet"
-        write_shard(shard, task, infos)
+        write_shard(shard, task, infos, rec.num_steps)
         final = out / task.split
         final.mkdir(parents=True, exist_ok=True)
         for info in infos:

@@ -20,6 +20,8 @@ def run_local(tasks: list[RunTask], workers: int) -> Iterator[tuple[str, int]]:
             yield execute(t)
         return
     ctx = mp.get_context("spawn")
+    # longest runs first, so that a few big runs do not leave a worker idle at the end
+    tasks = sorted(tasks, key=lambda t: -t.quota)
     with ctx.Pool(min(workers, len(tasks)), maxtasksperchild=None) as pool:
         yield from pool.imap_unordered(execute, tasks)
 
