@@ -4,6 +4,7 @@ Synthetic AV2-like batches (tests/model_fixtures.py): 30–60 agents, 100–200 
 points each, 50 history and 60 future steps. A training step is forward + loss + backward + AdamW.
 
     python benchmarks/bench_model.py --presets small paper --batch 8 --steps 5 --threads 2
+    python benchmarks/bench_model.py --presets small --batch 16 --data /path/to/generated/dataset
 
 Reference points (issue 3): reference QCNet at AV2 size trains at 0.37 scenarios/s on this 2-core
 CPU; targets are paper ≥ 0.74/s, small ≥ 50/s, PCTP step ≤ 1.3× QCNet-style, PCTP params < +27 %.
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import sys
 import time
 from pathlib import Path
@@ -47,6 +49,18 @@ def make_batches(num: int, batch: int, seed: int = 0) -> list[Batch]:
     return out
 
 
+def real_batches(data: Path, num: int, batch: int) -> list[Batch]:
+    """Batches of scenes read from a dataset folder in the AV2 layout (its train split)."""
+    from pctp_sumo.data.cache import _build_one
+    from pctp_sumo.data.reader import list_scenarios
+
+    files = list_scenarios(data, "train")[: num * batch]
+    scenes = [_build_one(f, 50) for f in files]
+    return [
+        Batch.collate(scenes[i * batch : (i + 1) * batch], horizon=60) for i in range(len(scenes) // batch)
+    ]
+
+
 def time_train_steps(model, batches: list[Batch], warmup: int = 1) -> float:
     """Seconds per training step (median over the timed steps)."""
     opt = torch.optim.AdamW(model.parameters(), lr=5e-4)
@@ -71,14 +85,20 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=8, help="scenes per step")
     ap.add_argument("--steps", type=int, default=4, help="timed steps (plus one warm-up)")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--data", type=Path, help="time on this dataset's train scenes instead of synthetic ones")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
-    print(f"threads={args.threads} batch={args.batch} scenes, {args.steps} timed steps\n")
+    source = args.data or "synthetic AV2-like scenes"
+    print(f"threads={args.threads} batch={args.batch} scenes, {args.steps} timed steps, {source}")
+    print(f"load average at start: {os.getloadavg()[0]:.2f} (timings are only comparable at low load)\n")
     print(f"{'preset':8s} {'method':9s} {'params':>10s} {'vs qcnet':>9s} {'s/step':>8s} {'scenes/s':>9s}")
     for preset in args.presets:
         batch = args.batch
-        batches = make_batches(args.steps + 1, batch)
+        if args.data:
+            batches = real_batches(args.data, args.steps + 1, batch)
+        else:
+            batches = make_batches(args.steps + 1, batch)
         step_time: dict[str, float] = {}
         params: dict[str, int] = {}
         for method in args.methods:
