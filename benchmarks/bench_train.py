@@ -1,0 +1,107 @@
+"""Training speed per preset: samples (scenes) per second of full optimizer steps on CPU, parameter
+counts of PCTP and the QCNet-style baseline at the same preset, and PCTP's step time relative to it.
+
+    python benchmarks/bench_train.py --data DIR [--presets tiny small paper] [--steps 10] [--threads 2]
+
+Aims (issue 3): PCTP adds < 27 % parameters over the baseline (the reference code adds ~27 %) and
+takes <= 1.3x its step time. Batches are the preset's batch size (``--batch`` overrides), drawn in the
+trainer's order from the train split's feature cache; the first ``--warmup`` steps are not timed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import functools
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+from torch.utils.data import DataLoader
+
+from pctp_sumo.data.batch import Batch
+from pctp_sumo.data.cache import open_split
+from pctp_sumo.model import build_model
+from pctp_sumo.training.config import preset
+from pctp_sumo.training.loop import param_groups
+
+
+def time_steps(model, batches, lr: float, warmup: int) -> float:
+    """Seconds per optimizer step, averaged over the timed batches."""
+    opt = torch.optim.AdamW(param_groups(model, 1e-4), lr=lr)
+    model.train()
+    elapsed = 0.0
+    for i, batch in enumerate(batches):
+        t0 = time.perf_counter()
+        loss, _ = model.loss(batch, model(batch))
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        if i >= warmup:
+            elapsed += time.perf_counter() - t0
+    return elapsed / max(1, len(batches) - warmup)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, default=None)
+    ap.add_argument("--presets", nargs="+", default=["tiny", "small", "paper"])
+    ap.add_argument("--methods", nargs="+", default=["pctp", "qcnet"])
+    ap.add_argument("--steps", type=int, default=8)
+    ap.add_argument("--warmup", type=int, default=2)
+    ap.add_argument("--batch", type=int, default=None)
+    ap.add_argument("--horizon", type=int, default=60)
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    tmp = None
+    if args.data is None:
+        sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+        from test_data_fixtures import write_dataset
+
+        tmp = tempfile.TemporaryDirectory()
+        args.data = write_dataset(Path(tmp.name), {"train": 64})
+        print("no --data: timing the hand-made test scenarios")
+    scenes = open_split(args.data, "train")
+    print(f"{len(scenes)} train scenes from {args.data}; horizon {args.horizon}; {args.threads} threads")
+    print(f"{'preset':7s} {'method':7s} {'params':>10s} {'batch':>5s} {'s/step':>8s} {'samples/s':>10s}")
+    for name in args.presets:
+        run = preset(name)
+        batch_size = args.batch or run.train.batch_size
+        loader = DataLoader(
+            scenes,
+            batch_size=batch_size,
+            shuffle=True,
+            generator=torch.Generator().manual_seed(0),
+            collate_fn=functools.partial(Batch.collate, horizon=args.horizon),
+        )
+        batches = []
+        while len(batches) < args.steps + args.warmup:
+            batches += list(loader)
+        batches = batches[: args.steps + args.warmup]
+        results = {}
+        for method in args.methods:
+            torch.manual_seed(0)
+            cfg = dataclasses.replace(run.model, method=method)
+            model = build_model(cfg, num_history=scenes.num_history, horizon=args.horizon)
+            n = sum(p.numel() for p in model.parameters())
+            if n == 0:
+                print(f"{name:7s} {method:7s} {n:10d}  (no weights: not trained)")
+                continue
+            dt = time_steps(model, batches, run.train.lr, args.warmup)
+            results[method] = (n, dt)
+            print(f"{name:7s} {method:7s} {n:10d} {batch_size:5d} {dt:8.3f} {batch_size / dt:10.1f}")
+        if "pctp" in results and "qcnet" in results:
+            (np_, tp), (nq, tq) = results["pctp"], results["qcnet"]
+            print(
+                f"{name:7s} pctp/qcnet: parameters {np_ / nq:.3f}x (+{(np_ / nq - 1) * 100:.1f} %; reference "
+                f"+27 %), step time {tp / tq:.2f}x (aim <= 1.3x)"
+            )
+    if tmp is not None:
+        tmp.cleanup()
+
+
+if __name__ == "__main__":
+    main()
