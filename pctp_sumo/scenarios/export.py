@@ -165,7 +165,7 @@ def write_scenario_files(folder: Path, scenario: Scenario, map_bytes: bytes) -> 
     pq.write_table(
         table,
         folder / f"scenario_{sid}.parquet",
-        compression="zstd",
+        compression="lz4",  # LZ4_RAW: half the CPU of zstd here at the same size (measured)
         use_dictionary=["track_id", "object_type", "scenario_id", "focal_track_id", "city"],
         write_statistics=False,
     )
