@@ -23,6 +23,7 @@ methods = ["pctp", "cv"]
 schedules = [[1]]
 schedule_horizons_s = [6]
 seeds = [0]
+runs = "{runs}"
 
 [data]
 path = "{data}"
@@ -39,14 +40,14 @@ def swept(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("e2e")
     data = root / "data"
     spec = root / "tiny_sweep.toml"
-    spec.write_text(SPEC.format(data=data, recipe=REPO / "datasets" / "tiny.toml"))
+    spec.write_text(SPEC.format(data=data, recipe=REPO / "datasets" / "tiny.toml", runs=root / "cells"))
     assert main(["sweep", str(spec), "--out", str(root / "report"), "--quiet"]) == 0
-    return {"root": root, "data": data, "spec": spec, "report": root / "report"}
+    return {"root": root, "data": data, "spec": spec, "report": root / "report", "cells": root / "cells"}
 
 
 def test_sweep_writes_a_report_with_every_cell(swept: dict[str, Path]) -> None:
     report = swept["report"]
-    cells = sorted(p.name for p in (report / "cells").iterdir())
+    cells = sorted(p.name for p in swept["cells"].iterdir())
     assert cells == [
         "h030-cv-seed0",
         "h030-pctp-s1_3-seed0",
@@ -58,12 +59,12 @@ def test_sweep_writes_a_report_with_every_cell(swept: dict[str, Path]) -> None:
     assert "5 of 5 cells finished" in md and "Pivot schedule ablation" in md
     for png in ("metric_vs_horizon.png", "gain_vs_horizon.png", "schedules.png", "metric_vs_cut.png"):
         assert (report / png).read_bytes()[:4] == b"\x89PNG"
-    res = json.loads((report / "cells" / "h030-pctp-s1_3-seed0" / "metrics.json").read_text())
+    res = json.loads((swept["cells"] / "h030-pctp-s1_3-seed0" / "metrics.json").read_text())
     assert list(res["by_cut"]) == ["10", "20", "30"] and res["rows"] == 4
 
 
 def test_rerun_skips_finished_cells(swept: dict[str, Path], capsys: pytest.CaptureFixture) -> None:
-    done = swept["report"] / "cells" / "h060-cv-seed0" / "metrics.json"
+    done = swept["cells"] / "h060-cv-seed0" / "metrics.json"
     before = done.stat().st_mtime_ns
     assert main(["sweep", str(swept["spec"]), "--out", str(swept["report"])]) == 0
     out = capsys.readouterr().out
@@ -72,7 +73,7 @@ def test_rerun_skips_finished_cells(swept: dict[str, Path], capsys: pytest.Captu
 
 
 def test_eval_reproduces_the_cell_and_writes_a_submission(swept: dict[str, Path], tmp_path: Path) -> None:
-    cell = swept["report"] / "cells" / "h060-pctp-s1_2_6-seed0"
+    cell = swept["cells"] / "h060-pctp-s1_2_6-seed0"
     out = tmp_path / "m.csv"
     assert main(["eval", "--run", str(cell / "run"), "--out", str(out)]) == 0
     payload = json.loads(out.with_suffix(".json").read_text())
@@ -89,7 +90,7 @@ def test_eval_reproduces_the_cell_and_writes_a_submission(swept: dict[str, Path]
 
 def test_viz_draws_the_scenario_with_predictions(swept: dict[str, Path], tmp_path: Path) -> None:
     scenario = sorted((swept["data"] / "val").iterdir())[0]
-    run = swept["report"] / "cells" / "h060-pctp-s1_2_6-seed0" / "run"
+    run = swept["cells"] / "h060-pctp-s1_2_6-seed0" / "run"
     out = tmp_path / "v.png"
     assert main(["viz", str(scenario), "--run", str(run), "--out", str(out)]) == 0
     assert out.read_bytes()[:4] == b"\x89PNG" and out.stat().st_size > 20_000

@@ -144,4 +144,15 @@ def test_report_only_needs_finished_cells(tmp_path: Path) -> None:
     from pctp_sumo.evaluation.sweep import run_sweep
 
     with pytest.raises(PctpError, match="no finished cells"):
-        run_sweep(_spec(tmp_path), out=tmp_path / "r", only_report=True, progress=False)
+        text = SPEC.replace('title = "test sweep"', f'title = "test sweep"\nruns = "{tmp_path}/cells"')
+        run_sweep(_spec(tmp_path, text), out=tmp_path / "r", only_report=True, progress=False)
+
+
+def test_family_seeds_override_the_default(tmp_path: Path) -> None:
+    text = SPEC.replace("seeds = [0, 1]", "seeds = [0, 1]\nschedule_seeds = [3]\nablation_seeds = [0]")
+    items = plan(load_spec(_spec(tmp_path, text)))
+    seeds = {
+        f: sorted({it.cell.seed for it in items if it.family == f})
+        for f in ("methods", "schedules", "ablations")
+    }
+    assert seeds == {"methods": [0, 1], "schedules": [3], "ablations": [0]}

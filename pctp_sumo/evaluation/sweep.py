@@ -10,9 +10,11 @@ The grid is three families of cells, which share runs where their settings coinc
   scaled to each horizon with ``pctp_sumo.model.pivots.scale_schedule``);
 - **ablations**: PCTP with each set of Table-4 switches (``use_pp``/``use_msp``/``use_ptp``).
 
-Each cell lives in ``<out>/cells/<key>/`` (``run/`` is the training run, ``metrics.json`` marks it done).
-A rerun skips finished cells and resumes an interrupted one; ``--report-only`` rebuilds the report from
-the finished cells. Paths in the spec are relative to the current directory.
+Each cell lives in ``<runs>/<key>/`` (``run/`` is the training run, ``metrics.json`` marks it done;
+``runs`` defaults to ``runs/sweeps/<spec name>``, outside version control), the report in ``<out>``
+(default ``eval/reports/<spec name>`` beside the spec). A rerun skips finished cells and resumes an
+interrupted one; ``--report-only`` rebuilds the report from the finished cells. Paths in the spec are
+relative to the current directory.
 """
 
 from __future__ import annotations
@@ -71,9 +73,12 @@ class SweepSpec:
     schedule_horizon: int = 60
     schedule_scaling: Literal["interval", "count"] = "interval"
     schedule_horizons_s: tuple[float, ...] | None = None  # default: every horizon
+    schedule_seeds: tuple[int, ...] | None = None  # default: seeds
     ablations: tuple[Ablation, ...] = ()
     ablation_horizons_s: tuple[float, ...] | None = None  # default: every horizon
+    ablation_seeds: tuple[int, ...] | None = None  # default: seeds
     seeds: tuple[int, ...] = (0,)
+    runs: str | None = None  # where the cells' runs go (default runs/sweeps/<spec name>)
     split: Literal["val", "test"] = "val"
     device: str = "cpu"
     model: dict[str, Any] = field(default_factory=dict)  # [model] overrides on top of the preset
@@ -167,22 +172,20 @@ def plan(spec: SweepSpec) -> list[PlanItem]:
 
     items = []
     for s in spec.horizons_s:
-        h = _steps(s)
         for method in spec.methods:
             items += [
-                PlanItem("methods", method, cell(h, method, spec.schedule, seed)) for seed in spec.seeds
+                PlanItem("methods", method, cell(_steps(s), method, spec.schedule, n)) for n in spec.seeds
             ]
     for s in spec.schedule_horizons_s or spec.horizons_s:
         for schedule in spec.schedules:
             label = "[" + ", ".join(map(str, schedule)) + "]"
-            items += [
-                PlanItem("schedules", label, cell(_steps(s), "pctp", schedule, seed)) for seed in spec.seeds
-            ]
+            seeds = spec.schedule_seeds or spec.seeds
+            items += [PlanItem("schedules", label, cell(_steps(s), "pctp", schedule, n)) for n in seeds]
     for s in spec.ablation_horizons_s or spec.horizons_s:
         for abl in (Ablation("full"), *spec.ablations) if spec.ablations else ():
+            seeds = spec.ablation_seeds or spec.seeds
             items += [
-                PlanItem("ablations", abl.name, cell(_steps(s), "pctp", spec.schedule, seed, abl))
-                for seed in spec.seeds
+                PlanItem("ablations", abl.name, cell(_steps(s), "pctp", spec.schedule, n, abl)) for n in seeds
             ]
     return items
 
@@ -287,21 +290,22 @@ def run_sweep(
     out = Path(out) if out is not None else spec_path.parent / "reports" / spec_path.stem
     items = plan(spec)
     cells = {it.cell.key: it.cell for it in items}
+    runs = Path(spec.runs) if spec.runs is not None else Path("runs") / "sweeps" / spec_path.stem
     results: dict[str, dict[str, Any]] = {}
     if only_report:
         for key in cells:
-            f = out / "cells" / key / "metrics.json"
+            f = runs / key / "metrics.json"
             if f.is_file():
                 results[key] = json.loads(f.read_text())
         if not results:
-            raise PctpError(f"{out}: no finished cells to report on; run the sweep first")
+            raise PctpError(f"{runs}: no finished cells to report on; run the sweep first")
     else:
         data = ensure_data(spec, spec_path, progress)
         for i, (key, cell) in enumerate(cells.items(), 1):
-            state = "done" if (out / "cells" / key / "metrics.json").is_file() else "running"
+            state = "done" if (runs / key / "metrics.json").is_file() else "running"
             if progress:
                 print(f"[{i}/{len(cells)}] {key}: {state}", flush=True)
-            results[key] = run_cell(spec, cell, out / "cells" / key, data, progress)
+            results[key] = run_cell(spec, cell, runs / key, data, progress)
     write_report(spec, spec_path, items, results, out)
     if progress:
         print(f"report: {out / 'report.md'} ({len(results)}/{len(cells)} cells)")
