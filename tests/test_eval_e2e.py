@@ -79,7 +79,8 @@ def test_eval_reproduces_the_cell_and_writes_a_submission(swept: dict[str, Path]
     payload = json.loads(out.with_suffix(".json").read_text())
     cell_metrics = json.loads((cell / "metrics.json").read_text())["by_cut"]["60"]
     assert payload["metrics"]["minFDE_6"] == pytest.approx(cell_metrics["minFDE_6"], abs=1e-9)
-    assert set(payload["by_behaviour"]) and set(payload["by_object_type"]) == {"vehicle"}
+    for name in ("by_behaviour", "by_object_type"):  # each breakdown partitions the focal agents
+        assert sum(g["count"] for g in payload[name].values()) == payload["metrics"]["count"] == 4
     sub = read_submission(tmp_path / "m.submission.parquet")
     assert sub.loc.shape == (4, 6, 60, 2)
     from av2.datasets.motion_forecasting.eval.submission import ChallengeSubmission
