@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 import torch
-from test_data_fixtures import write_dataset
+from test_data_fixtures import write_dataset, write_scenario
 
 from pctp_sumo.data.reader import read_scenario
 from pctp_sumo.errors import PctpError
@@ -135,6 +135,14 @@ def test_bad_inputs(data, tmp_path):
     (corrupt / "val" / "val0000" / "log_map_archive_val0000.json").write_text("{")
     with pytest.raises(PctpError, match="log_map_archive_val0000.json"):
         train(corrupt, "tiny", tmp_path / "r6", progress=False)
+
+
+def test_resume_refuses_a_changed_dataset(tmp_path):
+    data = write_dataset(tmp_path / "ds", {"train": 4, "val": 2})
+    run = train(data, _cfg(epochs=1), tmp_path / "run", progress=False)
+    write_scenario(data / "train", "train0042", np.random.default_rng(42))
+    with pytest.raises(PctpError, match="changed since this run started"):
+        train(data, "tiny", run, resume=True, progress=False)
 
 
 def test_cv_is_evaluated_not_fitted_and_predict(data, tmp_path):

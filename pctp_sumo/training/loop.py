@@ -135,8 +135,16 @@ def _evaluate(model, val: SceneCache, horizon: int, run: RunConfig, device) -> d
     return {f"val_{k}": float(v) for k, v in metrics.items()}
 
 
-def _check_resume(out: Path, data: Path, horizon: int) -> None:
+def _check_resume(out: Path, data: Path, horizon: int, caches: list[SceneCache]) -> None:
     _, info = read_run_config(out)
+    # The cache folder names carry a key over the scenario files: a changed dataset changes them.
+    saved = info.get("data_caches", {})
+    now = {"train": caches[0].folder.name, "val": caches[1].folder.name}
+    if saved and saved != now:
+        raise PctpError(
+            f"{out / 'config.json'}: the dataset in {data} changed since this run started "
+            f"(feature caches {saved} → {now}); start a new --out"
+        )
     if Path(info["data"]) != data.resolve():
         raise PctpError(f"{out / 'config.json'}: run was trained on {info['data']}, not {data.resolve()}")
     if info["horizon"] != horizon:
@@ -196,7 +204,7 @@ def _train(
                 f"{data / split}: horizon {horizon} exceeds the {ds.num_future} recorded future steps"
             )
     if resume:
-        _check_resume(out, data, horizon)
+        _check_resume(out, data, horizon, [train_set, val_set])
     # A model that cannot be built (e.g. pivots that do not divide the horizon) fails before any write.
     torch.manual_seed(t.seed)
     model = build_model(run.model, num_history=t.num_history, horizon=horizon).to(info.device)
@@ -213,6 +221,7 @@ def _train(
                     "data": str(data.resolve()),
                     "horizon": horizon,
                     "num_history": t.num_history,
+                    "data_caches": {"train": train_set.folder.name, "val": val_set.folder.name},
                     "seed": t.seed,
                     "world_size": info.world_size,
                     "device": str(info.device.type),
@@ -349,6 +358,9 @@ def _train(
     if info.is_main and not (ckpt_dir / BEST).is_file():  # no finite val metric ever: best = last
         save_checkpoint(ckpt_dir / BEST, load_checkpoint(ckpt_dir / LAST))
     log.info("done")
+    for h in list(log.handlers):  # many runs in one process (sweeps): do not keep files open
+        log.removeHandler(h)
+        h.close()
     return out
 
 
