@@ -91,11 +91,8 @@ class _Window:
     t0: int
     av: int
     focals: np.ndarray
-    lo: np.ndarray
+    lo: np.ndarray  # per object: first row (in sorted order) inside the window
     hi: np.ndarray
-    rows: np.ndarray
-    row_obj: np.ndarray
-    inr: np.ndarray
 
 
 class _Run:
@@ -129,51 +126,66 @@ class _Run:
             if len(av_cands) == 0:
                 continue
             av = int(rng.choice(av_cands))
-            present = np.flatnonzero(count > 0)
-            rows = _ranges(lo[present], hi[present])
-            row_obj = self.obj_s[rows]
-            av_pos = self.pos[lo[av] : hi[av]]
-            d2 = ((self.pos[rows] - av_pos[self.step_s[rows] - t0]) ** 2).sum(axis=1)
-            inr = d2 <= recipe.observation_range**2
-            in_count = np.bincount(row_obj[inr], minlength=len(objs))
-            full = np.flatnonzero((in_count == T) & (count == T) & self.focal_ok & (objs != av))
+            full = np.flatnonzero((count == T) & self.focal_ok & (objs != av))
+            # a fully present object's window rows are one block of T rows from lo
             shift = np.linalg.norm(self.pos[hi[full] - 1] - self.pos[lo[full] + H - 1], axis=1)
-            cands = full[shift >= recipe.min_focal_displacement]
+            full = full[shift >= recipe.min_focal_displacement]
+            if len(full) == 0:
+                continue
+            av_pos = self.pos[lo[av] : hi[av]]
+            block = self.pos[lo[full][:, None] + np.arange(T)]  # (F, T, 2)
+            in_range = (((block - av_pos) ** 2).sum(axis=2) <= recipe.observation_range**2).all(axis=1)
+            cands = full[in_range]
             if len(cands) == 0:
                 continue
             focals = rng.choice(cands, size=min(recipe.focal_per_window, len(cands)), replace=False)
-            yield _Window(t0, av, np.sort(focals), lo, hi, rows, row_obj, inr)
+            yield _Window(t0, av, np.sort(focals), lo, hi)
+
+
+class PreparedRun:
+    """A record with its windows chosen: what counting and cutting share (computed once)."""
+
+    def __init__(self, rec: RunRecord, recipe: WindowRecipe, seed: int) -> None:
+        self.rec, self.recipe, self.seed = rec, recipe, seed
+        self.run = _Run(rec, recipe)
+        self.windows = list(self.run.windows(seed))
+        self.count = sum(len(w.focals) for w in self.windows)
 
 
 def count_scenarios(rec: RunRecord, recipe: WindowRecipe, seed: int) -> int:
     """How many scenarios ``cut_scenarios`` would yield from ``rec`` with no quota."""
-    return sum(len(w.focals) for w in _Run(rec, recipe).windows(seed))
+    return PreparedRun(rec, recipe, seed).count
 
 
 def cut_scenarios(
-    rec: RunRecord, recipe: WindowRecipe, id_prefix: str, city: str, seed: int, quota: int
+    rec: RunRecord,
+    recipe: WindowRecipe,
+    id_prefix: str,
+    city: str,
+    seed: int,
+    quota: int,
+    prepared: PreparedRun | None = None,
 ) -> Iterator[tuple[Scenario, np.ndarray, ScenarioInfo]]:
     """Yield up to ``quota`` (scenario, positions for the map crop, info), in a deterministic order.
 
     ``id_prefix`` makes scenario ids unique across the dataset (uuid5 of prefix/window/focal); the
-    start timestamp is the simulation time of the window's first step.
+    start timestamp is the simulation time of the window's first step. ``prepared`` (for this very
+    ``rec``, recipe and seed) skips choosing the windows again.
     """
     T, H = recipe.steps, recipe.history
-    run = _Run(rec, recipe)
+    if prepared is None or prepared.rec is not rec:
+        prepared = PreparedRun(rec, recipe, seed)
+    run = prepared.run
     pos, head, vel, spd, step_s = run.pos, run.head, run.vel, run.spd, run.step_s
     types = rec.object_types
     made = 0
-    for w in run.windows(seed):
-        t0, av, focals, lo, hi, rows, row_obj, inr = (
-            w.t0,
-            w.av,
-            w.focals,
-            w.lo,
-            w.hi,
-            w.rows,
-            w.row_obj,
-            w.inr,
-        )
+    for w in prepared.windows:
+        t0, av, focals, lo, hi = w.t0, w.av, w.focals, w.lo, w.hi
+        present = np.flatnonzero(hi > lo)
+        rows = _ranges(lo[present], hi[present])
+        row_obj = run.obj_s[rows]
+        av_pos = pos[lo[av] : hi[av]]
+        inr = ((pos[rows] - av_pos[step_s[rows] - t0]) ** 2).sum(axis=1) <= recipe.observation_range**2
         # context tracks are shared by every focal agent of this window: cut them once, as views
         keep = rows[inr]
         kobj = row_obj[inr]

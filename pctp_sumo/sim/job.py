@@ -18,11 +18,11 @@ from pathlib import Path
 from pctp_sumo.scenarios.export import write_scenario_files
 from pctp_sumo.scenarios.manifest import write_shard
 from pctp_sumo.scenarios.mapcrop import NetworkMap
-from pctp_sumo.scenarios.windows import count_scenarios, cut_scenarios
+from pctp_sumo.scenarios.windows import PreparedRun, cut_scenarios
 from pctp_sumo.sim.demand import write_demand
 from pctp_sumo.sim.networks import NetworkRecipe, build_network
 from pctp_sumo.sim.recipe import DatasetRecipe
-from pctp_sumo.sim.runner import simulate
+from pctp_sumo.sim.runner import RunRecord, simulate
 
 
 @dataclass(frozen=True)
@@ -60,9 +60,14 @@ def execute(task: RunTask) -> tuple[str, int]:
             recipe.warmup_s + recipe.record_s,
             staging / "sumo",
         )
+        prepared: list[PreparedRun] = []
+
+        def enough(r: RunRecord) -> bool:
+            prepared[:] = [PreparedRun(r, recipe.window, task.seed)]
+            return prepared[0].count >= task.quota
+
         rec = simulate(
-            net, routes, task.seed, recipe.warmup_s, recipe.record_s,
-            enough=lambda r: count_scenarios(r, recipe.window, task.seed) >= task.quota,
+            net, routes, task.seed, recipe.warmup_s, recipe.record_s, enough=enough,
             max_record_s=recipe.record_s * recipe.record_limit / recipe.record_margin,
         )  # fmt: skip
         assert rec is not None
@@ -70,7 +75,7 @@ def execute(task: RunTask) -> tuple[str, int]:
         staged = staging / task.split
         infos = []
         for scenario, points, info in cut_scenarios(
-            rec, recipe.window, prefix, task.network.name, task.seed, task.quota
+            rec, recipe.window, prefix, task.network.name, task.seed, task.quota, prepared[0]
         ):
             map_bytes = netmap.local_map_json(points, recipe.window.map_radius)
             write_scenario_files(staged / scenario.scenario_id, scenario, map_bytes)

@@ -193,7 +193,11 @@ def _getters(libsumo) -> dict:  # noqa: ANN001
 
 
 class _Recorder:
-    """Accumulates per-state rows step by step; ``snapshot`` turns them into a RunRecord."""
+    """Accumulates per-state columns step by step; ``snapshot`` turns them into a RunRecord.
+
+    Each step reads a whole ID list through ``map`` over libsumo's C getters, so the per-state work
+    runs without Python bytecode; only objects seen for the first time take the slow path.
+    """
 
     def __init__(self, libsumo, warm_steps: int) -> None:  # noqa: ANN001
         self.libsumo = libsumo
@@ -205,61 +209,87 @@ class _Recorder:
         self.vclasses: list[str] = []
         self.lengths: list[float] = []
         self.teleports: dict[str, int] = {}
-        self.rows: list[tuple] = []
-        self._arrays: list[np.ndarray] = []
+        self.counts: list[int] = []  # states per recorded step
+        self.obj: list[int] = []
+        self.xy: list[tuple[float, float]] = []
+        self.angle: list[float] = []
+        self.speed: list[float] = []
+        self._snapshot: RunRecord | None = None
+
+    def _new_vehicle(self, vid: str) -> int:
+        veh = self.libsumo.vehicle
+        o = self.index[vid] = len(self.ids)
+        k = self.teleports.get(vid, 0)
+        self.ids.append(f"{vid}#{k}" if k else vid)
+        vc = veh.getVehicleClass(vid)
+        self.vclasses.append(vc)
+        self.types.append(_VCLASS_TYPES.get(vc, ObjectType.VEHICLE))
+        self.lengths.append(veh.getLength(vid))
+        return o
+
+    def _new_person(self, key: str) -> int:
+        o = self.index[key] = len(self.ids)
+        pid = key[2:]
+        self.ids.append(pid)
+        self.vclasses.append("pedestrian")
+        self.types.append(ObjectType.PEDESTRIAN)
+        self.lengths.append(self.libsumo.person.getLength(pid))
+        return o
 
     def record(self, n: int) -> None:
         libsumo = self.libsumo
-        sim, veh, per = libsumo.simulation, libsumo.vehicle, libsumo.person
         step_fn = libsumo.simulationStep
         g = _getters(libsumo)
         v_pos, v_ang, v_spd = g["vehicle_getPosition"], g["vehicle_getAngle"], g["vehicle_getSpeed"]
         p_pos, p_ang, p_spd = g["person_getPosition"], g["person_getAngle"], g["person_getSpeed"]
-        v_ids, p_ids, teleporting = veh.getIDList, per.getIDList, sim.getStartingTeleportIDList
-        index, ids, types, vclasses, lengths = self.index, self.ids, self.types, self.vclasses, self.lengths
-        teleports = self.teleports
-        rows: list[tuple] = []
-        append = rows.append
-        for s in range(self.steps, self.steps + n):
+        v_ids, p_ids = libsumo.vehicle.getIDList, libsumo.person.getIDList
+        teleporting = libsumo.simulation.getStartingTeleportIDList
+        lookup = self.index.get
+        obj, xy, angle, speed, counts = self.obj, self.xy, self.angle, self.speed, self.counts
+        for _ in range(n):
             step_fn()
             for vid in teleporting():
-                teleports[vid] = teleports.get(vid, 0) + 1
-                index.pop(vid, None)
-            for vid in v_ids():
-                o = index.get(vid)
-                if o is None:
-                    o = index[vid] = len(ids)
-                    k = teleports.get(vid, 0)
-                    ids.append(f"{vid}#{k}" if k else vid)
-                    vc = veh.getVehicleClass(vid)
-                    vclasses.append(vc)
-                    types.append(_VCLASS_TYPES.get(vc, ObjectType.VEHICLE))
-                    lengths.append(veh.getLength(vid))
-                append((s, o, *v_pos(vid), v_ang(vid), v_spd(vid)))
-            for pid in p_ids():
-                key = "p:" + pid
-                o = index.get(key)
-                if o is None:
-                    o = index[key] = len(ids)
-                    ids.append(pid)
-                    vclasses.append("pedestrian")
-                    types.append(ObjectType.PEDESTRIAN)
-                    lengths.append(per.getLength(pid))
-                append((s, o, *p_pos(pid), p_ang(pid), p_spd(pid)))
+                self.teleports[vid] = self.teleports.get(vid, 0) + 1
+                self.index.pop(vid, None)
+            vids = v_ids()
+            os_ = list(map(lookup, vids))
+            if None in os_:
+                os_ = [self._new_vehicle(v) if o is None else o for v, o in zip(vids, os_)]
+            pids = p_ids()
+            if pids:
+                keys = ["p:" + p for p in pids]
+                ps = list(map(lookup, keys))
+                if None in ps:
+                    ps = [self._new_person(k) if o is None else o for k, o in zip(keys, ps)]
+                os_ += ps
+            obj += os_
+            xy += map(v_pos, vids)
+            angle += map(v_ang, vids)
+            speed += map(v_spd, vids)
+            if pids:
+                xy += map(p_pos, pids)
+                angle += map(p_ang, pids)
+                speed += map(p_spd, pids)
+            counts.append(len(os_))
         self.steps += n
-        self._arrays.append(np.array(rows, dtype=np.float64).reshape(-1, 6))
 
     def snapshot(self) -> RunRecord:
-        arr = np.concatenate(self._arrays) if self._arrays else np.zeros((0, 6))
-        self._arrays = [arr]
-        obj = arr[:, 1].astype(np.int64)
+        """The record so far (the same object until more steps are recorded)."""
+        if self._snapshot is not None and self._snapshot.num_steps == self.steps:
+            return self._snapshot
+        step = np.repeat(np.arange(self.steps, dtype=np.int64), self.counts)
+        obj = np.array(self.obj, dtype=np.int64)
+        xy = np.array(self.xy, dtype=np.float64).reshape(-1, 2)
+        speed = np.array(self.speed, dtype=np.float64)
+        lengths = np.asarray(self.lengths, dtype=np.float64)
         centre, heading, velocity = sumo_to_av2(
-            arr[:, 2:4], arr[:, 4], arr[:, 5], np.asarray(self.lengths)[obj]
+            xy, np.array(self.angle, dtype=np.float64), speed, lengths[obj]
         )
         empty = np.zeros(0, dtype=np.int64)
-        return RunRecord(
-            step=arr[:, 0].astype(np.int64), obj=obj, position=centre, heading=heading, velocity=velocity,
-            speed=arr[:, 5].copy(), object_ids=list(self.ids), object_types=list(self.types),
-            object_vclass=list(self.vclasses), num_steps=self.steps,
-            first_step_ns=(self.warm_steps + 1) * STEP_NS, lc_obj=empty, lc_step=empty, lc_dir=empty,
+        self._snapshot = RunRecord(
+            step=step, obj=obj, position=centre, heading=heading, velocity=velocity, speed=speed,
+            object_ids=list(self.ids), object_types=list(self.types), object_vclass=list(self.vclasses),
+            num_steps=self.steps, first_step_ns=(self.warm_steps + 1) * STEP_NS,
+            lc_obj=empty, lc_step=empty, lc_dir=empty,
         )  # fmt: skip
+        return self._snapshot
