@@ -10,6 +10,7 @@ since the shortfall depends only on the finished runs' output.
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import shutil
 import sys
@@ -30,6 +31,7 @@ from pctp_sumo.sim.pool import run_tasks
 from pctp_sumo.sim.recipe import SPLITS, DatasetRecipe, load_recipe, with_overrides
 
 MAX_WAVES = 6
+MIN_RUN_QUOTA = 20
 
 
 def run_seed(master: int, split: str, index: int) -> int:
@@ -41,9 +43,11 @@ def plan_runs(
 ) -> tuple[list[RunTask], list[str]]:
     """(tasks of the first unfinished wave, run ids of all planned runs in order).
 
-    Wave 1 covers each split's count in runs of ``scenarios_per_run``; each later wave covers what the
-    finished earlier waves fell short by. A wave is planned only once the previous one is complete,
-    so every quota depends only on deterministic outcomes, never on timing or interruptions.
+    Wave 1 covers each split's count in runs of at most ``scenarios_per_run``, using at least one run
+    per network where the count allows runs of ``MIN_RUN_QUOTA`` (so small datasets still mix all
+    networks); each later wave covers what the finished earlier waves fell short by. A wave is
+    planned only once the previous one is complete, so every quota depends only on deterministic
+    outcomes, never on timing or interruptions.
     """
     tasks: list[RunTask] = []
     order: list[str] = []
@@ -54,8 +58,10 @@ def plan_runs(
             if short <= 0:
                 break
             wave_pending, got = False, 0
+            runs = max(math.ceil(short / recipe.scenarios_per_run), min(len(nets), short // MIN_RUN_QUOTA))
+            per_run = math.ceil(short / max(runs, 1))
             while short > 0:
-                quota = min(short, recipe.scenarios_per_run)
+                quota = min(short, per_run)
                 run_id = f"{split}-{k:05d}"
                 order.append(run_id)
                 if run_id in done:
@@ -158,6 +164,10 @@ def generate(
             for _, n in run_tasks(tasks, workers, backend):
                 if bar is not None:
                     bar.update(n)
+    except BaseException:
+        # runs cut short leave only their staging folders (never a scenario folder): drop them
+        shutil.rmtree(out / ".staging", ignore_errors=True)
+        raise
     finally:
         if bar is not None:
             bar.close()
