@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import functools
+import math
 import sys
 import tempfile
 import time
@@ -54,6 +55,7 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=None)
     ap.add_argument("--horizon", type=int, default=60)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--params-only", action="store_true", help="count parameters, time nothing")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     tmp = None
@@ -78,7 +80,7 @@ def main() -> None:
             collate_fn=functools.partial(Batch.collate, horizon=args.horizon),
         )
         batches = []
-        while len(batches) < args.steps + args.warmup:
+        while not args.params_only and len(batches) < args.steps + args.warmup:
             batches += list(loader)
         batches = batches[: args.steps + args.warmup]
         results = {}
@@ -90,14 +92,19 @@ def main() -> None:
             if n == 0:
                 print(f"{name:7s} {method:7s} {n:10d}  (no weights: not trained)")
                 continue
+            if args.params_only:
+                results[method] = (n, math.nan)
+                print(f"{name:7s} {method:7s} {n:10d}")
+                continue
             dt = time_steps(model, batches, run.train.lr, args.warmup)
             results[method] = (n, dt)
             print(f"{name:7s} {method:7s} {n:10d} {batch_size:5d} {dt:8.3f} {batch_size / dt:10.1f}")
         if "pctp" in results and "qcnet" in results:
             (np_, tp), (nq, tq) = results["pctp"], results["qcnet"]
+            timing = "" if args.params_only else f", step time {tp / tq:.2f}x (aim <= 1.3x)"
             print(
                 f"{name:7s} pctp/qcnet: parameters {np_ / nq:.3f}x (+{(np_ / nq - 1) * 100:.1f} %; reference "
-                f"+27 %), step time {tp / tq:.2f}x (aim <= 1.3x)"
+                f"+27 %){timing}"
             )
     if tmp is not None:
         tmp.cleanup()
