@@ -27,7 +27,7 @@ from pctp_sumo.scenarios.manifest import build_manifest, shard_count
 from pctp_sumo.scenarios.mapcrop import NetworkMap
 from pctp_sumo.sim.job import RunTask
 from pctp_sumo.sim.networks import NetworkRecipe, build_network, recipe_hash, resolve_network, sumo_version
-from pctp_sumo.sim.pool import run_tasks
+from pctp_sumo.sim.pool import check_backend, run_tasks
 from pctp_sumo.sim.recipe import SPLITS, DatasetRecipe, load_recipe, with_overrides
 
 MAX_WAVES = 6
@@ -132,13 +132,7 @@ def generate(
     workers = workers if workers is not None else (os.cpu_count() or 1)
     if workers < 1:
         raise PctpError(f"--workers must be >= 1, got {workers}")
-    if backend == "ray":
-        try:
-            import ray  # noqa: F401
-        except ImportError:
-            raise PctpError(
-                "--backend ray needs Ray, which is not installed: pip install 'pctp-sumo[ray]'"
-            ) from None
+    check_backend(backend)  # before anything is built or written
     nets = [resolve_network(ref, base) for ref in recipe.networks]
     for net in nets:
         NetworkMap.from_net_xml(build_network(net))  # a broken network fails here, before any output

@@ -26,13 +26,27 @@ def run_local(tasks: list[RunTask], workers: int) -> Iterator[tuple[str, int]]:
         yield from pool.imap_unordered(execute, tasks)
 
 
-def run_ray(tasks: list[RunTask], workers: int) -> Iterator[tuple[str, int]]:
+def _import_ray():  # noqa: ANN202
     try:
         import ray
     except ImportError:
         raise PctpError(
             "--backend ray needs Ray, which is not installed: pip install 'pctp-sumo[ray]'"
         ) from None
+    return ray
+
+
+def check_backend(backend: str) -> None:
+    """Fail early, with the fix in the message, on a backend that cannot run here."""
+    if backend == "ray":
+        _import_ray()
+    elif backend != "local":
+        raise PctpError(f"unknown backend {backend!r}; use local or ray")
+
+
+def run_ray(tasks: list[RunTask], workers: int) -> Iterator[tuple[str, int]]:
+    """Each run is one Ray task (one CPU); ``out`` must be a folder every node can write."""
+    ray = _import_ray()
     if not ray.is_initialized():
         ray.init(ignore_reinit_error=True, log_to_driver=False)
     remote = ray.remote(num_cpus=1)(execute)
@@ -50,8 +64,5 @@ def run_ray(tasks: list[RunTask], workers: int) -> Iterator[tuple[str, int]]:
 
 
 def run_tasks(tasks: list[RunTask], workers: int, backend: str) -> Iterator[tuple[str, int]]:
-    if backend == "local":
-        return run_local(tasks, workers)
-    if backend == "ray":
-        return run_ray(tasks, workers)
-    raise PctpError(f"unknown backend {backend!r}; use local or ray")
+    check_backend(backend)
+    return run_local(tasks, workers) if backend == "local" else run_ray(tasks, workers)
