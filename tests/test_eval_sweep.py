@@ -106,7 +106,15 @@ def _fake_result(cell: Cell) -> dict:
                 }
             )
         by_cut[str(cut)] = m
-    return {"by_cut": by_cut, "rows": 40, "train_seconds": 12.0, "key": cell.key}
+    full = by_cut[str(cell.horizon)]
+    by_behaviour = {"straight": {**full, "count": 30}, "left_turn": {**full, "minFDE_6": None, "count": 10}}
+    return {
+        "by_cut": by_cut,
+        "rows": 40,
+        "train_seconds": 12.0,
+        "key": cell.key,
+        "by_behaviour": by_behaviour,
+    }
 
 
 def test_report_from_finished_cells(tmp_path: Path) -> None:
@@ -132,8 +140,10 @@ def test_report_from_finished_cells(tmp_path: Path) -> None:
     assert q["minFDE_6_mean"] == pytest.approx(10.0)  # paired by seed: 10 % at every seed
     assert q["seeds"] == 2
     assert "lowest final-step error" in md and "pctp-sumo sweep" in md and "± " in md
-    assert "PCTP vs qcnet: lower brier_minFDE_6 at 2 of 2 horizons" in md
-    assert "| cv | 0.2 | 0.2 |" in md  # training minutes per method
+    assert "PCTP vs qcnet: lower brier_minFDE_6 at 2 of 2 horizons; the relative gain is +8.6% at 3 s" in md
+    assert "| cv | 12 | 12 |" in md  # training seconds per method
+    assert "## By focal behaviour at 6 s" in md
+    assert "| left_turn | 10 | – | – | – |" in md and "| straight | 30 | 5.427 ± 0.038 |" in md
     assert "`[1, 2, 6]` | `[1, 3]`" in md  # the schedule actually trained at 3 s is shown
     summary = pd.read_csv(out / "summary.csv")
     row = summary[(summary["family"] == "methods") & (summary["label"] == "cv") & (summary["horizon_s"] == 3)]

@@ -58,7 +58,7 @@ def gain_vs_horizon(gains: pd.DataFrame, path: Path, metrics: Sequence[str] = MA
             ax.errorbar(g["horizon_s"], g[f"{m}_mean"], yerr=g[f"{m}_std"], marker="o", capsize=3, label=base)
         ax.axhline(0.0, color="black", lw=0.8)
         ax.set_xlabel("horizon (s)")
-        ax.set_ylabel(f"gain in {LABELS.get(m, m)} (%)")
+        ax.set_ylabel(f"gain in {LABELS.get(m, m).replace(' (m)', '')} (%)")
         ax.grid(alpha=0.3)
     np.atleast_1d(axes)[0].legend(fontsize=8, title="PCTP vs")
     fig.suptitle("Relative gain of PCTP over each baseline (positive = PCTP lower error)")

@@ -60,13 +60,50 @@ def results_frame(items: Sequence[PlanItem], results: dict[str, dict[str, Any]])
     return pd.DataFrame.from_records(records)
 
 
+def behaviour_frame(items: Sequence[PlanItem], results: dict[str, dict[str, Any]]) -> pd.DataFrame:
+    """Per (method, horizon, seed, focal behaviour) metrics of the methods family, where recorded."""
+    records = []
+    for it in items:
+        res = results.get(it.cell.key) or {}
+        if it.family != "methods" or "by_behaviour" not in res:
+            continue
+        for group, m in res["by_behaviour"].items():
+            records.append(
+                {
+                    "label": it.label,
+                    "horizon_s": it.cell.horizon / STEP_HZ,
+                    "seed": it.cell.seed,
+                    "group": group,
+                }
+                | {k: (np.nan if m.get(k) is None else m[k]) for k in ("count", *METRICS)}
+            )
+    return pd.DataFrame.from_records(records)
+
+
+def _behaviour_table(df: pd.DataFrame, metric: str) -> str:
+    """Markdown: a row per behaviour (with its count), a column per method, cells mean ± std over seeds."""
+    labels = list(dict.fromkeys(df["label"]))
+    stats = df.groupby(["group", "label"])[metric].agg(["mean", "std"])
+    counts = df.groupby("group")["count"].max()
+    lines = ["| behaviour | n | " + " | ".join(labels) + " |", "|---" * (len(labels) + 2) + "|"]
+    for group in sorted(counts.index):
+        cells = [
+            _pm(stats.loc[(group, lb), "mean"], stats.loc[(group, lb), "std"])
+            if (group, lb) in stats.index
+            else "–"
+            for lb in labels
+        ]
+        lines.append(f"| {group} | {int(counts[group])} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def summarise(df: pd.DataFrame, by: Sequence[str] = ("family", "label", "horizon_s")) -> pd.DataFrame:
     """Mean and sample std over seeds (std NaN with one seed), plus the seed count."""
     grouped = df.groupby(list(by), sort=False)
     out = grouped[list(METRICS)].agg(["mean", "std"])
     out.columns = [f"{m}_{stat}" for m, stat in out.columns]
     out["seeds"] = grouped["seed"].nunique()
-    out["train_minutes"] = grouped["train_seconds"].mean() / 60
+    out["train_seconds"] = grouped["train_seconds"].mean()
     return out.reset_index()
 
 
@@ -129,11 +166,11 @@ def findings(summary: pd.DataFrame, gain: pd.DataFrame, metric: str = "brier_min
         g = g.sort_values("horizon_s")
         vals = g[f"{metric}_mean"].to_numpy()
         wins = int((vals > 0).sum())
-        trend = "larger" if vals[-1] > vals[0] else "not larger"
+        h0, h1 = g["horizon_s"].iloc[0], g["horizon_s"].iloc[-1]
         out.append(
-            f"PCTP vs {base}: lower {metric} at {wins} of {len(vals)} horizons; the gain is "
-            f"{vals[0]:+.1f}% at {g['horizon_s'].iloc[0]:g} s and {vals[-1]:+.1f}% at "
-            f"{g['horizon_s'].iloc[-1]:g} s ({trend} at the longest horizon than at the shortest)."
+            f"PCTP vs {base}: lower {metric} at {wins} of {len(vals)} horizons; the relative gain is "
+            f"{vals[0]:+.1f}% at {h0:g} s and {vals[-1]:+.1f}% at {h1:g} s "
+            f"({vals[-1] - vals[0]:+.1f} points from the shortest to the longest horizon)."
         )
     for family, what in (("schedules", "schedule"), ("ablations", "variant")):
         fam = summary[summary["family"] == family]
@@ -250,12 +287,29 @@ def write_report(
             ),
             "",
         ]
+    beh = behaviour_frame(items, results)
+    if not beh.empty:
+        beh = beh[beh["horizon_s"] == longest]
+        sections += [
+            f"## By focal behaviour at {longest:g} s",
+            "",
+            "Few scenarios per behaviour: read these as indications, not results.",
+            "",
+            "**minFDE_6**",
+            "",
+            _behaviour_table(beh, "minFDE_6"),
+            "",
+            "**brier_minFDE_6**",
+            "",
+            _behaviour_table(beh, "brier_minFDE_6"),
+            "",
+        ]
     sections += ["## What the numbers show", ""]
     sections += [f"- {line}" for line in findings(summary, gain)] + [""]
     if not methods.empty:
-        sections += ["## Compute", "", "Mean training wall time per cell (minutes):", ""]
-        minutes = methods.assign(t_mean=methods["train_minutes"], t_std=np.nan)
-        sections += [_grid(minutes, "t", method_labels, horizons, "{:.1f}"), ""]
+        sections += ["## Compute", "", "Mean training wall time per cell (seconds, from each run's log):", ""]
+        seconds = methods.assign(t_mean=methods["train_seconds"], t_std=np.nan)
+        sections += [_grid(seconds, "t", method_labels, horizons, "{:.0f}"), ""]
     sections += ["## How this report was made", "", "```"]
     if spec.data.recipe:
         gen = f"pctp-sumo generate --recipe {spec.data.recipe} --out {spec.data.path}"

@@ -97,9 +97,9 @@ def focal_behaviours(data_root: Path | None, scenario_ids: Sequence[str]) -> lis
     return [labels.get(str(s), "unknown") for s in scenario_ids]
 
 
-def _json_ready(x: Any) -> Any:
+def json_ready(x: Any) -> Any:
     if isinstance(x, dict):
-        return {str(k): _json_ready(v) for k, v in x.items()}
+        return {str(k): json_ready(v) for k, v in x.items()}
     if isinstance(x, float | np.floating):
         return None if math.isnan(x) else float(x)
     if isinstance(x, np.integer):
@@ -181,7 +181,7 @@ def evaluate_predictions(
     table = breakdown_table(loc, prob, target, valid, groups, ks)
     write_table(table, metrics_path)
     payload = {**info, "ground_truth": True, "conventions": CONVENTIONS, **nested_metrics(table)}
-    _atomic_write_text(json_path, json.dumps(_json_ready(payload), indent=2))
+    _atomic_write_text(json_path, json.dumps(json_ready(payload), indent=2))
     return EvalResult(table, metrics_path, json_path, sub_path)
 
 

@@ -29,7 +29,9 @@ from typing import Any, Literal
 
 from pctp_sumo.config import load_dataclass, read_toml
 from pctp_sumo.errors import PctpError
-from pctp_sumo.evaluation.metrics import DEFAULT_KS, STEP_HZ, metrics_by_horizon
+from pctp_sumo.evaluation.horizons import breakdown_table, metric_columns
+from pctp_sumo.evaluation.metrics import STEP_HZ
+from pctp_sumo.evaluation.run_eval import focal_behaviours, json_ready, nested_metrics, object_type_names
 from pctp_sumo.model.config import Method
 from pctp_sumo.model.pivots import pivot_layout, scale_schedule
 
@@ -80,6 +82,7 @@ class SweepSpec:
     seeds: tuple[int, ...] = (0,)
     runs: str | None = None  # where the cells' runs go (default runs/sweeps/<spec name>)
     split: Literal["val", "test"] = "val"
+    all_scored: bool = False  # score every scored agent, not only the focal one
     device: str = "cpu"
     model: dict[str, Any] = field(default_factory=dict)  # [model] overrides on top of the preset
     train: dict[str, Any] = field(default_factory=dict)  # [train] overrides on top of the preset
@@ -245,6 +248,14 @@ def ensure_data(spec: SweepSpec, spec_path: Path, progress: bool) -> Path:
     return data
 
 
+def _train_seconds(run_dir: Path, fallback: float) -> float:
+    """The run's training time over all its invocations (sum of ``log.csv``'s per-epoch ``time_s``)."""
+    from pctp_sumo.training.checkpoint import read_log_csv
+
+    times = [float(r["time_s"]) for r in read_log_csv(run_dir / "log.csv") if r.get("time_s")]
+    return sum(times) if times else fallback
+
+
 def run_cell(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path, progress: bool) -> dict[str, Any]:
     """Train (or resume) and evaluate one cell; writes and returns ``metrics.json``'s content."""
     from pctp_sumo.training import predict, train
@@ -266,16 +277,25 @@ def run_cell(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path, progress: 
         progress=progress,
     )
     train_s = time.perf_counter() - t0
-    preds = predict(run_dir, split=spec.split, data=data)
-    by_cut = metrics_by_horizon(preds.loc, preds.prob, preds.target, preds.target_valid, DEFAULT_KS)
+    preds = predict(run_dir, split=spec.split, data=data, all_scored=spec.all_scored)
+    groups = {"object_type": object_type_names(preds.object_types)}
+    behaviours = focal_behaviours(data, preds.scenario_ids)
+    if behaviours is not None:
+        groups = {"behaviour": behaviours, **groups}
+    table = breakdown_table(preds.loc, preds.prob, preds.target, preds.target_valid, groups)
+    overall = table[table["breakdown"] == "all"]
+    nested = nested_metrics(table)
     result = {
         "cell": dataclasses.asdict(cell),
         "key": cell.key,
         "rows": len(preds.scenario_ids),
-        "train_seconds": round(train_s, 1),
-        "by_cut": {str(c): m for c, m in by_cut.items()},
+        "train_seconds": round(_train_seconds(run_dir, train_s), 1),
+        "by_cut": {
+            str(r["horizon_steps"]): {c: r[c] for c in metric_columns()} for _, r in overall.iterrows()
+        },
+        **{k: v for k, v in nested.items() if k in ("by_behaviour", "by_object_type")},
     }
-    _write_json(done, result)
+    _write_json(done, json_ready(result))
     return result
 
 
