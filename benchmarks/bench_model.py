@@ -61,13 +61,14 @@ def real_batches(data: Path, num: int, batch: int) -> list[Batch]:
     ]
 
 
-def time_train_steps(model, batches: list[Batch], warmup: int = 1) -> float:
-    """Seconds per training step (median over the timed steps)."""
+def time_train_steps(model, batches: list[Batch], warmup: int = 1) -> tuple[float, float]:
+    """Wall and process-CPU seconds per training step (medians over the timed steps). On a shared
+    machine the CPU time is the steadier figure: other processes inflate wall time, not CPU time."""
     opt = torch.optim.AdamW(model.parameters(), lr=5e-4)
     model.train()
-    times = []
+    times, cpu = [], []
     for i, b in enumerate(batches):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         pred = model(b)
         loss, _ = model.loss(b, pred)
         opt.zero_grad(set_to_none=True)
@@ -75,7 +76,8 @@ def time_train_steps(model, batches: list[Batch], warmup: int = 1) -> float:
         opt.step()
         if i >= warmup:
             times.append(time.perf_counter() - t0)
-    return float(np.median(times))
+            cpu.append(time.process_time() - c0)
+    return float(np.median(times)), float(np.median(cpu))
 
 
 def main() -> None:
@@ -84,7 +86,7 @@ def main() -> None:
     ap.add_argument("--methods", nargs="+", default=list(METHODS))
     ap.add_argument("--batch", type=int, default=8, help="scenes per step")
     ap.add_argument("--steps", type=int, default=4, help="timed steps (plus one warm-up)")
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (1: CPU time = compute time)")
     ap.add_argument("--data", type=Path, help="time on this dataset's train scenes instead of synthetic ones")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -92,7 +94,10 @@ def main() -> None:
     source = args.data or "synthetic AV2-like scenes"
     print(f"threads={args.threads} batch={args.batch} scenes, {args.steps} timed steps, {source}")
     print(f"load average at start: {os.getloadavg()[0]:.2f} (timings are only comparable at low load)\n")
-    print(f"{'preset':8s} {'method':9s} {'params':>10s} {'vs qcnet':>9s} {'s/step':>8s} {'scenes/s':>9s}")
+    print(
+        f"{'preset':8s} {'method':9s} {'params':>10s} {'vs qcnet':>9s} {'s/step':>8s} {'scenes/s':>9s} "
+        f"{'cpu s/step':>10s} {'scenes/cpu-s':>12s}"
+    )
     for preset in args.presets:
         batch = args.batch
         if args.data:
@@ -100,19 +105,24 @@ def main() -> None:
         else:
             batches = make_batches(args.steps + 1, batch)
         step_time: dict[str, float] = {}
+        cpu_time: dict[str, float] = {}
         params: dict[str, int] = {}
         for method in args.methods:
             model = build_model(dataclasses.replace(PRESETS[preset], method=method), 50, 60)
             params[method] = sum(p.numel() for p in model.parameters())
-            step_time[method] = time_train_steps(model, batches)
+            step_time[method], cpu_time[method] = time_train_steps(model, batches)
         for method in args.methods:
             rel = f"{params[method] / params['qcnet'] - 1:+.1%}" if "qcnet" in params else ""
             print(
                 f"{preset:8s} {method:9s} {params[method]:10,d} {rel:>9s} "
-                f"{step_time[method]:8.3f} {batch / step_time[method]:9.2f}"
+                f"{step_time[method]:8.3f} {batch / step_time[method]:9.2f} "
+                f"{cpu_time[method]:10.3f} {batch / cpu_time[method]:12.2f}"
             )
         if "pctp" in step_time and "qcnet" in step_time:
-            print(f"{preset:8s} PCTP/QCNet step-time ratio: {step_time['pctp'] / step_time['qcnet']:.2f}")
+            print(
+                f"{preset:8s} PCTP/QCNet step-time ratio: wall {step_time['pctp'] / step_time['qcnet']:.2f}, "
+                f"cpu {cpu_time['pctp'] / cpu_time['qcnet']:.2f}"
+            )
         if preset == "paper" and "qcnet" in params:
             print(
                 f"paper qcnet params vs QCNet 7,660,673: {params['qcnet'] / QCNET_REFERENCE_PARAMS - 1:+.2%}"
