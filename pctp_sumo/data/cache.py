@@ -10,7 +10,8 @@ name, size and mtime: a changed dataset gets a new folder (stale ones of the sam
 A build writes into a temporary folder and renames it into place, so a half-built cache is never read.
 
 Layout: ``<cache_root>/<split>-h<H>-<key>/{meta.json, <field>.bin, ...}``; ``cache_root`` defaults to
-``<data>/.pctp_cache`` (or ``$PCTP_SUMO_CACHE/<dataset-hash>`` when the data folder is read-only).
+``<data>/.pctp_cache``, or ``$PCTP_SUMO_CACHE/<hash of the data path>`` when that variable is set (for
+read-only dataset folders such as a shared copy of real AV2).
 """
 
 from __future__ import annotations
