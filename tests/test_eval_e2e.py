@@ -95,6 +95,9 @@ def test_viz_draws_the_scenario_with_predictions(swept: dict[str, Path], tmp_pat
     out = tmp_path / "v.png"
     assert main(["viz", str(scenario), "--run", str(run), "--out", str(out)]) == 0
     assert out.read_bytes()[:4] == b"\x89PNG" and out.stat().st_size > 20_000
+    bare = tmp_path / "bare.png"  # the scenario alone, no run
+    assert main(["viz", str(scenario), "--out", str(bare)]) == 0
+    assert bare.read_bytes()[:4] == b"\x89PNG" and bare.stat().st_size < out.stat().st_size
     with pytest.raises(PctpError, match="SCENARIO_DIR"):
         from pctp_sumo.evaluation import visualize
 

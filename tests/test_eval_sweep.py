@@ -166,3 +166,25 @@ def test_family_seeds_override_the_default(tmp_path: Path) -> None:
         for f in ("methods", "schedules", "ablations")
     }
     assert seeds == {"methods": [0, 1], "schedules": [3], "ablations": [0]}
+
+
+def test_a_failing_cell_is_reported_and_the_rest_still_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from pctp_sumo.evaluation import sweep
+
+    text = SPEC.replace('title = "test sweep"', f'title = "test sweep"\nruns = "{tmp_path}/cells"')
+    spec_path = _spec(tmp_path, text)
+    bad = "h060-qcnet-seed1"
+
+    def fake_cell(spec, cell, cell_dir, data, progress):
+        if cell.key == bad:
+            raise PctpError("train: loss became NaN at step 3")
+        return _fake_result(cell)
+
+    monkeypatch.setattr(sweep, "ensure_data", lambda spec, path, progress: tmp_path)
+    monkeypatch.setattr(sweep, "run_cell", fake_cell)
+    with pytest.raises(PctpError, match=f"1 of 20 cells failed \\(first: {bad}: train: loss became NaN"):
+        sweep.run_sweep(spec_path, out=tmp_path / "r", progress=False)
+    md = (tmp_path / "r" / "report.md").read_text()
+    assert f"- `{bad}`: train: loss became NaN at step 3" in md and "19 of 20 cells finished" in md

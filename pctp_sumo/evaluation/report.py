@@ -185,9 +185,15 @@ def findings(summary: pd.DataFrame, gain: pd.DataFrame, metric: str = "brier_min
 
 
 def write_report(
-    spec: SweepSpec, spec_path: Path, items: Sequence[PlanItem], results: dict[str, dict[str, Any]], out: Path
+    spec: SweepSpec,
+    spec_path: Path,
+    items: Sequence[PlanItem],
+    results: dict[str, dict[str, Any]],
+    out: Path,
+    failed: dict[str, str] | None = None,
 ) -> Path:
-    """Write every report file into ``out``; returns the path of ``report.md``."""
+    """Write every report file into ``out``; returns the path of ``report.md``. ``failed`` maps the
+    keys of cells that raised to their error, listed in the report."""
     out.mkdir(parents=True, exist_ok=True)
     df = results_frame(items, results)
     if df.empty:
@@ -214,6 +220,9 @@ def write_report(
         "Values are mean ± sample std over seeds (no ± with one seed).",
         "",
     ]
+    if failed:
+        sections += ["**Failed cells** (missing from the tables; a rerun retries them):", ""]
+        sections += [f"- `{key}`: {msg}" for key, msg in failed.items()] + [""]
     methods = summary[summary["family"] == "methods"]
     if not methods.empty:
         plots.metric_vs_horizon(

@@ -312,6 +312,7 @@ def run_sweep(
     cells = {it.cell.key: it.cell for it in items}
     runs = Path(spec.runs) if spec.runs is not None else Path("runs") / "sweeps" / spec_path.stem
     results: dict[str, dict[str, Any]] = {}
+    failed: dict[str, str] = {}
     if only_report:
         for key in cells:
             f = runs / key / "metrics.json"
@@ -325,8 +326,19 @@ def run_sweep(
             state = "done" if (runs / key / "metrics.json").is_file() else "running"
             if progress:
                 print(f"[{i}/{len(cells)}] {key}: {state}", flush=True)
-            results[key] = run_cell(spec, cell, runs / key, data, progress)
-    write_report(spec, spec_path, items, results, out)
-    if progress:
-        print(f"report: {out / 'report.md'} ({len(results)}/{len(cells)} cells)")
+            try:
+                results[key] = run_cell(spec, cell, runs / key, data, progress)
+            except PctpError as e:  # e.g. a loss that turned NaN: keep going, report it, retry on rerun
+                failed[key] = str(e)
+                print(f"[{i}/{len(cells)}] {key}: failed: {e}", flush=True)
+    if results:
+        write_report(spec, spec_path, items, results, out, failed)
+        if progress:
+            print(f"report: {out / 'report.md'} ({len(results)}/{len(cells)} cells)")
+    if failed:
+        first = next(iter(failed))
+        raise PctpError(
+            f"{spec_path}: {len(failed)} of {len(cells)} cells failed (first: {first}: {failed[first]}); "
+            "rerun the same command to retry them"
+        )
     return out
