@@ -31,7 +31,6 @@ from pctp_sumo.sim.pool import check_backend, run_tasks
 from pctp_sumo.sim.recipe import SPLITS, DatasetRecipe, load_recipe, with_overrides
 
 MAX_WAVES = 6
-MIN_RUN_QUOTA = 20
 
 
 def run_seed(master: int, split: str, index: int) -> int:
@@ -44,10 +43,11 @@ def plan_runs(
     """(tasks of the first unfinished wave, run ids of all planned runs in order).
 
     Wave 1 covers each split's count in runs of at most ``scenarios_per_run``, using at least one run
-    per network where the count allows runs of ``MIN_RUN_QUOTA`` (so small datasets still mix all
-    networks); each later wave covers what the finished earlier waves fell short by. A wave is
-    planned only once the previous one is complete, so every quota depends only on deterministic
-    outcomes, never on timing or interruptions.
+    per network where the count allows runs of a third of that (so small datasets still mix all
+    networks, and runs stay long enough to amortise their warm-up and demand); each later wave
+    covers what the finished earlier waves fell short by. A wave is planned only once the previous
+    one is complete, so every quota depends only on deterministic outcomes, never on timing or
+    interruptions.
     """
     tasks: list[RunTask] = []
     order: list[str] = []
@@ -58,7 +58,8 @@ def plan_runs(
             if short <= 0:
                 break
             wave_pending, got = False, 0
-            runs = max(math.ceil(short / recipe.scenarios_per_run), min(len(nets), short // MIN_RUN_QUOTA))
+            min_quota = max(1, recipe.scenarios_per_run // 3)
+            runs = max(math.ceil(short / recipe.scenarios_per_run), min(len(nets), short // min_quota))
             per_run = math.ceil(short / max(runs, 1))
             while short > 0:
                 quota = min(short, per_run)
