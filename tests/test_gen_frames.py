@@ -66,3 +66,39 @@ def test_recorded_motion_agrees_with_heading_and_velocity(tmp_path: Path, monkey
     ang = np.arctan2(disp[ok][:, 1], disp[ok][:, 0])
     off = np.abs(wrap_angle(ang - rec.heading[order][i + 1][ok]))
     assert np.mean(off < 1e-3) > 0.97 and off.max() < 0.2  # lane changes add a little sideways motion
+
+
+def test_sumo_positions_are_lane_positions_for_vehicles_and_persons(tmp_path: Path, monkeypatch) -> None:
+    """getPosition is the point at getLanePosition along the lane for vehicles *and* pedestrians, and
+    SUMO's lane position is an object's front (vehicles: front bumper; striping pedestrians: their
+    front in walking direction, ``getMaxX``), so one front → centre shift serves both."""
+    import sumolib
+
+    from pctp_sumo.sim.runner import _sumo_args, import_libsumo
+
+    monkeypatch.setenv("PCTP_SUMO_CACHE", str(tmp_path))
+    net = build_network(resolve_network("urban"))
+    recipe = DemandRecipe(passenger=0.5, bus=0, truck=0, motorcycle=0, bicycle=0, pedestrian=1.0)
+    routes = write_demand(net, recipe, 4, 60, tmp_path)
+    lanes = sumolib.net.readNet(str(net))
+    libsumo = import_libsumo()
+    libsumo.start(_sumo_args(net, routes, 4, 60, tmp_path))
+    gaps = {"vehicle": [], "person": []}
+    try:
+        for _ in range(400):
+            libsumo.simulationStep()
+            for kind in gaps:
+                dom = getattr(libsumo, kind)
+                for i in dom.getIDList():
+                    lane = dom.getLaneID(i)
+                    if not lane or lane.startswith(":"):
+                        continue
+                    along = sumolib.geomhelper.polygonOffsetWithMinimumDistanceToPoint(
+                        dom.getPosition(i), lanes.getLane(lane).getShape()
+                    )
+                    gaps[kind].append(along - dom.getLanePosition(i))
+    finally:
+        libsumo.close()
+    for kind, g in gaps.items():
+        assert len(g) > 100, kind
+        assert np.median(np.abs(g)) < 0.05, kind
