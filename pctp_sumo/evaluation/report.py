@@ -167,6 +167,9 @@ def findings(summary: pd.DataFrame, gain: pd.DataFrame, metric: str = "brier_min
         vals = g[f"{metric}_mean"].to_numpy()
         wins = int((vals > 0).sum())
         h0, h1 = g["horizon_s"].iloc[0], g["horizon_s"].iloc[-1]
+        if len(vals) == 1:
+            out.append(f"PCTP vs {base} at {h0:g} s: relative gain in {metric} {vals[0]:+.1f}%.")
+            continue
         out.append(
             f"PCTP vs {base}: lower {metric} at {wins} of {len(vals)} horizons; the relative gain is "
             f"{vals[0]:+.1f}% at {h0:g} s and {vals[-1]:+.1f}% at {h1:g} s "
@@ -175,6 +178,8 @@ def findings(summary: pd.DataFrame, gain: pd.DataFrame, metric: str = "brier_min
     for family, what in (("schedules", "schedule"), ("ablations", "variant")):
         fam = summary[summary["family"] == family]
         for h, g in fam.groupby("horizon_s"):
+            if len(g) < 2:
+                continue
             best = g.loc[g[f"{metric}_mean"].idxmin()]
             spread = g[f"{metric}_mean"].max() - g[f"{metric}_mean"].min()
             out.append(
