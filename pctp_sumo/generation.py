@@ -10,11 +10,13 @@ since the shortfall depends only on the finished runs' output.
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import math
 import os
 import shutil
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -139,6 +141,31 @@ def generate(
         NetworkMap.from_net_xml(build_network(net))  # a broken network fails here, before any output
     out = Path(out)
     _check_out(out, recipe.digest())
+    with _exclusive(out):
+        return _generate_locked(recipe, nets, out, workers, backend, progress, t_start)
+
+
+@contextlib.contextmanager
+def _exclusive(out: Path) -> Iterator[None]:
+    """Hold ``<out>/.lock`` so that a second ``generate`` on the same folder stops with a clear error
+    instead of sharing (and deleting) the first one's staging folders."""
+    with open(out / ".lock", "w") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise PctpError(f"output folder {out} is in use by another pctp-sumo generate") from None
+        yield
+
+
+def _generate_locked(
+    recipe: DatasetRecipe,
+    nets: list[NetworkRecipe],
+    out: Path,
+    workers: int,
+    backend: str,
+    progress: bool,
+    t_start: float,
+) -> dict:
     runs_dir = out / ".runs"
     bar = None
     if progress:

@@ -120,3 +120,16 @@ def test_ray_backend_without_ray(tmp_path: Path, capsys: pytest.CaptureFixture) 
     rc, err = run_cli(capsys, "--out", str(tmp_path / "o"), "--backend", "ray", "--scenarios", "3")
     assert rc == 2 and "pip install 'pctp-sumo[ray]'" in err
     assert not (tmp_path / "o").exists()
+
+
+def test_second_generate_on_the_same_folder_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    import fcntl
+
+    out = tmp_path / "o"
+    recipe = write_recipe(tmp_path, TINY)
+    rc, _ = run_cli(capsys, "--recipe", str(recipe), "--out", str(out), "--scenarios", "1", "--workers", "1")
+    assert rc == 0
+    with open(out / ".lock", "w") as held:
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)  # as a running generate holds it
+        rc, err = run_cli(capsys, "--recipe", str(recipe), "--out", str(out), "--scenarios", "1")
+    assert rc == 2 and "in use by another pctp-sumo generate" in err
