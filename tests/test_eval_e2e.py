@@ -122,3 +122,12 @@ def test_existing_dataset_is_not_regenerated(swept: dict[str, Path], monkeypatch
 
     monkeypatch.setattr(pctp_sumo.generation, "generate", refuse)
     assert ensure_data(load_spec(swept["spec"]), swept["spec"], progress=False) == swept["data"]
+
+
+def test_changed_spec_settings_are_not_silently_reused(swept: dict[str, Path], tmp_path: Path) -> None:
+    spec = tmp_path / "changed.toml"
+    spec.write_text(swept["spec"].read_text().replace("epochs = 1", "epochs = 2"))
+    with pytest.raises(PctpError, match=r"5 of 5 cells failed .*made with other settings \(config changed"):
+        from pctp_sumo.evaluation import run_sweep
+
+        run_sweep(spec, out=tmp_path / "r", progress=False)

@@ -256,14 +256,41 @@ def _train_seconds(run_dir: Path, fallback: float) -> float:
     return sum(times) if times else fallback
 
 
+def cell_settings(spec: SweepSpec, cell: Cell, data: Path) -> dict[str, Any]:
+    """Everything that decides a cell's numbers besides its key; a finished cell is reused only if
+    these are unchanged."""
+    return {
+        "config": cell_config(spec, cell),
+        "data": str(data),
+        "split": spec.split,
+        "all_scored": spec.all_scored,
+    }
+
+
+def _check_settings(cell_dir: Path, settings: dict[str, Any]) -> None:
+    """Record a cell's settings on first use; PctpError if an existing cell was made with others."""
+    path = cell_dir / "settings.json"
+    if path.is_file():
+        old = json.loads(path.read_text())
+        changed = sorted(k for k in settings.keys() | old.keys() if old.get(k) != settings.get(k))
+        if changed:
+            raise PctpError(
+                f"{cell_dir}: made with other settings ({', '.join(changed)} changed in the spec); "
+                "delete that cell folder to redo it, or set another `runs` folder in the spec"
+            )
+        return
+    cell_dir.mkdir(parents=True, exist_ok=True)
+    _write_json(path, settings)
+
+
 def run_cell(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path, progress: bool) -> dict[str, Any]:
     """Train (or resume) and evaluate one cell; writes and returns ``metrics.json``'s content."""
     from pctp_sumo.training import predict, train
 
     done = cell_dir / "metrics.json"
+    _check_settings(cell_dir, cell_settings(spec, cell, data))
     if done.is_file():
         return json.loads(done.read_text())
-    cell_dir.mkdir(parents=True, exist_ok=True)
     run_dir = cell_dir / "run"
     t0 = time.perf_counter()
     train(
