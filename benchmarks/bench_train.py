@@ -4,8 +4,10 @@ counts of PCTP and the QCNet-style baseline at the same preset, and PCTP's step 
     python benchmarks/bench_train.py --data DIR [--presets tiny small paper] [--steps 10] [--threads 2]
 
 Aims (issue 3): PCTP adds < 27 % parameters over the baseline (the reference code adds ~27 %) and
-takes <= 1.3x its step time. Batches are the preset's batch size (``--batch`` overrides), drawn in the
-trainer's order from the train split's feature cache; the first ``--warmup`` steps are not timed.
+takes <= 1.3x its step time (compared in CPU time: on a shared machine wall time mostly measures the
+other jobs; one thread by default for the same reason). Batches are the preset's batch size
+(``--batch`` overrides), shuffled from the train split's feature cache; the first ``--warmup`` steps
+are not timed.
 """
 
 from __future__ import annotations
@@ -29,20 +31,22 @@ from pctp_sumo.training.config import preset
 from pctp_sumo.training.loop import param_groups
 
 
-def time_steps(model, batches, lr: float, warmup: int) -> float:
-    """Seconds per optimizer step, averaged over the timed batches."""
+def time_steps(model, batches, lr: float, warmup: int) -> tuple[float, float]:
+    """(wall, CPU) seconds per optimizer step, averaged over the timed batches."""
     opt = torch.optim.AdamW(param_groups(model, 1e-4), lr=lr)
     model.train()
-    elapsed = 0.0
+    wall = cpu = 0.0
     for i, batch in enumerate(batches):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         loss, _ = model.loss(batch, model(batch))
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
         if i >= warmup:
-            elapsed += time.perf_counter() - t0
-    return elapsed / max(1, len(batches) - warmup)
+            wall += time.perf_counter() - t0
+            cpu += time.process_time() - c0
+    n = max(1, len(batches) - warmup)
+    return wall / n, cpu / n
 
 
 def main() -> None:
@@ -54,7 +58,7 @@ def main() -> None:
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--batch", type=int, default=None)
     ap.add_argument("--horizon", type=int, default=60)
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--params-only", action="store_true", help="count parameters, time nothing")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -68,7 +72,10 @@ def main() -> None:
         print("no --data: timing the hand-made test scenarios")
     scenes = open_split(args.data, "train")
     print(f"{len(scenes)} train scenes from {args.data}; horizon {args.horizon}; {args.threads} threads")
-    print(f"{'preset':7s} {'method':7s} {'params':>10s} {'batch':>5s} {'s/step':>8s} {'samples/s':>10s}")
+    print(
+        f"{'preset':7s} {'method':7s} {'params':>10s} {'batch':>5s} {'wall s/step':>11s} {'CPU s/step':>10s} "
+        f"{'samples/s':>9s} {'per CPU-s':>9s}"
+    )
     for name in args.presets:
         run = preset(name)
         batch_size = args.batch or run.train.batch_size
@@ -96,9 +103,12 @@ def main() -> None:
                 results[method] = (n, math.nan)
                 print(f"{name:7s} {method:7s} {n:10d}")
                 continue
-            dt = time_steps(model, batches, run.train.lr, args.warmup)
-            results[method] = (n, dt)
-            print(f"{name:7s} {method:7s} {n:10d} {batch_size:5d} {dt:8.3f} {batch_size / dt:10.1f}")
+            dt, cpu = time_steps(model, batches, run.train.lr, args.warmup)
+            results[method] = (n, cpu)
+            print(
+                f"{name:7s} {method:7s} {n:10d} {batch_size:5d} {dt:11.3f} {cpu:10.3f} "
+                f"{batch_size / dt:9.1f} {batch_size / cpu:9.1f}"
+            )
         if "pctp" in results and "qcnet" in results:
             (np_, tp), (nq, tq) = results["pctp"], results["qcnet"]
             timing = "" if args.params_only else f", step time {tp / tq:.2f}x (aim <= 1.3x)"

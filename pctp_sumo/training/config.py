@@ -71,7 +71,9 @@ TRAIN_PRESETS: dict[str, TrainConfig] = {
     "tiny": TrainConfig(epochs=2, batch_size=4, lr=2e-3, val_batch_size=8, cache_workers=1, threads=1),
     # ~30 min on 2 CPU cores for ~400 train scenes. lr 3e-3 beat 1e-3 clearly on a short run (80 train
     # scenes, 12 epochs: val minFDE6 16.6 vs 21.6 m); warm-up and clipping keep the high rate stable.
-    "small": TrainConfig(epochs=30, batch_size=16, lr=3e-3, warmup_steps=50, grad_clip=5.0),
+    # One intra-op thread: on 2 shared cores a second thread made steps several times slower; use
+    # torchrun --nproc_per_node 2 to use both cores.
+    "small": TrainConfig(epochs=30, batch_size=16, lr=3e-3, warmup_steps=50, grad_clip=5.0, threads=1),
     "paper": TrainConfig(),
 }
 PRESET_NAMES = tuple(TRAIN_PRESETS)
