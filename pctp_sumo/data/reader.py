@@ -90,7 +90,8 @@ def read_scenario(path: str | Path, num_observed: int = 50) -> Scenario:
     path = Path(path)
     try:
         # One thread: feature building runs one scenario per process, in parallel over scenarios.
-        table = pq.ParquetFile(path).read(columns=list(_COLUMNS), use_threads=False)
+        with pq.ParquetFile(path) as f:
+            table = f.read(columns=list(_COLUMNS), use_threads=False)
         table = table.sort_by([("track_id", "ascending"), ("timestep", "ascending")])
     except (OSError, pa.ArrowException) as e:
         raise PctpError(f"{path}: not a readable scenario Parquet file: {e}") from None
