@@ -215,8 +215,9 @@ def write_report(
     sections = [f"# {spec.title}", ""]
     n_cells = len({it.cell.key for it in items})
     sections += [
-        f"Dataset `{spec.data.path}`, split `{spec.split}`, {int(df['rows'].max())} scored focal agents "
-        f"per cell; preset `{spec.preset}`; seeds {list(spec.seeds)}; "
+        f"Dataset `{spec.data.path}`, split `{spec.split}`, {int(df['rows'].max())} "
+        f"{'scored' if spec.all_scored else 'focal'} agents per cell; preset `{spec.preset}`; "
+        f"seeds {list(spec.seeds)}; "
         f"{len(results)} of {n_cells} cells finished.",
         "",
         f"**Metric conventions.** {CONVENTIONS} Each model is trained at its own horizon; "
