@@ -67,6 +67,22 @@ def test_list_scenarios_and_bad_folders(tmp_path):
         list_scenarios(tmp_path / "ds", "train")
 
 
+def test_bad_columns(tmp_path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    from test_data_fixtures import scenario_table
+
+    table = scenario_table("x", np.random.default_rng(0))
+    pq.write_table(table.drop_columns(["heading"]), tmp_path / "a.parquet")
+    with pytest.raises(PctpError, match=r"a.parquet: missing AV2 column.*heading"):
+        read_scenario(tmp_path / "a.parquet")
+    i = table.schema.get_field_index("object_type")
+    upper = table.set_column(i, "object_type", pa.array(["VEHICLE"] * table.num_rows))
+    pq.write_table(upper, tmp_path / "b.parquet")
+    with pytest.raises(PctpError, match="b.parquet: track '1' has object_type 'VEHICLE' / category 3"):
+        read_scenario(tmp_path / "b.parquet")
+
+
 def test_corrupt_files_name_the_file(tmp_path):
     d = write_scenario(tmp_path / "train", "s3", np.random.default_rng(0))
     pq_path, map_path = d / "scenario_s3.parquet", d / "log_map_archive_s3.json"

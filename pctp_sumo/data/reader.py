@@ -93,6 +93,8 @@ def read_scenario(path: str | Path, num_observed: int = 50) -> Scenario:
         with pq.ParquetFile(path) as f:
             table = f.read(columns=list(_COLUMNS), use_threads=False)
         table = table.sort_by([("track_id", "ascending"), ("timestep", "ascending")])
+    except KeyError as e:  # pyarrow: 'Field "heading" does not exist in schema'
+        raise PctpError(f"{path}: missing AV2 column ({e.args[0]})") from None
     except (OSError, pa.ArrowException) as e:
         raise PctpError(f"{path}: not a readable scenario Parquet file: {e}") from None
     if table.num_rows == 0:
@@ -119,7 +121,7 @@ def read_scenario(path: str | Path, num_observed: int = 50) -> Scenario:
             cat = TrackCategory(int(category[a]))
         except (KeyError, ValueError):
             raise PctpError(
-                f"{path}: track {tid!r} has object_type {obj_type[a]!r} / category {category[a]!r}, "
+                f"{path}: track {tid!r} has object_type {str(obj_type[a])!r} / category {int(category[a])}, "
                 "not an AV2 value"
             ) from None
         tracks.append(Track(str(tid), otype, cat, timestep[a:b], position[a:b], heading[a:b], velocity[a:b]))
