@@ -92,9 +92,12 @@ def read_scenario(path: str | Path, num_observed: int = 50) -> Scenario:
         # One thread: feature building runs one scenario per process, in parallel over scenarios.
         with pq.ParquetFile(path) as f:
             table = f.read(columns=list(_COLUMNS), use_threads=False)
+        missing = [c for c in _COLUMNS if c not in table.column_names]
+        if missing:  # read() skips absent columns silently
+            raise KeyError(missing[0])
         table = table.sort_by([("track_id", "ascending"), ("timestep", "ascending")])
-    except KeyError as e:  # pyarrow: 'Field "heading" does not exist in schema'
-        raise PctpError(f"{path}: missing AV2 column ({e.args[0]})") from None
+    except KeyError as e:
+        raise PctpError(f"{path}: missing AV2 column {e.args[0]!r}") from None
     except (OSError, pa.ArrowException) as e:
         raise PctpError(f"{path}: not a readable scenario Parquet file: {e}") from None
     if table.num_rows == 0:
