@@ -267,7 +267,8 @@ def _train(
         torch.set_rng_state(ckpt["rng"][info.rank] if info.rank < len(ckpt["rng"]) else ckpt["rng"][0])
     else:
         torch.manual_seed(t.seed + 1 + info.rank)  # dropout streams differ per rank, fixed per seed
-    net = DistributedDataParallel(model, find_unused_parameters=True) if info.enabled else model
+    # Every method uses all its parameters in each step (checked for all methods and ablations).
+    net = DistributedDataParallel(model) if info.enabled else model
     tb = _tensorboard(out, info.is_main)
 
     from tqdm import tqdm
