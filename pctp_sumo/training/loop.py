@@ -264,7 +264,7 @@ def _train(
         optimizer.load_state_dict(ckpt["optimizer"])
         scheduler.load_state_dict(ckpt["scheduler"])
         start_epoch, step, best, rows = ckpt["epoch"], ckpt["step"], ckpt["best"], list(ckpt["log"])
-        torch.set_rng_state(ckpt["rng"][info.rank] if info.rank < len(ckpt["rng"]) else ckpt["rng"][0])
+        _set_rng_state(info, ckpt["rng"][info.rank] if info.rank < len(ckpt["rng"]) else ckpt["rng"][0])
     else:
         torch.manual_seed(t.seed + 1 + info.rank)  # dropout streams differ per rank, fixed per seed
     # Every method uses all its parameters in each step (checked for all methods and ablations).
@@ -318,9 +318,7 @@ def _train(
             info, torch.tensor([sums[k] for k in keys] + [n_batches], dtype=torch.float64)
         )
         train_means = {f"train_{k}": float(v / totals[-1]) for k, v in zip(keys, totals[:-1])}
-        rng = [torch.get_rng_state()]
-        if info.enabled:
-            rng = _gather_rng(info)
+        rng = _gather_rng(info)
         if info.is_main:
             row: dict[str, Any] = {"epoch": epoch + 1, "step": step, "lr": float(scheduler.get_last_lr()[0])}
             row.update(train_means)
@@ -359,17 +357,38 @@ def _train(
     if info.is_main and not (ckpt_dir / BEST).is_file():  # no finite val metric ever: best = last
         save_checkpoint(ckpt_dir / BEST, load_checkpoint(ckpt_dir / LAST))
     log.info("done")
-    for h in list(log.handlers):  # many runs in one process (sweeps): do not keep files open
-        log.removeHandler(h)
-        h.close()
+    _close(log)
     return out
 
 
+def _close(log: logging.Logger) -> None:
+    for h in list(log.handlers):  # many runs in one process (sweeps): do not keep files open
+        log.removeHandler(h)
+        h.close()
+
+
+def _rng_state(info: D.DistInfo) -> torch.Tensor:
+    """This process's torch RNG state (CPU, plus its CUDA device's appended when on GPU)."""
+    state = torch.get_rng_state()
+    if info.device.type == "cuda":
+        state = torch.cat([state, torch.cuda.get_rng_state(info.device)])
+    return state
+
+
+def _set_rng_state(info: D.DistInfo, state: torch.Tensor) -> None:
+    n = torch.get_rng_state().numel()
+    torch.set_rng_state(state[:n])
+    if info.device.type == "cuda" and state.numel() > n:
+        torch.cuda.set_rng_state(state[n:], info.device)
+
+
 def _gather_rng(info: D.DistInfo) -> list[torch.Tensor]:
+    if not info.enabled:
+        return [_rng_state(info)]
     import torch.distributed as dist
 
     states: list[Any] = [None] * info.world_size
-    dist.all_gather_object(states, torch.get_rng_state())
+    dist.all_gather_object(states, _rng_state(info))
     return states
 
 
@@ -395,4 +414,5 @@ def _evaluate_only(model, val_set, horizon, run, out, info, log) -> Path:
             + " ".join(f"{k}={v:.4g}" for k, v in row.items() if isinstance(v, float))
         )
     D.barrier(info)
+    _close(log)
     return out
