@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import torch
 from test_data_fixtures import write_dataset
 
 from pctp_sumo.cli import main
@@ -26,3 +27,8 @@ def test_cli_train_and_errors(tmp_path, capsys):
     assert "no scenarios" in capsys.readouterr().err
     assert main(["train", "--data", str(data), "--config", "huge", "--out", str(tmp_path / "r3")]) == 2
     assert "neither a preset" in capsys.readouterr().err
+    if not torch.cuda.is_available():
+        assert main(["train", "--data", str(data), "--device", "cuda", "--out", str(tmp_path / "r4")]) == 2
+        assert "CUDA is not available" in capsys.readouterr().err
+    assert main(["train", "--data", str(data), "--device", "tpu", "--out", str(tmp_path / "r5")]) == 2
+    assert "expected cpu or cuda" in capsys.readouterr().err
