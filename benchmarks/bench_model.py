@@ -1,9 +1,10 @@
 """Model benchmark: parameters per method and preset, training samples/s, PCTP/QCNet step-time ratio.
 
-Synthetic AV2-like batches (tests/model_fixtures.py): 30–60 agents, 100–200 lane polygons with 7
-points each, 50 history and 60 future steps. A training step is forward + loss + backward + AdamW.
+Synthetic AV2-like batches (tests/model_fixtures.py): 30–60 agents spread over 200 m × 200 m,
+100–200 lane polygons with 7 points each over 300 m × 300 m, 50 history and 60 future steps.
+A training step is forward + loss + backward + AdamW.
 
-    python benchmarks/bench_model.py --presets small paper --batch 8 --steps 5 --threads 2
+    python benchmarks/bench_model.py --presets small paper --batch 8 --steps 5
     python benchmarks/bench_model.py --presets small --batch 16 --data /path/to/generated/dataset
 
 Reference points (issue 3): reference QCNet at AV2 size trains at 0.37 scenarios/s on this 2-core
@@ -42,6 +43,8 @@ def make_batches(num: int, batch: int, seed: int = 0) -> list[Batch]:
                 num_agents=int(rng.integers(30, 61)),
                 num_polygons=int(rng.integers(100, 201)),
                 points_per_polygon=7,
+                agent_extent=100.0,
+                map_extent=150.0,
             )
             for j in range(batch)
         ]

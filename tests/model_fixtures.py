@@ -16,12 +16,14 @@ def synthetic_scene(
     num_future: int = 60,
     points_per_polygon: int = 6,
     yaw_std: float = 0.1,
+    agent_extent: float = 40.0,
+    map_extent: float = 60.0,
 ) -> SceneFeatures:
     rng = np.random.default_rng(seed)
     steps = num_history + num_future
     t = np.arange(steps) * 0.1
     # agents: start, heading, speed, yaw rate; positions integrated in the map frame
-    start = rng.uniform(-40, 40, size=(num_agents, 2))
+    start = rng.uniform(-agent_extent, agent_extent, size=(num_agents, 2))
     heading0 = rng.uniform(-np.pi, np.pi, size=num_agents)
     speed = rng.uniform(0.0, 15.0, size=num_agents)
     yaw_rate = rng.normal(0.0, yaw_std, size=num_agents)
@@ -51,7 +53,7 @@ def synthetic_scene(
     target_valid = valid[:, h:] & valid[:, h - 1, None]
     target = np.where(target_valid[..., None], target, 0.0)
     # map: straight lane polygons chained as successors
-    pl_pos = rng.uniform(-60, 60, size=(num_polygons, 2))
+    pl_pos = rng.uniform(-map_extent, map_extent, size=(num_polygons, 2))
     pl_orient = rng.uniform(-np.pi, np.pi, size=num_polygons)
     offs = np.arange(points_per_polygon) * 2.0
     pt_pos = (

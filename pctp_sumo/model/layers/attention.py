@@ -75,7 +75,8 @@ class AttentionLayer(nn.Module):
             rn = self.norm_r(r)
             k = k + self.to_k_r(rn)
             v = v + self.to_v_r(rn)
-        return k, v
+        # per-edge products and sums stay in float32 under bf16 autocast (only the projections drop)
+        return k.float(), v.float()
 
     def forward(
         self,
@@ -107,11 +108,11 @@ class AttentionLayer(nn.Module):
                 kv = self.keys_values(x_dst[:, 0] if x_src is None else x_src, r, edge_index)
             k, v = kv
             dst = edge_index[1]
-            q = self.to_q(xd).view(n_dst, n_q, h, d).index_select(0, dst)  # (E, Q, h, d)
+            q = self.to_q(xd).float().view(n_dst, n_q, h, d).index_select(0, dst)  # (E, Q, h, d)
             sim = (q * k.view(-1, 1, h, d)).sum(-1) * self.scale  # (E, Q, h)
             attn = self.attn_drop(segment_softmax(sim, dst, n_dst))
             msg = attn.unsqueeze(-1) * v.view(-1, 1, h, d)
-            agg = xd.new_zeros(n_dst, n_q, h, d).index_add_(0, dst, msg).view(n_dst, n_q, h * d)
+            agg = msg.new_zeros(n_dst, n_q, h, d).index_add_(0, dst, msg).view(n_dst, n_q, h * d)
         g = torch.sigmoid(self.to_g(torch.cat([agg, xd], dim=-1)))
         out = self.to_out(agg + g * (self.to_s(xd) - agg))
         x = x_dst + self.attn_postnorm(out)
