@@ -263,3 +263,18 @@ def test_scene_without_map_or_neighbours():
         total, _ = model.loss(empty_map, pred)
         total.backward()
         assert torch.isfinite(pred.loc).all() and torch.isfinite(total)
+
+
+def test_seeded_build_is_repeatable_and_state_dict_loads_weights_only(batch, tmp_path):
+    torch.manual_seed(3)
+    a = build_model(tiny(), 50, 60).eval()
+    torch.manual_seed(3)
+    b = build_model(tiny(), 50, 60).eval()
+    with torch.no_grad():
+        torch.testing.assert_close(a(batch).loc, b(batch).loc, rtol=0, atol=0)
+    path = tmp_path / "model.pt"
+    torch.save(a.state_dict(), path)
+    c = build_model(tiny(), 50, 60).eval()
+    c.load_state_dict(torch.load(path, weights_only=True))
+    with torch.no_grad():
+        torch.testing.assert_close(a(batch).loc, c(batch).loc, rtol=0, atol=0)
