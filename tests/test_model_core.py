@@ -278,3 +278,14 @@ def test_seeded_build_is_repeatable_and_state_dict_loads_weights_only(batch, tmp
     c.load_state_dict(torch.load(path, weights_only=True))
     with torch.no_grad():
         torch.testing.assert_close(a(batch).loc, c(batch).loc, rtol=0, atol=0)
+
+
+def test_pivot_per_step_scales_each_level_by_its_interval(batch):
+    torch.manual_seed(5)
+    ref = build_model(tiny(pivot_per_step=False), 50, 60).eval()
+    torch.manual_seed(5)
+    per_step = build_model(tiny(pivot_per_step=True), 50, 60).eval()
+    with torch.no_grad():
+        a, b = ref(batch).pivots, per_step(batch).pivots
+    for (loc_a, _), (loc_b, _), delta in zip(a, b, (60, 30, 10)):
+        torch.testing.assert_close(loc_b, delta * loc_a)

@@ -29,10 +29,12 @@ class ModelConfig:
     - ``mlp``: one-shot MLP decoder on the agent's last encoding plus a mode embedding, no attention.
     - ``cv``: constant velocity from the last observed velocity; no parameters (see ``cv_modes``).
 
-    PCTP departs from the reference code in two defaults, both to keep its cost near QCNet's
-    (issue 3: parameters below the reference's +27 %, step time ≤ 1.3×): the pivot block has
+    PCTP departs from the reference code in three defaults. Two keep its cost near QCNet's (issue 3:
+    parameters below the reference's +27 %, step time ≤ 1.3×): the pivot block has
     ``num_pivot_layers = 1`` cross-attention layer per pass (reference: 2) and the trajectory is decoded
-    ``one_shot`` (the reference's shipped config; its compiled config uses ``recurrent``).
+    ``one_shot`` (the reference's shipped config; its compiled config uses ``recurrent``). The third,
+    ``pivot_per_step``, makes pivot heads learn at the trajectory heads' output scale (see
+    ``decoders/pctp.py``); set it false for the reference's parameterisation.
 
     Table-4 ablation switches (``pctp`` only):
 
@@ -72,6 +74,7 @@ class ModelConfig:
     # decoders
     num_propose_steps: int = 3  # recurrent chunks of QCNet's proposal and of PCTP's recurrent decoding
     pivot_schedule: tuple[int, ...] = (1, 2, 6)  # pivots per level, coarse → fine, at the horizon
+    pivot_per_step: bool = True  # pivot heads output per-step displacements × Δ_l (reference: per pivot)
     pivot_reembed: bool = False  # paper: fuse Fourier-embedded pivots into the query between levels
     trajectory_decoding: Literal["one_shot", "recurrent"] = "one_shot"
     refine: bool = True  # QCNet-style refinement after the proposal / pivot-guided trajectory

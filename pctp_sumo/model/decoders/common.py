@@ -164,16 +164,18 @@ class PointSequenceEmbedder(nn.Module):
 
 
 def cumulative_laplace(
-    raw_loc: torch.Tensor, raw_scale: torch.Tensor, segment: int | None = None
+    raw_loc: torch.Tensor, raw_scale: torch.Tensor, segment: int | None = None, gain: float = 1.0
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """(N, K, T, 2) raw outputs → locations as running sums of displacements and scales as running
-    sums of ``ELU+1`` plus ``MIN_SCALE``; with ``segment``, both sums restart every ``segment`` steps."""
+    sums of ``ELU+1`` plus ``MIN_SCALE``; with ``segment``, both sums restart every ``segment`` steps.
+    ``gain`` multiplies every displacement and scale increment (pivots ``Δ`` steps apart)."""
     n, k, t, _ = raw_loc.shape
-    step_scale = F.elu(raw_scale, alpha=1.0) + 1.0
+    step_loc = raw_loc * gain if gain != 1.0 else raw_loc
+    step_scale = (F.elu(raw_scale, alpha=1.0) + 1.0) * gain
     if segment is None:
-        return raw_loc.cumsum(-2), step_scale.cumsum(-2) + MIN_SCALE
+        return step_loc.cumsum(-2), step_scale.cumsum(-2) + MIN_SCALE
     shape = (n, k, t // segment, segment, 2)
-    loc = raw_loc.reshape(shape).cumsum(-2).reshape(n, k, t, 2)
+    loc = step_loc.reshape(shape).cumsum(-2).reshape(n, k, t, 2)
     scale = step_scale.reshape(shape).cumsum(-2).reshape(n, k, t, 2) + MIN_SCALE
     return loc, scale
 

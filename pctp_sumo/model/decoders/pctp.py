@@ -2,7 +2,10 @@
 
 1. **Multi-scale pivot prediction.** Learnable mode queries pass through the pivot block once per
    level (weights tied across levels); a level-specific head emits that level's ``P_l`` pivots as
-   cumulative displacements (and cumulative Laplace scales). Between levels the query state carries
+   cumulative displacements (and cumulative Laplace scales); with ``pivot_per_step`` each raw output
+   is a displacement per future step, multiplied by the level's interval Δ_l, so pivot heads start at
+   the output scale of trajectory heads (the reference's raw per-pivot displacements must grow Δ_l
+   times larger, which a short CPU run does not afford). Between levels the query state carries
    over (reference code); with ``pivot_reembed`` the level's detached pivots are also Fourier/GRU
    embedded and fused into the query by a residual MLP (the paper's q^(l) = E_pivot(P^(l−1))).
 2. **Pivot embedding.** The finest pivots, detached, are embedded (Fourier + GRU) into the query that
@@ -46,6 +49,7 @@ class PctpDecoder(nn.Module):
         self.layout = layout
         self.num_modes = cfg.num_modes
         self.use_ptp = cfg.use_ptp
+        self.pivot_per_step = cfg.pivot_per_step
         self.horizon = layout.horizon
         self.num_chunks = cfg.num_propose_steps if cfg.trajectory_decoding == "recurrent" else 1
         self.chunk = layout.horizon // self.num_chunks
@@ -80,6 +84,7 @@ class PctpDecoder(nn.Module):
                 cumulative_laplace(
                     self.to_pivot_loc[level](m).view(n, k, p, 2),
                     self.to_pivot_scale[level](m).view(n, k, p, 2),
+                    gain=float(self.layout.intervals[level]) if self.pivot_per_step else 1.0,
                 )
             )
         finest = pivots[-1][0].detach()  # stop-gradient: pivots → embedding and anchors
