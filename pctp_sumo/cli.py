@@ -122,7 +122,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"pctp-sumo {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"pctp-sumo {args.command}: interrupted; rerun the same command to resume", file=sys.stderr)
+        how = "add --resume to the same command" if args.command == "train" else "rerun the same command"
+        print(f"pctp-sumo {args.command}: interrupted; {how} to continue", file=sys.stderr)
         return 130
     return 0
 
