@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -95,6 +96,14 @@ def test_same_bytes_with_two_workers(dataset: Path, tmp_path: Path, cache: Path,
     monkeypatch.setenv("PCTP_SUMO_CACHE", str(cache))
     out = tmp_path / "tiny2"
     generate(TINY, out, workers=2, progress=False)
+    assert tree_digest(out) == tree_digest(dataset)
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="the optional ray extra is not installed")
+def test_same_bytes_on_the_ray_backend(dataset: Path, tmp_path: Path, cache: Path, monkeypatch) -> None:
+    monkeypatch.setenv("PCTP_SUMO_CACHE", str(cache))
+    out = tmp_path / "tiny_ray"
+    generate(TINY, out, workers=2, backend="ray", progress=False)
     assert tree_digest(out) == tree_digest(dataset)
 
 
