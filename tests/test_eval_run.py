@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -18,32 +17,18 @@ from pctp_sumo.evaluation.horizons import breakdown_table, terminal_summary
 from pctp_sumo.evaluation.metrics import compute_metrics
 from pctp_sumo.evaluation.run_eval import evaluate_predictions, focal_behaviours, read_run_info
 from pctp_sumo.evaluation.submission import read_submission
+from pctp_sumo.training.predict import Predictions
 
 
-@dataclass
-class FakePredictions:
-    """The fields of ``pctp_sumo.training.predict``'s ``Predictions`` that evaluation reads."""
-
-    scenario_ids: list[str]
-    track_ids: list[str]
-    object_types: list[int]
-    loc: np.ndarray
-    prob: np.ndarray
-    target: np.ndarray
-    target_valid: np.ndarray
-    origin: np.ndarray
-    theta: np.ndarray
-
-
-def _preds(s: int = 12, f: int = 60, seed: int = 0) -> FakePredictions:
+def _preds(s: int = 12, f: int = 60, seed: int = 0) -> Predictions:
     rng = np.random.default_rng(seed)
     target = np.cumsum(rng.normal(size=(s, f, 2)), axis=1)
     loc = target[:, None] + np.cumsum(rng.normal(scale=0.5, size=(s, 6, f, 2)), axis=2)
     logits = rng.normal(size=(s, 6))
-    return FakePredictions(
+    return Predictions(
         scenario_ids=[f"id{i:02d}" for i in range(s)],
         track_ids=[str(i + 10) for i in range(s)],
-        object_types=[0 if i % 3 else 1 for i in range(s)],  # vehicle / pedestrian
+        object_types=["vehicle" if i % 3 else "pedestrian" for i in range(s)],
         loc=loc,
         prob=np.exp(logits) / np.exp(logits).sum(axis=1, keepdims=True),
         target=target,
