@@ -82,7 +82,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("train", help="train a model (pctp, qcnet, endpoint, mlp, cv)")
     p.add_argument("--data", type=Path, required=True, help="dataset folder in the AV2 layout")
-    p.add_argument("--config", type=str, default="small", help="a preset name or a TOML file")
+    p.add_argument(
+        "--config",
+        type=str,
+        default=None,
+        help="a preset name or a TOML file (default: small; with --resume: the run's)",
+    )
     p.add_argument("--out", type=Path, required=True, help="run folder")
     p.add_argument("--horizon", type=int, default=None, help="future steps to predict")
     p.add_argument("--device", default="cpu", help="cpu or cuda")

@@ -24,13 +24,15 @@ import orjson
 
 from pctp_sumo import __version__
 from pctp_sumo.config import to_dict
+from pctp_sumo.constants import SPLITS
 from pctp_sumo.errors import PctpError
+from pctp_sumo.fileio import is_disk_full
 from pctp_sumo.scenarios.manifest import build_manifest, shard_count
 from pctp_sumo.scenarios.mapcrop import NetworkMap
 from pctp_sumo.sim.job import RunTask
 from pctp_sumo.sim.networks import NetworkRecipe, build_network, recipe_hash, resolve_network, sumo_version
 from pctp_sumo.sim.pool import check_backend, run_tasks
-from pctp_sumo.sim.recipe import SPLITS, DatasetRecipe, load_recipe, with_overrides
+from pctp_sumo.sim.recipe import DatasetRecipe, load_recipe, with_overrides
 
 MAX_WAVES = 6
 
@@ -142,7 +144,16 @@ def generate(
     out = Path(out)
     _check_out(out, recipe.digest())
     with _exclusive(out):
-        return _generate_locked(recipe, nets, out, workers, backend, progress, t_start)
+        try:
+            return _generate_locked(recipe, nets, out, workers, backend, progress, t_start)
+        except OSError as e:
+            if not is_disk_full(e):
+                raise
+            # _generate_locked has removed the staging folders: what is left are finished runs.
+            raise PctpError(
+                f"output folder {out}: disk full after {_disk_bytes(out) / 1e6:.1f} MB written "
+                f"({e.strerror or e}); free some space and rerun the same command to resume"
+            ) from None
 
 
 @contextlib.contextmanager

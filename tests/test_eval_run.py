@@ -15,9 +15,10 @@ from pctp_sumo.data.features import to_agent_frame
 from pctp_sumo.errors import PctpError
 from pctp_sumo.evaluation.horizons import breakdown_table, terminal_summary
 from pctp_sumo.evaluation.metrics import compute_metrics
-from pctp_sumo.evaluation.run_eval import evaluate_predictions, focal_behaviours, read_run_info
+from pctp_sumo.evaluation.run_eval import evaluate_predictions, focal_behaviours
 from pctp_sumo.evaluation.submission import read_submission
 from pctp_sumo.training.predict import Predictions
+from pctp_sumo.training.runinfo import checkpoint_path
 
 
 def _preds(s: int = 12, f: int = 60, seed: int = 0) -> Predictions:
@@ -102,7 +103,7 @@ def test_run_without_checkpoint_is_a_clear_error(tmp_path: Path, capsys: pytest.
     (tmp_path / "run").mkdir()
     (tmp_path / "run" / "config.json").write_text("{}")
     with pytest.raises(PctpError, match="no checkpoint"):
-        read_run_info(tmp_path / "run")
+        checkpoint_path(tmp_path / "run")
     assert main(["eval", "--run", str(tmp_path / "run")]) == 2
     err = capsys.readouterr().err
     assert "no checkpoint" in err and len(err.strip().splitlines()) == 1

@@ -188,3 +188,63 @@ def test_a_failing_cell_is_reported_and_the_rest_still_run(
         sweep.run_sweep(spec_path, out=tmp_path / "r", progress=False)
     md = (tmp_path / "r" / "report.md").read_text()
     assert f"- `{bad}`: train: loss became NaN at step 3" in md and "19 of 20 cells finished" in md
+
+
+def test_report_without_pctp_says_what_could_not_be_computed(tmp_path: Path) -> None:
+    text = SPEC.replace('methods = ["pctp", "qcnet", "cv"]', 'methods = ["qcnet", "cv"]')
+    text = text.replace("schedules = [[1], [1, 2, 6], [1, 3, 6]]\n", "").split("[[ablations]]")[0]
+    spec_path = _spec(tmp_path, text + "[train]\nepochs = 1\n")
+    spec = load_spec(spec_path)
+    items = plan(spec)
+    results = {it.cell.key: _fake_result(it.cell) for it in items}
+    md = write_report(spec, spec_path, items, results, tmp_path / "r").read_text()
+    assert "PCTP is not among the spec's methods: its gain over the baselines was not computed." in md
+    assert "At 6 s the lowest brier_minFDE_6 is qcnet" in md
+    assert not (tmp_path / "r" / "gain_vs_horizon.png").exists()
+    assert pd.read_csv(tmp_path / "r" / "gains.csv").empty
+
+
+def test_sweep_where_no_pctp_cell_finishes_still_writes_the_report(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture
+) -> None:
+    from pctp_sumo.cli import main
+    from pctp_sumo.evaluation import sweep
+
+    text = SPEC.replace('title = "test sweep"', f'title = "test sweep"\nruns = "{tmp_path}/cells"')
+    spec_path = _spec(tmp_path, text)
+
+    def fake_cell(spec, cell, cell_dir, data, progress):
+        if cell.method == "pctp":
+            raise PctpError(f"{cell_dir}: loss is not finite at epoch 1, step 1")
+        return _fake_result(cell)
+
+    monkeypatch.setattr(sweep, "ensure_data", lambda spec, path, progress: tmp_path)
+    monkeypatch.setattr(sweep, "run_cell", fake_cell)
+    assert main(["sweep", str(spec_path), "--out", str(tmp_path / "r"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "12 of 20 cells failed" in err and "rerun the same command" in err
+    md = (tmp_path / "r" / "report.md").read_text()
+    assert (
+        "No PCTP cell of the methods family finished: its gain over the baselines could not be computed."
+        in md
+    )
+    assert "At 3 s no finished cell for pctp" in md and "8 of 20 cells finished" in md
+
+
+def test_sweep_where_no_cell_finishes_writes_a_report_of_the_failures(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from pctp_sumo.evaluation import sweep
+
+    text = SPEC.replace('title = "test sweep"', f'title = "test sweep"\nruns = "{tmp_path}/cells"')
+
+    def fake_cell(spec, cell, cell_dir, data, progress):
+        raise PctpError("loss is not finite")
+
+    monkeypatch.setattr(sweep, "ensure_data", lambda spec, path, progress: tmp_path)
+    monkeypatch.setattr(sweep, "run_cell", fake_cell)
+    with pytest.raises(PctpError, match="20 of 20 cells failed"):
+        sweep.run_sweep(_spec(tmp_path, text), out=tmp_path / "r", progress=False)
+    md = (tmp_path / "r" / "report.md").read_text()
+    assert "0 of 20 cells finished" in md and "No cell finished: no metric" in md
+    assert not (tmp_path / "r" / "results.csv").exists()

@@ -84,8 +84,13 @@ def test_resume_continues_the_same_curve(data, tmp_path, monkeypatch):
     with pytest.raises(PctpError, match="already has checkpoints"):
         train(data, _cfg(epochs=3, dropout=0.2), part, progress=False)
     with pytest.raises(PctpError, match="horizon 30, the run has 60"):
-        train(data, "tiny", part, horizon=30, resume=True, progress=False)
-    train(data, "tiny", part, resume=True, progress=False)  # the run's own config, not "tiny"'s
+        train(data, None, part, horizon=30, resume=True, progress=False)
+    # a contradicting config is refused, naming what differs; without one the run keeps its own
+    with pytest.raises(
+        PctpError, match=r"differs from the run's \(model.dropout 0.2 → 0.0; train.epochs 3 → 2"
+    ):
+        train(data, "tiny", part, resume=True, progress=False)
+    train(data, None, part, resume=True, progress=False)
     assert _rows(part) == _rows(full)
     wf, wp = _weights(full), _weights(part)
     for k, v in wf.items():
@@ -142,15 +147,15 @@ def test_resume_refuses_a_changed_dataset(tmp_path):
     run = train(data, _cfg(epochs=1), tmp_path / "run", progress=False)
     write_scenario(data / "train", "train0042", np.random.default_rng(42))
     with pytest.raises(PctpError, match="changed since this run started"):
-        train(data, "tiny", run, resume=True, progress=False)
+        train(data, None, run, resume=True, progress=False)
 
 
 def test_cv_is_evaluated_not_fitted_and_predict(data, tmp_path):
     run = train(data, _cfg(method="cv"), tmp_path / "cv", progress=False)
     rows = _rows(run)
     assert len(rows) == 1 and rows[0]["epoch"] == "0" and float(rows[0]["val_minFDE_6"]) > 0
-    model, cfg = load_run(run)
-    assert cfg.model.method == "cv" and not model.training
+    model, info = load_run(run)
+    assert info.method == "cv" and info.run.model.method == "cv" and not model.training
     preds = predict(run, split="val")
     assert len(preds) == 4 and preds.loc.shape == (4, 6, 60, 2) and preds.prob.shape == (4, 6)
     np.testing.assert_allclose(preds.prob.sum(1), 1, atol=1e-5)

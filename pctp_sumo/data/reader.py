@@ -35,7 +35,6 @@ from pctp_sumo.scenarios.types import (
     TrackCategory,
 )
 
-SPLITS = ("train", "val", "test")
 _COLUMNS = (
     "track_id",
     "object_type",
@@ -51,6 +50,18 @@ _COLUMNS = (
     "num_timestamps",
     "focal_track_id",
     "city",
+)
+# Columns converted to numbers; a string column here is not AV2 (and numpy would fail on it deep inside).
+_NUMERIC_COLUMNS = (
+    "object_category",
+    "timestep",
+    "position_x",
+    "position_y",
+    "heading",
+    "velocity_x",
+    "velocity_y",
+    "start_timestamp",
+    "num_timestamps",
 )
 _OBJECT_TYPES = {t.value: t for t in ObjectType}
 _LANE_TYPES = {t.value: t for t in LaneType}
@@ -102,6 +113,10 @@ def read_scenario(path: str | Path, num_observed: int = 50) -> Scenario:
         raise PctpError(f"{path}: not a readable scenario Parquet file: {e}") from None
     if table.num_rows == 0:
         raise PctpError(f"{path}: scenario has no rows")
+    for name in _NUMERIC_COLUMNS:
+        t = table.schema.field(name).type
+        if not (pa.types.is_integer(t) or pa.types.is_floating(t)):
+            raise PctpError(f"{path}: column {name!r} holds {t}, not numbers")
     try:
         col = {name: table.column(name).to_numpy() for name in _COLUMNS}
     except (pa.ArrowException, ValueError) as e:
@@ -115,6 +130,14 @@ def read_scenario(path: str | Path, num_observed: int = 50) -> Scenario:
     position = np.stack([col["position_x"], col["position_y"]], axis=1).astype(np.float64)
     velocity = np.stack([col["velocity_x"], col["velocity_y"]], axis=1).astype(np.float64)
     heading = col["heading"].astype(np.float64)
+    for name, values in (("position", position), ("velocity", velocity), ("heading", heading)):
+        bad = ~np.isfinite(values).reshape(len(ids), -1).all(1)  # one flag per state (row)
+        if bad.any():
+            row = int(np.flatnonzero(bad)[0])
+            raise PctpError(
+                f"{path}: {name} is NaN or infinite in {int(bad.sum())} state(s) "
+                f"(first: track {str(ids[row])!r}, timestep {int(timestep[row])})"
+            )
     obj_type, category = col["object_type"], col["object_category"]
     tracks = []
     for i, tid in enumerate(track_ids):
@@ -122,9 +145,9 @@ def read_scenario(path: str | Path, num_observed: int = 50) -> Scenario:
         try:
             otype = _OBJECT_TYPES[str(obj_type[a])]
             cat = TrackCategory(int(category[a]))
-        except (KeyError, ValueError):
+        except (KeyError, ValueError, TypeError):
             raise PctpError(
-                f"{path}: track {tid!r} has object_type {str(obj_type[a])!r} / category {int(category[a])}, "
+                f"{path}: track {tid!r} has object_type {str(obj_type[a])!r} / category {category[a]}, "
                 "not an AV2 value"
             ) from None
         tracks.append(Track(str(tid), otype, cat, timestep[a:b], position[a:b], heading[a:b], velocity[a:b]))

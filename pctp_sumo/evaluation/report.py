@@ -15,8 +15,8 @@ computed per seed on the same data, then averaged; positive means PCTP has the l
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +28,7 @@ from pctp_sumo.evaluation.horizons import metric_columns
 from pctp_sumo.evaluation.metrics import STEP_HZ
 from pctp_sumo.evaluation.run_eval import CONVENTIONS
 from pctp_sumo.evaluation.sweep import PlanItem, SweepSpec, schedule_label
+from pctp_sumo.fileio import atomic_path, atomic_write
 
 TABLE_METRICS = ("minADE_6", "minFDE_6", "brier_minFDE_6", "MR_6", "minADE_1", "minFDE_1")
 GAIN_METRICS = ("minADE_6", "minFDE_6", "brier_minFDE_6", "MR_6")
@@ -109,6 +110,9 @@ def summarise(df: pd.DataFrame, by: Sequence[str] = ("family", "label", "horizon
 
 def gains(full: pd.DataFrame) -> pd.DataFrame:
     """PCTP's relative gain (%) over each baseline, per horizon, mean/std over seeds."""
+    columns = ["baseline", "horizon_s", "seeds", *(f"{m}_{s}" for m in GAIN_METRICS for s in ("mean", "std"))]
+    if full.empty:
+        return pd.DataFrame(columns=columns)
     methods = full[full["family"] == "methods"]
     cols = ["horizon_s", "seed", *GAIN_METRICS]
     ours = methods[methods["label"] == "pctp"][cols]
@@ -127,7 +131,7 @@ def gains(full: pd.DataFrame) -> pd.DataFrame:
                 rec[f"{m}_mean"] = float(np.nanmean(gain)) if np.isfinite(gain).any() else np.nan
                 rec[f"{m}_std"] = float(np.nanstd(gain, ddof=1)) if np.isfinite(gain).sum() > 1 else np.nan
             records.append(rec)
-    return pd.DataFrame.from_records(records)
+    return pd.DataFrame.from_records(records, columns=columns)
 
 
 def _pm(mean: float, std: float, fmt: str = "{:.3f}") -> str:
@@ -155,13 +159,27 @@ def _grid(
     return "\n".join(lines)
 
 
-def findings(summary: pd.DataFrame, gain: pd.DataFrame, metric: str = "brier_minFDE_6") -> list[str]:
-    """Plain statements read off the numbers (no interpretation beyond the comparison)."""
+def findings(
+    summary: pd.DataFrame,
+    gain: pd.DataFrame,
+    metric: str = "brier_minFDE_6",
+    spec: SweepSpec | None = None,
+) -> list[str]:
+    """Plain statements read off the numbers (no interpretation beyond the comparison), and what could
+    not be computed because cells failed or a method is not in the spec."""
     out = []
+    if summary.empty:
+        return ["No cell finished: no metric, gain or ablation could be computed."]
     methods = summary[summary["family"] == "methods"]
     for h, g in methods.groupby("horizon_s"):
+        g = g.dropna(subset=[f"{metric}_mean"])
+        if g.empty:
+            out.append(f"At {h:g} s no method has a finite {metric}.")
+            continue
         best = g.loc[g[f"{metric}_mean"].idxmin()]
         out.append(f"At {h:g} s the lowest {metric} is {best['label']} ({best[f'{metric}_mean']:.3f} m).")
+    if spec is not None:
+        out += _not_computed(spec, methods)
     for base, g in gain.groupby("baseline", sort=False):
         g = g.sort_values("horizon_s")
         vals = g[f"{metric}_mean"].to_numpy()
@@ -178,6 +196,7 @@ def findings(summary: pd.DataFrame, gain: pd.DataFrame, metric: str = "brier_min
     for family, what in (("schedules", "schedule"), ("ablations", "variant")):
         fam = summary[summary["family"] == family]
         for h, g in fam.groupby("horizon_s"):
+            g = g.dropna(subset=[f"{metric}_mean"])
             if len(g) < 2:
                 continue
             best = g.loc[g[f"{metric}_mean"].idxmin()]
@@ -189,6 +208,52 @@ def findings(summary: pd.DataFrame, gain: pd.DataFrame, metric: str = "brier_min
     return out
 
 
+def _not_computed(spec: SweepSpec, methods: pd.DataFrame) -> list[str]:
+    """Statements naming the comparisons a missing method or failed cells left out."""
+    out = []
+    finished = set(methods["label"]) if not methods.empty else set()
+    if "pctp" not in spec.methods:
+        out.append("PCTP is not among the spec's methods: its gain over the baselines was not computed.")
+    elif "pctp" not in finished:
+        out.append(
+            "No PCTP cell of the methods family finished: its gain over the baselines could not be computed."
+        )
+    if not set(spec.methods) - {"pctp"}:
+        out.append("The spec has no baseline method: no gain could be computed.")
+    for h in spec.horizons_s:
+        at_h = set(methods[methods["horizon_s"] == h]["label"]) if not methods.empty else set()
+        lost = [m for m in spec.methods if m not in at_h]
+        if lost:
+            out.append(
+                f"At {h:g} s no finished cell for {', '.join(lost)}: left out of that horizon's comparison."
+            )
+    return out
+
+
+@dataclass(frozen=True)
+class _Report:
+    """What every section builder reads: the spec, the finished cells' numbers and their summaries."""
+
+    spec: SweepSpec
+    spec_path: Path
+    items: Sequence[PlanItem]
+    results: dict[str, dict[str, Any]]
+    failed: dict[str, str]
+    out: Path
+    df: pd.DataFrame  # results_frame: every (plan item, cut)
+    full: pd.DataFrame  # the rows at each cell's own horizon
+    summary: pd.DataFrame
+    gain: pd.DataFrame
+
+    @property
+    def horizons(self) -> list[float]:
+        return sorted(set(self.full["horizon_s"])) if not self.full.empty else []
+
+    @property
+    def methods(self) -> pd.DataFrame:
+        return self.summary[self.summary["family"] == "methods"] if not self.summary.empty else self.summary
+
+
 def write_report(
     spec: SweepSpec,
     spec_path: Path,
@@ -198,27 +263,48 @@ def write_report(
     failed: dict[str, str] | None = None,
 ) -> Path:
     """Write every report file into ``out``; returns the path of ``report.md``. ``failed`` maps the
-    keys of cells that raised to their error, listed in the report."""
+    keys of cells that raised to their error, listed in the report. With no finished cell the report
+    holds only the header, the failures and the provenance."""
     out.mkdir(parents=True, exist_ok=True)
     df = results_frame(items, results)
-    if df.empty:
-        raise ValueError("no finished cells")
-    full = df[df["cut_s"] == df["horizon_s"]]
-    summary = summarise(full)
-    gain = gains(full)
-    for name, frame in (("results.csv", df), ("summary.csv", summary), ("gains.csv", gain)):
-        tmp = out / f".{name}.tmp"
-        frame.to_csv(tmp, index=False, float_format="%.6f")
-        os.replace(tmp, out / name)
+    full = df[df["cut_s"] == df["horizon_s"]] if not df.empty else df
+    r = _Report(
+        spec, spec_path, items, results, dict(failed or {}), out, df, full,
+        summarise(full) if not full.empty else pd.DataFrame(), gains(full),
+    )  # fmt: skip
+    if not df.empty:
+        for name, frame in (("results.csv", df), ("summary.csv", r.summary), ("gains.csv", r.gain)):
+            with atomic_path(out / name) as tmp:
+                frame.to_csv(tmp, index=False, float_format="%.6f")
+    sections: list[str] = []
+    for build in (
+        _header_section,
+        _failed_section,
+        _methods_section,
+        _gain_section,
+        _schedules_section,
+        _ablations_section,
+        _cuts_section,
+        _behaviour_section,
+        _findings_section,
+        _compute_section,
+        _provenance_section,
+    ):
+        sections += build(r)
+    return atomic_write(out / "report.md", "\n".join(sections))
 
-    horizons = sorted(set(full["horizon_s"]))
-    sections = [f"# {spec.title}", ""]
-    n_cells = len({it.cell.key for it in items})
-    sections += [
-        f"Dataset `{spec.data.path}`, split `{spec.split}`, {int(df['rows'].max())} "
+
+def _header_section(r: _Report) -> list[str]:
+    spec = r.spec
+    n_cells = len({it.cell.key for it in r.items})
+    rows = f"{int(r.df['rows'].max())} " if not r.df.empty else ""
+    return [
+        f"# {spec.title}",
+        "",
+        f"Dataset `{spec.data.path}`, split `{spec.split}`, {rows}"
         f"{'scored' if spec.all_scored else 'focal'} agents per cell; preset `{spec.preset}`; "
         f"seeds {list(spec.seeds)}; "
-        f"{len(results)} of {n_cells} cells finished.",
+        f"{len(r.results)} of {n_cells} cells finished.",
         "",
         f"**Metric conventions.** {CONVENTIONS} Each model is trained at its own horizon; "
         "all horizons are cut from the same recorded scenarios.",
@@ -226,122 +312,166 @@ def write_report(
         "Values are mean ± sample std over seeds (no ± with one seed).",
         "",
     ]
-    if failed:
-        sections += ["**Failed cells** (missing from the tables; a rerun retries them):", ""]
-        sections += [f"- `{key}`: {msg}" for key, msg in failed.items()] + [""]
-    methods = summary[summary["family"] == "methods"]
-    if not methods.empty:
-        plots.metric_vs_horizon(
-            methods.fillna({c: 0.0 for c in methods.columns if c.endswith("_std")}),
-            out / "metric_vs_horizon.png",
-        )
-        sections += ["## Methods across horizons", "", "![metric vs horizon](metric_vs_horizon.png)", ""]
-        method_labels = list(dict.fromkeys(methods["label"]))
-        for m in TABLE_METRICS:
-            fmt = "{:.3f}"
-            sections += [f"**{m}**", "", _grid(methods, m, method_labels, horizons, fmt), ""]
-    if not gain.empty:
-        plots.gain_vs_horizon(gain.fillna(0.0), out / "gain_vs_horizon.png")
-        sections += [
-            "## Relative gain of PCTP over each baseline",
+
+
+def _failed_section(r: _Report) -> list[str]:
+    if not r.failed:
+        return []
+    lines = ["**Failed cells** (missing from the tables; a rerun retries them):", ""]
+    return lines + [f"- `{key}`: {msg}" for key, msg in r.failed.items()] + [""]
+
+
+def _methods_section(r: _Report) -> list[str]:
+    methods = r.methods
+    if methods.empty:
+        return []
+    plots.metric_vs_horizon(
+        methods.fillna({c: 0.0 for c in methods.columns if c.endswith("_std")}),
+        r.out / "metric_vs_horizon.png",
+    )
+    lines = ["## Methods across horizons", "", "![metric vs horizon](metric_vs_horizon.png)", ""]
+    labels = list(dict.fromkeys(methods["label"]))
+    for m in TABLE_METRICS:
+        lines += [f"**{m}**", "", _grid(methods, m, labels, r.horizons, "{:.3f}"), ""]
+    return lines
+
+
+def _gain_section(r: _Report) -> list[str]:
+    if r.gain.empty:
+        return []
+    plots.gain_vs_horizon(r.gain.fillna(0.0), r.out / "gain_vs_horizon.png")
+    lines = [
+        "## Relative gain of PCTP over each baseline",
+        "",
+        "`100 · (baseline − PCTP) / baseline`, per seed then averaged; positive = PCTP lower error.",
+        "",
+        "![gain vs horizon](gain_vs_horizon.png)",
+        "",
+    ]
+    g = r.gain.rename(columns={"baseline": "label"})
+    for m in GAIN_METRICS:
+        lines += [
+            f"**{m} gain (%)**",
             "",
-            "`100 · (baseline − PCTP) / baseline`, per seed then averaged; positive = PCTP lower error.",
-            "",
-            "![gain vs horizon](gain_vs_horizon.png)",
-            "",
-        ]
-        g = gain.rename(columns={"baseline": "label"})
-        for m in GAIN_METRICS:
-            sections += [
-                f"**{m} gain (%)**",
-                "",
-                _grid(g, m, list(dict.fromkeys(g["label"])), horizons, "{:+.1f}"),
-                "",
-            ]
-    for family, title, png in (
-        ("schedules", "Pivot schedule ablation (PCTP)", "schedules.png"),
-        ("ablations", "Switch ablation: PP / MSP / PTP (PCTP)", "ablations.png"),
-    ):
-        fam = summary[summary["family"] == family]
-        if fam.empty:
-            continue
-        plots.grouped_bars(fam.fillna(0.0), out / png, title)
-        labels = list(dict.fromkeys(fam["label"]))
-        fam_h = sorted(set(fam["horizon_s"]))
-        sections += [f"## {title}", "", f"![{family}]({png})", ""]
-        if family == "schedules":
-            sections += [
-                f"Schedules are given at {spec.schedule_horizon} steps and scaled to each horizon "
-                f"(`scale_schedule`, keep = {spec.schedule_scaling}); the schedule actually trained:",
-                "",
-                _schedule_grid(df[df["family"] == "schedules"], labels, fam_h),
-                "",
-            ]
-        else:
-            sections += [_switch_table(spec), ""]
-        for m in ("brier_minFDE_6", "minFDE_6", "minADE_6", "MR_6"):
-            sections += [f"**{m}**", "", _grid(fam, m, labels, fam_h, "{:.3f}"), ""]
-    longest = max(horizons)
-    cuts = df[(df["family"] == "methods") & (df["horizon_s"] == longest)]
-    if not cuts.empty:
-        cut_summary = summarise(cuts, by=("label", "cut_s", "horizon_s"))
-        plots.metric_vs_cut(cut_summary.fillna(0.0), out / "metric_vs_cut.png")
-        sections += [
-            f"## Inside the {longest:g} s models: error at each horizon cut",
-            "",
-            "![metric vs cut](metric_vs_cut.png)",
-            "",
-            "**minFDE_6 at each cut**",
-            "",
-            _grid(
-                cut_summary.assign(horizon_s=cut_summary["cut_s"]),
-                "minFDE_6",
-                list(dict.fromkeys(cut_summary["label"])),
-                sorted(set(cut_summary["cut_s"])),
-                "{:.3f}",
-            ),
+            _grid(g, m, list(dict.fromkeys(g["label"])), r.horizons, "{:+.1f}"),
             "",
         ]
-    beh = behaviour_frame(items, results)
-    if not beh.empty:
-        beh = beh[beh["horizon_s"] == longest]
-        sections += [
-            f"## By focal behaviour at {longest:g} s",
-            "",
-            "Few scenarios per behaviour: read these as indications, not results.",
-            "",
-            "**minFDE_6**",
-            "",
-            _behaviour_table(beh, "minFDE_6"),
-            "",
-            "**brier_minFDE_6**",
-            "",
-            _behaviour_table(beh, "brier_minFDE_6"),
-            "",
-        ]
-    sections += ["## What the numbers show", ""]
-    sections += [f"- {line}" for line in findings(summary, gain)] + [""]
-    if not methods.empty:
-        sections += ["## Compute", "", "Mean training wall time per cell (seconds, from each run's log):", ""]
-        seconds = methods.assign(t_mean=methods["train_seconds"], t_std=np.nan)
-        sections += [_grid(seconds, "t", method_labels, horizons, "{:.0f}"), ""]
-    sections += ["## How this report was made", "", "```"]
+    return lines
+
+
+def _family_section(r: _Report, family: str, title: str, png: str, explain: list[str]) -> list[str]:
+    fam = r.summary[r.summary["family"] == family] if not r.summary.empty else r.summary
+    if fam.empty:
+        return []
+    plots.grouped_bars(fam.fillna(0.0), r.out / png, title)
+    labels = list(dict.fromkeys(fam["label"]))
+    fam_h = sorted(set(fam["horizon_s"]))
+    lines = [f"## {title}", "", f"![{family}]({png})", "", *explain]
+    for m in ("brier_minFDE_6", "minFDE_6", "minADE_6", "MR_6"):
+        lines += [f"**{m}**", "", _grid(fam, m, labels, fam_h, "{:.3f}"), ""]
+    return lines
+
+
+def _schedules_section(r: _Report) -> list[str]:
+    if r.df.empty:
+        return []
+    sched = r.df[r.df["family"] == "schedules"]
+    labels = list(dict.fromkeys(sched["label"]))
+    explain = [
+        f"Schedules are given at {r.spec.schedule_horizon} steps and scaled to each horizon "
+        f"(`scale_schedule`, keep = {r.spec.schedule_scaling}); the schedule actually trained:",
+        "",
+        _schedule_grid(sched, labels, sorted(set(sched["horizon_s"]))),
+        "",
+    ]
+    return _family_section(r, "schedules", "Pivot schedule ablation (PCTP)", "schedules.png", explain)
+
+
+def _ablations_section(r: _Report) -> list[str]:
+    title = "Switch ablation: PP / MSP / PTP (PCTP)"
+    return _family_section(r, "ablations", title, "ablations.png", [_switch_table(r.spec), ""])
+
+
+def _cuts_section(r: _Report) -> list[str]:
+    if r.df.empty:
+        return []
+    longest = max(r.horizons)
+    cuts = r.df[(r.df["family"] == "methods") & (r.df["horizon_s"] == longest)]
+    if cuts.empty:
+        return []
+    cut_summary = summarise(cuts, by=("label", "cut_s", "horizon_s"))
+    plots.metric_vs_cut(cut_summary.fillna(0.0), r.out / "metric_vs_cut.png")
+    return [
+        f"## Inside the {longest:g} s models: error at each horizon cut",
+        "",
+        "![metric vs cut](metric_vs_cut.png)",
+        "",
+        "**minFDE_6 at each cut**",
+        "",
+        _grid(
+            cut_summary.assign(horizon_s=cut_summary["cut_s"]),
+            "minFDE_6",
+            list(dict.fromkeys(cut_summary["label"])),
+            sorted(set(cut_summary["cut_s"])),
+            "{:.3f}",
+        ),
+        "",
+    ]
+
+
+def _behaviour_section(r: _Report) -> list[str]:
+    beh = behaviour_frame(r.items, r.results)
+    if beh.empty:
+        return []
+    longest = max(r.horizons)
+    beh = beh[beh["horizon_s"] == longest]
+    if beh.empty:
+        return []
+    return [
+        f"## By focal behaviour at {longest:g} s",
+        "",
+        "Few scenarios per behaviour: read these as indications, not results.",
+        "",
+        "**minFDE_6**",
+        "",
+        _behaviour_table(beh, "minFDE_6"),
+        "",
+        "**brier_minFDE_6**",
+        "",
+        _behaviour_table(beh, "brier_minFDE_6"),
+        "",
+    ]
+
+
+def _findings_section(r: _Report) -> list[str]:
+    lines = ["## What the numbers show", ""]
+    return lines + [f"- {line}" for line in findings(r.summary, r.gain, spec=r.spec)] + [""]
+
+
+def _compute_section(r: _Report) -> list[str]:
+    methods = r.methods
+    if methods.empty:
+        return []
+    lines = ["## Compute", "", "Mean training wall time per cell (seconds, from each run's log):", ""]
+    seconds = methods.assign(t_mean=methods["train_seconds"], t_std=np.nan)
+    labels = list(dict.fromkeys(methods["label"]))
+    return lines + [_grid(seconds, "t", labels, r.horizons, "{:.0f}"), ""]
+
+
+def _provenance_section(r: _Report) -> list[str]:
+    spec, spec_path = r.spec, r.spec_path
+    lines = ["## How this report was made", "", "```"]
     if spec.data.recipe:
         gen = f"pctp-sumo generate --recipe {spec.data.recipe} --out {spec.data.path}"
         gen += f" --scenarios {spec.data.scenarios}" if spec.data.scenarios else ""
         gen += f" --seed {spec.data.seed}" if spec.data.seed is not None else ""
-        sections += [f"{gen}   # also run by the sweep when the dataset is missing"]
-    sections += [f"pctp-sumo sweep {spec_path}", "```", "", f"Spec `{spec_path}`:", "", "```toml"]
-    sections += [
+        lines += [f"{gen}   # also run by the sweep when the dataset is missing"]
+    lines += [f"pctp-sumo sweep {spec_path}", "```", "", f"Spec `{spec_path}`:", "", "```toml"]
+    return lines + [
         spec_path.read_text().rstrip() if spec_path.is_file() else "(spec file not found)",
         "```",
         "",
     ]
-    path = out / "report.md"
-    tmp = out / ".report.md.tmp"
-    tmp.write_text("\n".join(sections))
-    os.replace(tmp, path)
-    return path
 
 
 def _schedule_grid(df: pd.DataFrame, labels: Sequence[str], horizons: Sequence[float]) -> str:

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,6 +29,7 @@ from pctp_sumo.errors import PctpError
 from pctp_sumo.evaluation.horizons import breakdown_table, terminal_summary
 from pctp_sumo.evaluation.metrics import DEFAULT_KS, MISS_THRESHOLD_M
 from pctp_sumo.evaluation.submission import write_submission
+from pctp_sumo.fileio import atomic_path, atomic_write, writable_file
 from pctp_sumo.scenarios.types import OBJECT_TYPES
 
 CONVENTIONS = (
@@ -107,21 +107,23 @@ def json_ready(x: Any) -> Any:
     return x
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+def check_metrics_path(path: str | Path) -> Path:
+    """A metrics file path that can be written: .csv or .parquet, not a folder, in a writable folder."""
+    path = Path(path)
+    if path.is_dir():
+        raise PctpError(f"--out {path} is a folder; give a metrics file path ending in .csv or .parquet")
+    if path.suffix not in (".csv", ".parquet"):
+        raise PctpError(f"{path}: metrics file must end in .csv or .parquet")
+    return writable_file(path, "metrics file")
 
 
 def write_table(df: pd.DataFrame, path: Path) -> Path:
     """CSV or Parquet by suffix, atomically."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    if path.suffix == ".csv":
-        df.to_csv(tmp, index=False, float_format="%.6f")
-    else:
-        df.to_parquet(tmp, index=False)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        if path.suffix == ".csv":
+            df.to_csv(tmp, index=False, float_format="%.6f")
+        else:
+            df.to_parquet(tmp, index=False)
     return path
 
 
@@ -152,9 +154,7 @@ def evaluate_predictions(
 ) -> EvalResult:
     """Score ``preds``; write the table to ``metrics_path`` (.csv/.parquet), the JSON beside it and,
     unless ``submission_path`` is None, the submission."""
-    metrics_path = Path(metrics_path)
-    if metrics_path.suffix not in (".csv", ".parquet"):
-        raise PctpError(f"{metrics_path}: metrics file must end in .csv or .parquet")
+    metrics_path = check_metrics_path(metrics_path)
     loc, prob = _np(preds.loc), _np(preds.prob)
     target, valid = _np(preds.target), _np(preds.target_valid, bool)
     sub_path = None
@@ -176,29 +176,13 @@ def evaluate_predictions(
     json_path = metrics_path.with_suffix(".json")
     json_path.parent.mkdir(parents=True, exist_ok=True)
     if not valid.any():  # a test split without futures: only the submission makes sense
-        _atomic_write_text(json_path, json.dumps({**info, "ground_truth": False}, indent=2))
+        atomic_write(json_path, json.dumps({**info, "ground_truth": False}, indent=2))
         return EvalResult(pd.DataFrame(), None, json_path, sub_path)
     table = breakdown_table(loc, prob, target, valid, groups, ks)
     write_table(table, metrics_path)
     payload = {**info, "ground_truth": True, "conventions": CONVENTIONS, **nested_metrics(table)}
-    _atomic_write_text(json_path, json.dumps(json_ready(payload), indent=2))
+    atomic_write(json_path, json.dumps(json_ready(payload), indent=2))
     return EvalResult(table, metrics_path, json_path, sub_path)
-
-
-def read_run_info(run_dir: Path) -> dict[str, Any]:
-    """``RUN/config.json``, after checking that the run has a checkpoint to evaluate."""
-    run_dir = Path(run_dir)
-    if not run_dir.is_dir():
-        raise PctpError(f"{run_dir}: no such run folder")
-    if not any((run_dir / "checkpoints" / n).is_file() for n in ("best.pt", "last.pt")):
-        raise PctpError(f"{run_dir}: no checkpoint (expected checkpoints/best.pt); train the run first")
-    cfg = run_dir / "config.json"
-    try:
-        return json.loads(cfg.read_text())
-    except FileNotFoundError:
-        raise PctpError(f"{cfg}: missing; is {run_dir} a run folder written by `pctp-sumo train`?") from None
-    except json.JSONDecodeError as e:
-        raise PctpError(f"{cfg}: not valid JSON: {e}") from None
 
 
 def evaluate_run(
@@ -210,18 +194,22 @@ def evaluate_run(
     quiet: bool = False,
 ) -> EvalResult:
     """Evaluate ``run_dir``'s best checkpoint on ``split``; print the table unless ``quiet``."""
-    run_dir = Path(run_dir)
-    info = read_run_info(run_dir)
-    from pctp_sumo.training import predict  # after the checks: torch and the model load slowly
+    from pctp_sumo.training.runinfo import checkpoint_path, read_run_info  # imports torch
 
-    data_root = Path(data) if data is not None else (Path(info["data"]) if info.get("data") else None)
-    preds = predict(run_dir, split=split, data=data_root, all_scored=all_scored)
+    run_dir = Path(run_dir)
+    checkpoint_path(run_dir, "best")
+    info = read_run_info(run_dir)
     if out is None:
         metrics_path = run_dir / "eval" / split / "metrics.csv"
         sub_path = metrics_path.with_name("submission.parquet")
     else:
         metrics_path = Path(out)
         sub_path = metrics_path.with_name(f"{metrics_path.stem}.submission.parquet")
+    check_metrics_path(metrics_path)
+    from pctp_sumo.training import predict
+
+    data_root = Path(data) if data is not None else info.data
+    preds = predict(run_dir, split=split, data=data_root, all_scored=all_scored)
     meta = {"run": str(run_dir), "split": split, "all_scored": all_scored}
     if data_root is not None:
         meta["data"] = str(data_root)

@@ -17,7 +17,6 @@ horizon the model has; only 60-step files load in ``av2`` itself (``read_submiss
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,6 +26,7 @@ import pyarrow.parquet as pq
 
 from pctp_sumo.errors import PctpError
 from pctp_sumo.evaluation.metrics import check_predictions
+from pctp_sumo.fileio import atomic_path
 
 COLUMNS = ("scenario_id", "track_id", "probability", "predicted_trajectory_x", "predicted_trajectory_y")
 TIE_EPS = 1e-9
@@ -97,10 +97,8 @@ def write_submission(
             "predicted_trajectory_y": pa.array(list(xy[:, :, 1]), pa.list_(pa.float64())),
         }
     )
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    pq.write_table(table, tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp)
     return path
 
 

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +31,7 @@ from pctp_sumo.errors import PctpError
 from pctp_sumo.evaluation.horizons import breakdown_table, metric_columns
 from pctp_sumo.evaluation.metrics import STEP_HZ
 from pctp_sumo.evaluation.run_eval import focal_behaviours, json_ready, nested_metrics, object_type_names
+from pctp_sumo.fileio import atomic_write
 from pctp_sumo.model.config import Method
 from pctp_sumo.model.pivots import pivot_layout, scale_schedule
 
@@ -208,9 +208,7 @@ def cell_config(spec: SweepSpec, cell: Cell) -> dict[str, Any]:
 
 
 def _write_json(path: Path, data: Any) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=2))
-    os.replace(tmp, path)
+    atomic_write(path, json.dumps(data, indent=2))
 
 
 def _recorded_future(data: Path, split: str) -> int:
@@ -358,10 +356,10 @@ def run_sweep(
             except PctpError as e:  # e.g. a loss that turned NaN: keep going, report it, retry on rerun
                 failed[key] = str(e)
                 print(f"[{i}/{len(cells)}] {key}: failed: {e}", flush=True)
-    if results:
-        write_report(spec, spec_path, items, results, out, failed)
-        if progress:
-            print(f"report: {out / 'report.md'} ({len(results)}/{len(cells)} cells)")
+    # The report is written whatever failed: it lists the failed cells and what they left uncomputed.
+    write_report(spec, spec_path, items, results, out, failed)
+    if progress:
+        print(f"report: {out / 'report.md'} ({len(results)}/{len(cells)} cells)")
     if failed:
         first = next(iter(failed))
         raise PctpError(

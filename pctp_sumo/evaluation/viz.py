@@ -12,7 +12,6 @@ what ``pctp-sumo eval`` scores.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import matplotlib
@@ -23,6 +22,7 @@ import numpy as np  # noqa: E402
 from matplotlib.patches import Polygon  # noqa: E402
 
 from pctp_sumo.errors import PctpError  # noqa: E402
+from pctp_sumo.fileio import atomic_path, writable_file  # noqa: E402
 from pctp_sumo.scenarios.types import AV_TRACK_ID, Scenario, StaticMap  # noqa: E402
 
 PIVOT_MARKERS = ("*", "s", "o", "^", "D")
@@ -48,13 +48,11 @@ def _predict_one(run_dir: Path, scenario: Scenario, static_map: StaticMap):
     from dataclasses import replace
 
     from pctp_sumo.data.features import build_features
-    from pctp_sumo.evaluation.run_eval import read_run_info
     from pctp_sumo.training import load_run
     from pctp_sumo.training.predict import collect_predictions
 
-    info = read_run_info(run_dir)
-    model, _ = load_run(run_dir)
-    horizon, num_history = int(info["horizon"]), int(info["num_history"])
+    model, info = load_run(run_dir)
+    horizon, num_history = info.horizon, info.num_history
     if scenario.num_observed != num_history:
         scenario = replace(scenario, num_observed=num_history)
     scene = build_features(scenario, static_map, num_history)
@@ -143,9 +141,13 @@ def visualize(
     from pctp_sumo.data.reader import read_map, read_scenario
 
     sid, parquet, map_json = scenario_files(Path(scenario_dir))
+    out = Path(out) if out is not None else Path(f"{sid}.png")
+    if out.suffix.lower() != ".png" and not out.is_dir():
+        raise PctpError(f"--out {out}: must be a .png file path")
+    writable_file(out, "picture")
     scenario, static_map = read_scenario(parquet), read_map(map_json)
     preds, info = (None, None) if run_dir is None else _predict_one(Path(run_dir), scenario, static_map)
-    horizon = None if info is None else int(info["horizon"])
+    horizon = None if info is None else info.horizon
 
     fig, ax = plt.subplots(figsize=(8, 8))
     draw_map(ax, static_map)
@@ -155,7 +157,7 @@ def visualize(
         focal = scenario.focal_track
         start = focal.position[focal.timesteps < scenario.num_observed][-1]
         pts.append(draw_predictions(ax, preds, start))
-        method = info.get("model", {}).get("method", "?")
+        method = info.method
         levels = len(preds.pivots or [])
         title += f"\n{Path(run_dir).name}: {method}, {preds.loc.shape[1]} modes, {horizon / 10:g} s"
         title += f", pivots of {levels} levels" if levels else ""
@@ -171,10 +173,11 @@ def visualize(
     handles, labels = ax.get_legend_handles_labels()
     uniq = dict(zip(labels, handles))
     ax.legend(uniq.values(), uniq.keys(), loc="upper right", fontsize=8)
-    out = Path(out) if out is not None else Path(f"{sid}.png")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.stem}.tmp.png")
-    fig.savefig(tmp, dpi=120, bbox_inches="tight", metadata={"Software": None})
-    plt.close(fig)
-    os.replace(tmp, out)
+    try:
+        with atomic_path(out, keep_suffix=True) as tmp:
+            fig.savefig(tmp, dpi=120, bbox_inches="tight", metadata={"Software": None})
+    except OSError as e:
+        raise PctpError(f"{out}: cannot write the picture: {e.strerror or e}") from None
+    finally:
+        plt.close(fig)
     return out

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pctp_sumo.constants import MAX_WINDOW_STEPS, STEP_HZ
 from pctp_sumo.scenarios.categories import DYNAMIC, behaviour, track_category
 from pctp_sumo.scenarios.types import (
     AV_TRACK_ID,
@@ -50,6 +51,12 @@ class WindowRecipe:
     def __post_init__(self) -> None:
         if self.history < 2 or self.future < 1 or self.stride < 1 or self.focal_per_window < 1:
             raise ValueError("window: history >= 2, future >= 1, stride >= 1, focal_per_window >= 1 required")
+        for name in ("history", "future", "stride"):
+            if getattr(self, name) > MAX_WINDOW_STEPS:
+                raise ValueError(
+                    f"window: {name} = {getattr(self, name)} steps is beyond the limit of {MAX_WINDOW_STEPS} "
+                    f"({MAX_WINDOW_STEPS / STEP_HZ:g} s)"
+                )
         if self.observation_range <= 0 or self.map_radius <= 0 or self.position_noise < 0:
             raise ValueError("window: observation_range and map_radius must be > 0, position_noise >= 0")
         bad = [t for t in self.focal_types if t not in {o.value for o in DYNAMIC}]

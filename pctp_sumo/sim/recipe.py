@@ -15,11 +15,10 @@ from pathlib import Path
 import orjson
 
 from pctp_sumo.config import load_dataclass, read_toml, to_dict
+from pctp_sumo.constants import MAX_RUN_SIMULATED_S
 from pctp_sumo.errors import PctpError
 from pctp_sumo.scenarios.windows import WindowRecipe
 from pctp_sumo.sim.demand import DemandRecipe
-
-SPLITS = ("train", "val", "test")
 
 
 @dataclass(frozen=True)
@@ -83,6 +82,13 @@ class DatasetRecipe:
         ):
             raise ValueError(
                 "scenarios_per_run >= 1, warmup_s >= 0 and 1 <= record_margin <= record_limit required"
+            )
+        longest = self.warmup_s + self.record_s * self.record_limit / self.record_margin
+        if longest > MAX_RUN_SIMULATED_S:
+            raise ValueError(
+                f"a run could simulate up to {longest:.3g} s (warmup_s + the recording that "
+                f"scenarios_per_run, window and record_limit imply), more than the limit of "
+                f"{MAX_RUN_SIMULATED_S:g} s; lower them"
             )
 
     @property

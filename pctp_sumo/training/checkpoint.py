@@ -11,25 +11,20 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
 from pathlib import Path
 from typing import Any
 
 import torch
 
 from pctp_sumo.errors import PctpError
+from pctp_sumo.fileio import atomic_write
 
 LAST, BEST = "last.pt", "best.pt"
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    """Run-folder files are flushed to disk: a checkpoint must survive a power cut."""
+    atomic_write(path, data, fsync=True)
 
 
 def save_checkpoint(path: Path, state: dict[str, Any]) -> None:

@@ -34,6 +34,7 @@ from pctp_sumo.config import to_dict
 from pctp_sumo.data.batch import Batch
 from pctp_sumo.data.cache import SceneCache, open_split
 from pctp_sumo.errors import PctpError
+from pctp_sumo.fileio import writable_dir
 from pctp_sumo.training import distributed as D
 from pctp_sumo.training.checkpoint import (
     BEST,
@@ -44,7 +45,8 @@ from pctp_sumo.training.checkpoint import (
     write_log_csv,
 )
 from pctp_sumo.training.config import RunConfig, resolve_config
-from pctp_sumo.training.predict import collect_predictions, read_run_config
+from pctp_sumo.training.predict import collect_predictions
+from pctp_sumo.training.runinfo import read_run_info
 
 BEST_METRIC = "brier_minFDE_6"
 _DECAY_MODULES = (torch.nn.Linear, torch.nn.GRU, torch.nn.LSTM, torch.nn.RNN, torch.nn.MultiheadAttention)
@@ -136,24 +138,55 @@ def _evaluate(model, val: SceneCache, horizon: int, run: RunConfig, device) -> d
 
 
 def _check_resume(out: Path, data: Path, horizon: int, caches: list[SceneCache]) -> None:
-    _, info = read_run_config(out)
+    info = read_run_info(out)
     # The cache folder names carry a key over the scenario files: a changed dataset changes them.
-    saved = info.get("data_caches", {})
+    saved = info.data_caches
     now = {"train": caches[0].folder.name, "val": caches[1].folder.name}
     if saved and saved != now:
         raise PctpError(
-            f"{out / 'config.json'}: the dataset in {data} changed since this run started "
+            f"{info.path}: the dataset in {data} changed since this run started "
             f"(feature caches {saved} → {now}); start a new --out"
         )
-    if Path(info["data"]) != data.resolve():
-        raise PctpError(f"{out / 'config.json'}: run was trained on {info['data']}, not {data.resolve()}")
-    if info["horizon"] != horizon:
-        raise PctpError(f"{out / 'config.json'}: run horizon is {info['horizon']}, not {horizon}")
+    if info.data != data.resolve():
+        raise PctpError(f"{info.path}: run was trained on {info.data}, not {data.resolve()}")
+    if info.horizon != horizon:
+        raise PctpError(f"{info.path}: run horizon is {info.horizon}, not {horizon}")
+
+
+def _resume_config(out: Path, config: str | Path | RunConfig | None, horizon: int | None, seed: int | None):
+    """The saved RunConfig of the run in ``out``; a given horizon, seed or config must agree with it
+    (a config only counts as agreeing when every model and train setting is identical)."""
+    saved = read_run_info(out)
+    for name, given_value, saved_value in (("horizon", horizon, saved.horizon), ("seed", seed, saved.seed)):
+        if given_value is not None and given_value != saved_value:
+            raise PctpError(f"{saved.path}: --resume with {name} {given_value}, the run has {saved_value}")
+    run = saved.run
+    if config is not None:
+        given = resolve_config(config, seed=seed)
+        given = dataclasses.replace(given, train=dataclasses.replace(given.train, horizon=run.train.horizon))
+        diff = _config_diff(to_dict(run), to_dict(given))
+        if diff:
+            raise PctpError(
+                f"{saved.path}: --resume with a --config that differs from the run's ({'; '.join(diff[:3])}"
+                f"{'; …' if len(diff) > 3 else ''}); leave out --config to continue as saved, "
+                "or use a new --out"
+            )
+    return dataclasses.replace(run, train=dataclasses.replace(run.train, horizon=saved.horizon))
+
+
+def _config_diff(saved: dict[str, Any], given: dict[str, Any]) -> list[str]:
+    """'table.key saved → given' for each model/train setting that differs."""
+    out = []
+    for table in ("model", "train"):
+        for key in saved[table]:
+            if saved[table][key] != given[table].get(key):
+                out.append(f"{table}.{key} {saved[table][key]!r} → {given[table].get(key)!r}")
+    return out
 
 
 def train(
     data: str | Path,
-    config: str | Path | RunConfig = "small",
+    config: str | Path | RunConfig | None = None,
     out: str | Path = "runs/run",
     horizon: int | None = None,
     device: str = "cpu",
@@ -166,16 +199,10 @@ def train(
 
     data, out = Path(data), Path(out)
     if resume and (out / "config.json").is_file():
-        # A resumed run keeps its own config; only a contradicting horizon/seed is an error.
-        run, saved = read_run_config(out)
-        for name, given in (("horizon", horizon), ("seed", seed)):
-            if given is not None and given != saved[name]:
-                raise PctpError(
-                    f"{out / 'config.json'}: --resume with {name} {given}, the run has {saved[name]}"
-                )
-        run = dataclasses.replace(run, train=dataclasses.replace(run.train, horizon=saved["horizon"]))
+        run = _resume_config(out, config, horizon, seed)  # a resumed run keeps its own config
     else:
-        run = resolve_config(config, horizon=horizon, seed=seed)
+        run = resolve_config("small" if config is None else config, horizon=horizon, seed=seed)
+    writable_dir(out, "run folder", create=False)  # before any data is read or written
     info = D.setup(device)
     try:
         return _train(data, run, out, info, resume, progress, build_model)
@@ -293,10 +320,14 @@ def _train(
             loss, parts = model.loss(batch, pred)
             if D.any_flag(info, not bool(torch.isfinite(loss))):
                 bar.close()
+                kept = (
+                    f"{ckpt_dir / LAST} from the last finished epoch kept"
+                    if (ckpt_dir / LAST).is_file()
+                    else "no epoch finished, so no checkpoint was written"
+                )
                 msg = (
-                    f"loss is not finite at epoch {epoch + 1}, step {step + 1} (batch {i + 1} of "
-                    f"{steps_per_epoch}; parts {parts}); stopped, {ckpt_dir / LAST} from the last "
-                    "finished epoch kept"
+                    f"{data}: loss is not finite at epoch {epoch + 1}, step {step + 1} (batch {i + 1} of "
+                    f"{steps_per_epoch}; parts {parts}); stopped, {kept}"
                 )
                 log.info(msg)
                 raise PctpError(msg)

@@ -8,7 +8,6 @@ Frames: ``loc``, ``target`` and ``pivots`` are in each row's agent frame at the 
 from __future__ import annotations
 
 import functools
-import json
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -21,8 +20,8 @@ from pctp_sumo.data.cache import SceneCache, open_split
 from pctp_sumo.data.features import to_map_frame
 from pctp_sumo.errors import PctpError
 from pctp_sumo.scenarios.types import OBJECT_TYPES, TrackCategory
-from pctp_sumo.training.checkpoint import BEST, LAST, load_checkpoint
-from pctp_sumo.training.config import RunConfig, run_config_from_dict
+from pctp_sumo.training.checkpoint import load_checkpoint
+from pctp_sumo.training.runinfo import RunInfo, read_run_info
 
 
 @dataclass
@@ -135,29 +134,46 @@ def collect_predictions(
     )
 
 
-def read_run_config(run_dir: str | Path) -> tuple[RunConfig, dict]:
-    """``RUN/config.json`` → (RunConfig, the whole JSON: data path, horizon, seed, versions)."""
-    path = Path(run_dir) / "config.json"
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise PctpError(f"{path}: not a run folder (no config.json)") from None
-    except ValueError as e:
-        raise PctpError(f"{path}: not valid JSON: {e}") from None
-    run = run_config_from_dict({k: data[k] for k in ("model", "train", "preset") if k in data}, str(path))
-    return run, data
+def check_weights(model: torch.nn.Module, state: dict[str, torch.Tensor], ckpt: Path, info: RunInfo) -> None:
+    """PctpError naming both files when a checkpoint's weights do not fit the model its config.json
+    describes (a checkpoint copied from another run, or an edited config.json)."""
+    own = model.state_dict()
+    missing = [k for k in own if k not in state]
+    unexpected = [k for k in state if k not in own]
+    reshaped = [k for k in own if k in state and tuple(own[k].shape) != tuple(state[k].shape)]
+    if not (missing or unexpected or reshaped):
+        return
+    if reshaped:
+        k = reshaped[0]
+        example = f"e.g. {k}: {tuple(state[k].shape)} in the checkpoint, {tuple(own[k].shape)} in the model"
+    else:
+        example = f"e.g. {(missing or unexpected)[0]!r}"
+    raise PctpError(
+        f"{ckpt}: weights do not fit the {info.method} model of {info.path} ({len(missing)} missing, "
+        f"{len(unexpected)} unexpected, {len(reshaped)} of another shape; {example}); "
+        "was the checkpoint copied from another run or config.json edited?"
+    )
 
 
 def load_run(run_dir: str | Path, which: str = "best", device: str | torch.device = "cpu"):
-    """(model in eval mode with the run's best (or last) weights, RunConfig)."""
+    """(model in eval mode with the run's best (or last) weights, RunInfo)."""
     from pctp_sumo.model import build_model
 
-    run_dir = Path(run_dir)
-    run, info = read_run_config(run_dir)
-    model = build_model(run.model, num_history=info["num_history"], horizon=info["horizon"])
-    ckpt = load_checkpoint(run_dir / "checkpoints" / (BEST if which == "best" else LAST), map_location=device)
-    model.load_state_dict(ckpt["model"])
-    return model.to(device).eval(), run
+    info = read_run_info(run_dir)
+    ckpt_path = info.checkpoint(which)
+    try:
+        model = build_model(info.run.model, num_history=info.num_history, horizon=info.horizon)
+    except PctpError as e:
+        raise PctpError(f"{info.path}: {e}") from None
+    except (ValueError, AssertionError, RuntimeError) as e:  # a model config no preset would produce
+        raise PctpError(f"{info.path}: the model cannot be built: {type(e).__name__}: {e}") from None
+    ckpt = load_checkpoint(ckpt_path, map_location=device)
+    state = ckpt.get("model") if isinstance(ckpt, dict) else None
+    if not isinstance(state, dict):
+        raise PctpError(f"{ckpt_path}: not a pctp-sumo checkpoint (no model weights)")
+    check_weights(model, state, ckpt_path, info)
+    model.load_state_dict(state)
+    return model.to(device).eval(), info
 
 
 def predict(
@@ -169,10 +185,12 @@ def predict(
     device: str = "cpu",
 ) -> Predictions:
     """Predictions of a run's best checkpoint on ``split`` of ``data`` (default: the run's dataset)."""
-    model, run = load_run(run_dir, device=device)
-    _, info = read_run_config(run_dir)
-    scenes = open_split(data if data is not None else info["data"], split, info["num_history"])
-    horizon = info["horizon"]
+    model, info = load_run(run_dir, device=device)
+    root = data if data is not None else info.data
+    if root is None:
+        raise PctpError(f"{info.path}: records no dataset; pass --data")
+    scenes = open_split(root, split, info.num_history)
+    horizon = info.horizon
     if scenes.num_future < horizon and split != "test":
         raise PctpError(
             f"{scenes.folder}: {scenes.num_future} recorded future steps < the run's horizon {horizon}"

@@ -1,0 +1,92 @@
+"""Writing files so that a reader never sees half of one, and output folders checked before use.
+
+``atomic_write`` / ``atomic_path`` write to a hidden temporary name beside the target and rename it
+over the target only once complete (``os.replace`` is atomic on one file system); on any failure the
+temporary file is removed, so an interrupted or failed write leaves the old file (or none), never a
+partial one and never a stray temporary file.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+from pctp_sumo.errors import PctpError
+
+_DISK_FULL = {errno.ENOSPC, errno.EDQUOT}
+
+
+def is_disk_full(e: BaseException) -> bool:
+    """True for 'no space left' / 'quota exceeded', also when a library (pyarrow) lost the errno."""
+    if not isinstance(e, OSError):
+        return False
+    return e.errno in _DISK_FULL or "No space left on device" in str(e) or "Disk quota exceeded" in str(e)
+
+
+def _tmp_name(path: Path, suffix: str = "") -> Path:
+    # The pid keeps two processes writing the same target from sharing one temporary file.
+    return path.with_name(f".{path.name}.tmp-{os.getpid()}{suffix}")
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path, keep_suffix: bool = False) -> Iterator[Path]:
+    """Yield a temporary path to write ``path``'s content to; renamed over ``path`` on success,
+    removed on failure. ``keep_suffix``: the temporary name ends in ``path``'s suffix (for writers
+    that pick the format from it, such as matplotlib's ``savefig``)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _tmp_name(path, path.suffix if keep_suffix else "")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+
+
+def atomic_write(path: str | Path, data: bytes | str, fsync: bool = False) -> Path:
+    """Write ``data`` (str as UTF-8) to ``path`` atomically; ``fsync`` flushes it to the disk first
+    (for checkpoints, which must survive a power cut)."""
+    path = Path(path)
+    raw = data.encode() if isinstance(data, str) else data
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        f.write(raw)
+        if fsync:
+            f.flush()
+            os.fsync(f.fileno())
+    return path
+
+
+def writable_dir(path: str | Path, what: str = "output folder", create: bool = True) -> Path:
+    """Check that files can be written in folder ``path``, creating it if ``create``; PctpError naming
+    it (a file in the way, a read-only folder, no permission) otherwise. Without ``create`` nothing
+    is left behind: the nearest existing folder above ``path`` is probed instead."""
+    path = Path(path)
+    probe_dir = path
+    while not probe_dir.exists() and not create and probe_dir != probe_dir.parent:
+        probe_dir = probe_dir.parent
+    if probe_dir.exists() and not probe_dir.is_dir():
+        where = "" if probe_dir == path else f" ({probe_dir} is a file)"
+        raise PctpError(f"{what} {path} is not a folder{where}")
+    try:
+        if create:
+            path.mkdir(parents=True, exist_ok=True)
+        probe = probe_dir / f".write-probe-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as e:
+        raise PctpError(f"{what} {path} is not writable: {e.strerror or e}") from None
+    return path
+
+
+def writable_file(path: str | Path, what: str = "output file") -> Path:
+    """Check that ``path`` can be written as a file: not a folder, its folder writable."""
+    path = Path(path)
+    if path.is_dir():
+        raise PctpError(f"{what} {path} is a folder; give a file path")
+    writable_dir(path.parent, f"folder of {what} {path.name!r},", create=False)
+    return path
