@@ -37,7 +37,7 @@ def main() -> None:
     tmp = None
     if args.data is None:
         sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-        from test_data_fixtures import write_dataset
+        from av2_fixtures import write_dataset
 
         tmp = tempfile.TemporaryDirectory()
         args.data = write_dataset(Path(tmp.name), {args.split: min(args.limit, 100)})

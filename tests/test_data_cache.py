@@ -8,7 +8,6 @@ import pickle
 
 import numpy as np
 import pytest
-from test_data_fixtures import write_dataset, write_scenario
 
 from pctp_sumo.data.cache import SceneCache, ensure_cache, open_split
 from pctp_sumo.data.features import build_features
@@ -26,7 +25,7 @@ def _assert_same(a, b):
             assert x == y, f.name
 
 
-def test_cache_round_trip_equals_direct_features(tmp_path):
+def test_cache_round_trip_equals_direct_features(tmp_path, write_dataset):
     root = write_dataset(tmp_path / "ds", {"train": 3})
     cache = open_split(root, "train", workers=1)
     assert len(cache) == 3 and cache.num_future == 60 and cache.num_history == 50
@@ -45,7 +44,7 @@ def test_cache_round_trip_equals_direct_features(tmp_path):
     _assert_same(clone[1], cache[1])
 
 
-def test_parallel_build_is_byte_identical(tmp_path):
+def test_parallel_build_is_byte_identical(tmp_path, write_dataset):
     root = write_dataset(tmp_path / "ds", {"train": 40})
     serial = ensure_cache(root, "train", workers=1, cache_root=tmp_path / "c1")
     parallel = ensure_cache(root, "train", workers=2, cache_root=tmp_path / "c2")
@@ -56,7 +55,7 @@ def test_parallel_build_is_byte_identical(tmp_path):
             assert (serial / n).read_bytes() == (parallel / n).read_bytes(), n
 
 
-def test_cache_reused_then_rebuilt_on_change(tmp_path):
+def test_cache_reused_then_rebuilt_on_change(tmp_path, write_dataset, write_scenario):
     root = write_dataset(tmp_path / "ds", {"train": 2})
     first = ensure_cache(root, "train", workers=1)
     assert ensure_cache(root, "train", workers=1) == first
@@ -70,7 +69,7 @@ def test_cache_reused_then_rebuilt_on_change(tmp_path):
     assert not [p for p in rebuilt.parent.iterdir() if ".tmp-" in p.name]
 
 
-def test_corrupt_scenario_names_file_and_leaves_no_cache(tmp_path):
+def test_corrupt_scenario_names_file_and_leaves_no_cache(tmp_path, write_dataset):
     root = write_dataset(tmp_path / "ds", {"train": 3})
     bad = root / "train" / "train0001" / "scenario_train0001.parquet"
     bad.write_bytes(b"not parquet at all")
@@ -80,7 +79,7 @@ def test_corrupt_scenario_names_file_and_leaves_no_cache(tmp_path):
     assert not cache_root.exists() or not list(cache_root.iterdir())
 
 
-def test_missing_split_and_env_cache_root(tmp_path, monkeypatch):
+def test_missing_split_and_env_cache_root(tmp_path, monkeypatch, write_dataset):
     root = write_dataset(tmp_path / "ds", {"train": 1})
     with pytest.raises(PctpError, match="no such split"):
         ensure_cache(root, "val")

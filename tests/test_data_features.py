@@ -7,7 +7,6 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
-from test_data_fixtures import write_scenario
 
 from pctp_sumo.data.batch import (
     EDGE_LEFT,
@@ -24,7 +23,7 @@ from pctp_sumo.errors import PctpError
 
 
 @pytest.fixture()
-def scene_and_scenario(tmp_path):
+def scene_and_scenario(tmp_path, write_scenario):
     d = write_scenario(tmp_path / "train", "f1", np.random.default_rng(5))
     sc = read_scenario(d / "scenario_f1.parquet")
     return build_features(sc, read_map(d / "log_map_archive_f1.json")), sc
@@ -102,7 +101,7 @@ def test_map_polygons_points_edges(scene_and_scenario):
     assert edges == {(1, 0, EDGE_RIGHT), (2, 0, EDGE_SUCC), (0, 1, EDGE_LEFT), (0, 2, EDGE_PRED)}
 
 
-def test_collate_cuts_horizon_and_offsets(tmp_path):
+def test_collate_cuts_horizon_and_offsets(tmp_path, write_scenario):
     scenes = []
     for i in range(2):
         d = write_scenario(tmp_path / "train", f"c{i}", np.random.default_rng(i))
@@ -118,7 +117,7 @@ def test_collate_cuts_horizon_and_offsets(tmp_path):
     assert b.polygon_edge_index.max() == 7 and b.point_polygon.max() == 9  # lanes 5..7 of scene 1
 
 
-def test_focal_not_observed_is_an_error(tmp_path):
+def test_focal_not_observed_is_an_error(tmp_path, write_scenario):
     d = write_scenario(tmp_path / "train", "f2", np.random.default_rng(0))
     sc = read_scenario(d / "scenario_f2.parquet")
     sc = dataclasses.replace(sc, focal_track_id="5")  # "5" appears only in the future

@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_data_fixtures import write_dataset, write_scenario
 
 from pctp_sumo.data.reader import list_scenarios, read_map, read_scenario
 from pctp_sumo.errors import PctpError
 from pctp_sumo.scenarios.types import ObjectType, TrackCategory
 
 
-def test_reader_matches_av2_loader(tmp_path):
+def test_reader_matches_av2_loader(tmp_path, write_scenario):
     from av2.datasets.motion_forecasting.scenario_serialization import load_argoverse_scenario_parquet
     from av2.map.map_api import ArgoverseStaticMap
 
@@ -43,7 +42,7 @@ def test_reader_matches_av2_loader(tmp_path):
     np.testing.assert_allclose(cw.edge1, ref_map.vector_pedestrian_crossings[9].edge1.xyz)
 
 
-def test_track_contents(tmp_path):
+def test_track_contents(tmp_path, write_scenario):
     d = write_scenario(tmp_path / "train", "s2", np.random.default_rng(0))
     sc = read_scenario(d / "scenario_s2.parquet")
     by_id = {t.track_id: t for t in sc.tracks}
@@ -53,7 +52,7 @@ def test_track_contents(tmp_path):
     assert sc.focal_track.track_id == "1"
 
 
-def test_list_scenarios_and_bad_folders(tmp_path):
+def test_list_scenarios_and_bad_folders(tmp_path, write_dataset):
     write_dataset(tmp_path / "ds", {"train": 3})
     files = list_scenarios(tmp_path / "ds", "train")
     assert [f.scenario_id for f in files] == ["train0000", "train0001", "train0002"]
@@ -67,10 +66,9 @@ def test_list_scenarios_and_bad_folders(tmp_path):
         list_scenarios(tmp_path / "ds", "train")
 
 
-def test_bad_columns(tmp_path):
+def test_bad_columns(tmp_path, scenario_table):
     import pyarrow as pa
     import pyarrow.parquet as pq
-    from test_data_fixtures import scenario_table
 
     table = scenario_table("x", np.random.default_rng(0))
     pq.write_table(table.drop_columns(["heading"]), tmp_path / "a.parquet")
@@ -83,7 +81,7 @@ def test_bad_columns(tmp_path):
         read_scenario(tmp_path / "b.parquet")
 
 
-def test_corrupt_files_name_the_file(tmp_path):
+def test_corrupt_files_name_the_file(tmp_path, write_scenario):
     d = write_scenario(tmp_path / "train", "s3", np.random.default_rng(0))
     pq_path, map_path = d / "scenario_s3.parquet", d / "log_map_archive_s3.json"
     pq_path.write_bytes(pq_path.read_bytes()[:200])
@@ -95,3 +93,15 @@ def test_corrupt_files_name_the_file(tmp_path):
     map_path.write_text('{"lane_segments": {}}')
     with pytest.raises(PctpError, match="not an AV2 map"):
         read_map(map_path)
+
+
+def test_fixture_loads_with_real_av2(tmp_path, write_scenario):
+    from av2.datasets.motion_forecasting.scenario_serialization import load_argoverse_scenario_parquet
+    from av2.map.map_api import ArgoverseStaticMap
+
+    d = write_scenario(tmp_path / "val", "abc123", np.random.default_rng(1))
+    sc = load_argoverse_scenario_parquet(d / "scenario_abc123.parquet")
+    assert sc.focal_track_id == "1" and len(sc.tracks) == 7
+    m = ArgoverseStaticMap.from_json(d / "log_map_archive_abc123.json")
+    assert set(m.vector_lane_segments) == {101, 102, 103}
+    assert len(m.vector_pedestrian_crossings) == 1

@@ -5,7 +5,6 @@ import math
 
 import pytest
 import torch
-from model_fixtures import synthetic_batch
 
 from pctp_sumo.config import load_dataclass
 from pctp_sumo.errors import PctpError
@@ -22,7 +21,7 @@ def tiny(**kw) -> ModelConfig:
 
 
 @pytest.fixture(scope="module")
-def batch():
+def batch(synthetic_batch):
     return synthetic_batch(num_scenes=2, horizon=60, num_agents=7, num_polygons=10)
 
 
@@ -45,7 +44,7 @@ def test_shapes(method, batch):
 
 
 @pytest.mark.parametrize("horizon,schedule", [(30, (1, 3)), (40, (2, 4, 8)), (60, (6, 6, 6))])
-def test_other_horizons(horizon, schedule):
+def test_other_horizons(horizon, schedule, synthetic_batch):
     b = synthetic_batch(num_scenes=1, horizon=horizon, num_agents=5, num_polygons=6)
     for decoding in ("one_shot", "recurrent"):
         cfg = tiny(pivot_schedule=schedule, trajectory_decoding=decoding, num_propose_steps=2)
@@ -187,7 +186,7 @@ def test_a_few_steps_reduce_the_loss(method, batch):
     assert losses[-1] < 0.9 * losses[0], losses
 
 
-def test_constant_velocity_is_exact_on_straight_motion():
+def test_constant_velocity_is_exact_on_straight_motion(synthetic_batch):
     b = synthetic_batch(num_scenes=1, horizon=60, num_agents=5, num_polygons=4, yaw_std=0.0)
     pred = build_model(tiny(method="cv"), 50, 60)(b)
     ok = b.target_valid
@@ -239,7 +238,7 @@ def test_paper_preset_sizes():
     assert count["pctp"] / count["qcnet"] - 1 < 0.27
 
 
-def test_scene_without_map_or_neighbours():
+def test_scene_without_map_or_neighbours(synthetic_batch):
     b = synthetic_batch(num_scenes=1, horizon=60, num_agents=1, num_polygons=2)
     empty_map = dataclasses.replace(
         b,

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import torch
-from test_data_fixtures import write_dataset
 
 from pctp_sumo.cli import main
 
 
-def test_cli_train_and_errors(tmp_path, capsys):
+def test_cli_train_and_errors(tmp_path, capsys, write_dataset):
     data = write_dataset(tmp_path / "ds", {"train": 4, "val": 2})
     cfg = tmp_path / "one.toml"
     cfg.write_text('preset = "tiny"\n[train]\nepochs = 1\n')

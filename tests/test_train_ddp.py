@@ -11,13 +11,12 @@ import subprocess
 import sys
 
 import pytest
-from test_data_fixtures import write_dataset
 
 from pctp_sumo.training import train
 from pctp_sumo.training.checkpoint import read_log_csv
 
 
-def test_two_process_torchrun_matches_one_process(tmp_path):
+def test_two_process_torchrun_matches_one_process(tmp_path, write_dataset):
     data = write_dataset(tmp_path / "ds", {"train": 8, "val": 4})
     cfg = tmp_path / "tiny2.toml"
     cfg.write_text('preset = "tiny"\n[train]\nepochs = 2\n')

@@ -9,7 +9,6 @@ import json
 import numpy as np
 import pytest
 import torch
-from test_data_fixtures import write_dataset, write_scenario
 
 from pctp_sumo.data.reader import read_scenario
 from pctp_sumo.errors import PctpError
@@ -29,7 +28,7 @@ def _cfg(epochs=3, **model):
 
 
 @pytest.fixture(scope="module")
-def data(tmp_path_factory):
+def data(tmp_path_factory, write_dataset):
     return write_dataset(tmp_path_factory.mktemp("ds"), {"train": 8, "val": 4})
 
 
@@ -119,7 +118,7 @@ def test_nan_loss_stops_and_keeps_last_good_checkpoint(data, tmp_path, monkeypat
     assert len(_rows(run)) == 3
 
 
-def test_bad_inputs(data, tmp_path):
+def test_bad_inputs(data, tmp_path, write_dataset):
     (tmp_path / "empty" / "train").mkdir(parents=True)
     with pytest.raises(PctpError, match="no scenarios"):
         train(tmp_path / "empty", "tiny", tmp_path / "r1", progress=False)
@@ -142,7 +141,7 @@ def test_bad_inputs(data, tmp_path):
         train(corrupt, "tiny", tmp_path / "r6", progress=False)
 
 
-def test_resume_refuses_a_changed_dataset(tmp_path):
+def test_resume_refuses_a_changed_dataset(tmp_path, write_dataset, write_scenario):
     data = write_dataset(tmp_path / "ds", {"train": 4, "val": 2})
     run = train(data, _cfg(epochs=1), tmp_path / "run", progress=False)
     write_scenario(data / "train", "train0042", np.random.default_rng(42))

@@ -1,5 +1,6 @@
-"""Hand-made AV2-layout scenarios written with plain pyarrow + json (av2.md §4), shared by the data
-and trainer tests, and the check that the real ``av2`` loaders accept them.
+"""Hand-made AV2-layout scenarios written with plain pyarrow + json, shared (through the fixtures of
+``conftest.py``) by the data, trainer and fault tests; ``test_data_reader.py`` checks that the real
+``av2`` loaders accept them.
 
 Each scenario: two parallel +x lanes (101 with right neighbour 102, 102 with a successor outside the
 map, 103 after 101 without a ``centerline`` key), one crosswalk, and tracks
@@ -142,15 +143,3 @@ def write_dataset(root: Path, counts: dict[str, int] | None = None, seed: int = 
         for i in range(n):
             write_scenario(Path(root) / split, f"{split}{i:04d}", rng)
     return Path(root)
-
-
-def test_fixture_loads_with_real_av2(tmp_path):
-    from av2.datasets.motion_forecasting.scenario_serialization import load_argoverse_scenario_parquet
-    from av2.map.map_api import ArgoverseStaticMap
-
-    d = write_scenario(tmp_path / "val", "abc123", np.random.default_rng(1))
-    sc = load_argoverse_scenario_parquet(d / "scenario_abc123.parquet")
-    assert sc.focal_track_id == "1" and len(sc.tracks) == 7
-    m = ArgoverseStaticMap.from_json(d / "log_map_archive_abc123.json")
-    assert set(m.vector_lane_segments) == {101, 102, 103}
-    assert len(m.vector_pedestrian_crossings) == 1

@@ -1,0 +1,43 @@
+"""Shared fixtures. Test files take the data builders as fixtures instead of importing each other.
+
+- ``write_scenario`` / ``write_dataset`` / ``scenario_table``: hand-made AV2-layout files
+  (``av2_fixtures.py``);
+- ``synthetic_batch``: a collated batch of synthetic scenes for the model tests (``model_fixtures.py``);
+- ``tiny_recipe``: the text of ``datasets/tiny.toml``, the seconds-long generation recipe.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import av2_fixtures
+import model_fixtures
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="session")
+def write_scenario() -> Callable[..., Path]:
+    return av2_fixtures.write_scenario
+
+
+@pytest.fixture(scope="session")
+def write_dataset() -> Callable[..., Path]:
+    return av2_fixtures.write_dataset
+
+
+@pytest.fixture(scope="session")
+def scenario_table() -> Callable:
+    return av2_fixtures.scenario_table
+
+
+@pytest.fixture(scope="session")
+def synthetic_batch() -> Callable:
+    return model_fixtures.synthetic_batch
+
+
+@pytest.fixture(scope="session")
+def tiny_recipe() -> str:
+    return (REPO / "datasets" / "tiny.toml").read_text()
