@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from pctp_sumo.evaluation.metrics import compute_metrics, metrics_by_horizon
+from pctp_sumo.metrics import compute_metrics, metrics_by_horizon
 
 
 def _best_of(fn, repeats: int = 3) -> float:

@@ -7,7 +7,7 @@ import pytest
 from av2.datasets.motion_forecasting.eval import metrics as av2m
 
 from pctp_sumo.errors import PctpError
-from pctp_sumo.evaluation.metrics import (
+from pctp_sumo.metrics.av2 import (
     compute_metrics,
     horizon_cuts,
     metrics_by_horizon,

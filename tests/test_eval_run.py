@@ -13,10 +13,9 @@ from av2.datasets.motion_forecasting.eval.submission import ChallengeSubmission
 from pctp_sumo.cli import main
 from pctp_sumo.data.features import to_agent_frame
 from pctp_sumo.errors import PctpError
-from pctp_sumo.evaluation.horizons import breakdown_table, terminal_summary
-from pctp_sumo.evaluation.metrics import compute_metrics
 from pctp_sumo.evaluation.run_eval import evaluate_predictions, focal_behaviours
 from pctp_sumo.evaluation.submission import read_submission
+from pctp_sumo.metrics import breakdown_table, compute_metrics, terminal_summary
 from pctp_sumo.training.predict import Predictions
 from pctp_sumo.training.runinfo import checkpoint_path
 

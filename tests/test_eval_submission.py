@@ -9,8 +9,8 @@ import pytest
 from av2.datasets.motion_forecasting.eval.submission import ChallengeSubmission
 
 from pctp_sumo.errors import PctpError
-from pctp_sumo.evaluation.metrics import compute_metrics
 from pctp_sumo.evaluation.submission import read_submission, untie_probabilities, write_submission
+from pctp_sumo.metrics import compute_metrics
 
 
 def _random(s: int, k: int = 6, f: int = 60, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

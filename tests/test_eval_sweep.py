@@ -10,7 +10,8 @@ import pytest
 
 from pctp_sumo.errors import PctpError
 from pctp_sumo.evaluation.report import write_report
-from pctp_sumo.evaluation.sweep import Cell, cell_config, load_spec, plan
+from pctp_sumo.evaluation.spec import Cell, load_spec, plan
+from pctp_sumo.evaluation.sweep import cell_config
 
 SPEC = """
 title = "test sweep"

@@ -1,7 +1,7 @@
-"""Evaluation: AV2 metrics, horizon cuts and breakdowns, submissions, sweeps, reports and pictures.
+"""Evaluation: ``eval`` (scores, tables, AV2 submissions), sweeps and their reports, pictures.
 
-The stage functions are imported lazily, so that ``pctp_sumo.evaluation.metrics`` (used by the
-trainer every epoch) does not pull in matplotlib or the model code.
+The metrics themselves live below training, in ``pctp_sumo.metrics``. The stage functions are
+imported lazily, so that ``pctp-sumo --help`` does not pull in torch or matplotlib.
 """
 
 from __future__ import annotations

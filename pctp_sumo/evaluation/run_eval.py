@@ -20,17 +20,22 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from pctp_sumo.errors import PctpError
-from pctp_sumo.evaluation.horizons import breakdown_table, terminal_summary
-from pctp_sumo.evaluation.metrics import DEFAULT_KS, MISS_THRESHOLD_M
 from pctp_sumo.evaluation.submission import write_submission
 from pctp_sumo.fileio import atomic_path, atomic_write, writable_file
-from pctp_sumo.scenarios.types import OBJECT_TYPES
+from pctp_sumo.metrics import (
+    DEFAULT_KS,
+    MISS_THRESHOLD_M,
+    nested_metrics,
+    score_predictions,
+    terminal_summary,
+)
+from pctp_sumo.metrics.scoring import PredictionsLike, as_numpy
 
 CONVENTIONS = (
     "AV2 leaderboard conventions: top-K modes by probability, renormalised; best mode = lowest final-step "
@@ -42,43 +47,12 @@ CONVENTIONS = (
 BEHAVIOUR_COLUMN = "focal_behaviour"
 
 
-class PredictionsLike(Protocol):
-    """What ``pctp_sumo.training.predict`` returns (one row per focal or scored agent)."""
-
-    scenario_ids: Sequence[str]
-    track_ids: Sequence[str]
-    object_types: Sequence[Any]
-    loc: Any  # (S, K, F, 2) agent frame
-    prob: Any  # (S, K)
-    target: Any  # (S, F, 2) agent frame
-    target_valid: Any  # (S, F)
-    origin: Any  # (S, 2) map frame
-    theta: Any  # (S,)
-
-
 @dataclass(frozen=True)
 class EvalResult:
     table: pd.DataFrame
     metrics_path: Path | None
     json_path: Path
     submission_path: Path | None
-
-
-def _np(x: Any, dtype: type = np.float64) -> np.ndarray:
-    if hasattr(x, "detach"):
-        x = x.detach().cpu().numpy()
-    return np.asarray(x, dtype=dtype)
-
-
-def object_type_names(values: Sequence[Any]) -> list[str]:
-    """Object types as AV2 strings, from strings, ``ObjectType`` members or ``OBJECT_TYPES`` indices."""
-    out = []
-    for v in values:
-        if isinstance(v, int | np.integer):
-            out.append(OBJECT_TYPES[int(v)].value)
-        else:
-            out.append(str(getattr(v, "value", v)))
-    return out
 
 
 def focal_behaviours(data_root: Path | None, scenario_ids: Sequence[str]) -> list[str] | None:
@@ -127,23 +101,6 @@ def write_table(df: pd.DataFrame, path: Path) -> Path:
     return path
 
 
-def nested_metrics(df: pd.DataFrame) -> dict[str, Any]:
-    """The long table as nested dicts: ``metrics`` (all rows, full horizon), ``by_horizon_s``,
-    ``by_<breakdown>`` (full horizon)."""
-    cols = [c for c in df.columns if c not in ("breakdown", "group", "horizon_steps", "horizon_s")]
-    full = df["horizon_steps"].max()
-    overall = df[df["breakdown"] == "all"]
-    out: dict[str, Any] = {
-        "metrics": overall[overall["horizon_steps"] == full][cols].iloc[0].to_dict(),
-        "by_horizon_s": {f"{r.horizon_s:g}": {c: getattr(r, c) for c in cols} for r in overall.itertuples()},
-    }
-    for name in dict.fromkeys(df["breakdown"]):
-        if name != "all":
-            sub = df[(df["breakdown"] == name) & (df["horizon_steps"] == full)]
-            out[f"by_{name}"] = {r.group: {c: getattr(r, c) for c in cols} for r in sub.itertuples()}
-    return out
-
-
 def evaluate_predictions(
     preds: PredictionsLike,
     metrics_path: Path,
@@ -155,13 +112,13 @@ def evaluate_predictions(
     """Score ``preds``; write the table to ``metrics_path`` (.csv/.parquet), the JSON beside it and,
     unless ``submission_path`` is None, the submission."""
     metrics_path = check_metrics_path(metrics_path)
-    loc, prob = _np(preds.loc), _np(preds.prob)
-    target, valid = _np(preds.target), _np(preds.target_valid, bool)
+    loc, prob = as_numpy(preds.loc), as_numpy(preds.prob)
+    valid = as_numpy(preds.target_valid, bool)
     sub_path = None
     if submission_path is not None:
         from pctp_sumo.data.features import to_map_frame
 
-        loc_map = to_map_frame(loc, _np(preds.origin)[:, None], _np(preds.theta)[:, None])
+        loc_map = to_map_frame(loc, as_numpy(preds.origin)[:, None], as_numpy(preds.theta)[:, None])
         sub_path = write_submission(
             submission_path,
             [str(s) for s in preds.scenario_ids],
@@ -169,16 +126,13 @@ def evaluate_predictions(
             loc_map,
             prob,
         )
-    groups = {"object_type": object_type_names(preds.object_types)}
-    if behaviours is not None:
-        groups = {"behaviour": list(behaviours), **groups}
     info = {**(meta or {}), "rows": len(prob), "modes": int(loc.shape[1]), "horizon_steps": int(loc.shape[2])}
     json_path = metrics_path.with_suffix(".json")
     json_path.parent.mkdir(parents=True, exist_ok=True)
     if not valid.any():  # a test split without futures: only the submission makes sense
         atomic_write(json_path, json.dumps({**info, "ground_truth": False}, indent=2))
         return EvalResult(pd.DataFrame(), None, json_path, sub_path)
-    table = breakdown_table(loc, prob, target, valid, groups, ks)
+    table = score_predictions(preds, behaviours, ks)
     write_table(table, metrics_path)
     payload = {**info, "ground_truth": True, "conventions": CONVENTIONS, **nested_metrics(table)}
     atomic_write(json_path, json.dumps(json_ready(payload), indent=2))

@@ -25,8 +25,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from pctp_sumo.errors import PctpError
-from pctp_sumo.evaluation.metrics import check_predictions
 from pctp_sumo.fileio import atomic_path
+from pctp_sumo.metrics.av2 import check_predictions
 
 COLUMNS = ("scenario_id", "track_id", "probability", "predicted_trajectory_x", "predicted_trajectory_y")
 TIE_EPS = 1e-9

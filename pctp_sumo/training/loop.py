@@ -35,6 +35,8 @@ from pctp_sumo.data.batch import Batch
 from pctp_sumo.data.cache import SceneCache, open_split
 from pctp_sumo.errors import PctpError
 from pctp_sumo.fileio import writable_dir
+from pctp_sumo.metrics import compute_metrics
+from pctp_sumo.metrics.av2 import check_predictions
 from pctp_sumo.training import distributed as D
 from pctp_sumo.training.checkpoint import (
     BEST,
@@ -126,13 +128,13 @@ def _open_data(data: Path, run: RunConfig, info: D.DistInfo, progress: bool) -> 
     )
 
 
-def _evaluate(model, val: SceneCache, horizon: int, run: RunConfig, device) -> dict[str, float]:
-    from pctp_sumo.evaluation.metrics import compute_metrics
-
+def _evaluate(model, val: SceneCache, horizon: int, run: RunConfig, device, out: Path) -> dict[str, float]:
     # Evaluation must not move the training RNG (its DataLoader draws a seed), or a resumed run would
     # continue from another random state than the uninterrupted one.
     with torch.random.fork_rng(devices=[device] if torch.device(device).type == "cuda" else []):
         preds = collect_predictions(model, val, horizon, batch_size=run.train.val_batch_size, device=device)
+    # A diverged model (e.g. too high a learning rate) predicts NaN while its loss may still be finite.
+    check_predictions(preds.loc, preds.prob, source=f"{out}: val predictions (training diverged?)")
     metrics = compute_metrics(preds.loc, preds.prob, preds.target, preds.target_valid, ks=(1, 6))
     return {f"val_{k}": float(v) for k, v in metrics.items()}
 
@@ -355,7 +357,7 @@ def _train(
             row.update(train_means)
             is_last = epoch + 1 == t.epochs
             if (epoch + 1) % t.val_every == 0 or is_last:
-                row.update(_evaluate(model, val_set, horizon, run, info.device))
+                row.update(_evaluate(model, val_set, horizon, run, info.device, out))
             row["time_s"] = time.perf_counter() - t0
             rows.append(row)
             metric = row.get(f"val_{BEST_METRIC}", math.nan)
@@ -427,7 +429,7 @@ def _evaluate_only(model, val_set, horizon, run, out, info, log) -> Path:
     if info.is_main:
         row: dict[str, Any] = {"epoch": 0, "step": 0, "lr": 0.0}
         t0 = time.perf_counter()
-        row.update(_evaluate(model, val_set, horizon, run, info.device))
+        row.update(_evaluate(model, val_set, horizon, run, info.device, out))
         row["time_s"] = time.perf_counter() - t0
         state = {
             "model": model.state_dict(),

@@ -1,7 +1,7 @@
 """Argoverse 2 motion-forecasting metrics, vectorised over scenarios.
 
-Conventions (the AV2 leaderboard's, see ``shared/research/av2.md`` §3.3; tested against the ``av2``
-package's own per-actor functions):
+Conventions (the AV2 leaderboard's, as its ``av2.evaluation.forecasting`` code computes them; tested
+against the ``av2`` package's own per-actor functions):
 
 1. **Top-K by probability, renormalised.** Per row (one scored agent, usually the focal track of one
    scenario) keep the K most probable modes (ties broken by the lower mode index) and divide their
@@ -34,9 +34,9 @@ from typing import Any
 
 import numpy as np
 
+from pctp_sumo.constants import STEP_HZ
 from pctp_sumo.errors import PctpError
 
-STEP_HZ = 10
 MISS_THRESHOLD_M = 2.0
 DEFAULT_KS = (1, 6)
 METRIC_NAMES = ("minADE", "minFDE", "brier_minFDE", "MR", "minADE_any")

@@ -2,7 +2,7 @@
 
 One long table serves the terminal, the CSV/Parquet file and the sweep report: one row per
 (breakdown, group, horizon cut) with the row count and every ``<metric>_<K>`` column of
-``pctp_sumo.evaluation.metrics``. ``breakdown`` is ``"all"`` (group ``"all"``) or the name of a
+``pctp_sumo.metrics.av2``. ``breakdown`` is ``"all"`` (group ``"all"``) or the name of a
 grouping (``"behaviour"``, ``"object_type"``); every group is scored at every cut, re-selecting the
 best mode at each cut.
 """
@@ -16,13 +16,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from pctp_sumo.evaluation.metrics import (
-    DEFAULT_KS,
-    METRIC_NAMES,
-    MISS_THRESHOLD_M,
-    STEP_HZ,
-    row_metrics_by_horizon,
-)
+from pctp_sumo.constants import STEP_HZ
+from pctp_sumo.metrics.av2 import DEFAULT_KS, METRIC_NAMES, MISS_THRESHOLD_M, row_metrics_by_horizon
 
 KEY_COLUMNS = ("breakdown", "group", "horizon_steps", "horizon_s", "count")
 

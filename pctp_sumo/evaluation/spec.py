@@ -1,0 +1,174 @@
+"""A sweep spec (``eval/NAME.toml``) as types, and the grid of cells it plans.
+
+Read by the sweep (which runs the cells) and by the report (which lays them out); neither imports the
+other. Horizons are given in seconds and turned into steps at the AV2 rate of 10 Hz.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from pctp_sumo.config import load_dataclass, read_toml
+from pctp_sumo.constants import STEP_HZ
+from pctp_sumo.errors import PctpError
+from pctp_sumo.model.config import Method
+from pctp_sumo.model.pivots import pivot_layout, scale_schedule
+
+Family = Literal["methods", "schedules", "ablations"]
+
+
+@dataclass(frozen=True)
+class Ablation:
+    """A named set of PCTP's Table-4 switches (PP: pivot prediction, MSP: multi-scale pivots, PTP:
+    pivot-guided trajectory)."""
+
+    name: str
+    use_pp: bool = True
+    use_msp: bool = True
+    use_ptp: bool = True
+
+
+@dataclass(frozen=True)
+class DataSpec:
+    """The dataset every cell trains and evaluates on; generated from ``recipe`` if it is missing."""
+
+    path: str
+    recipe: str | None = None  # datasets/NAME.toml, used only when ``path`` has no manifest yet
+    scenarios: int | None = None
+    seed: int | None = None
+    workers: int | None = None
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """One sweep. Horizons are in seconds (10 steps each); schedules are pivot counts per level,
+    coarse to fine, at ``schedule_horizon`` steps."""
+
+    data: DataSpec
+    title: str = "Horizon sweep"
+    preset: str = "small"
+    horizons_s: tuple[float, ...] = (3.0, 6.0, 9.0, 12.0)
+    methods: tuple[Method, ...] = ("pctp", "qcnet", "endpoint", "mlp", "cv")
+    schedule: tuple[int, ...] = (1, 2, 6)
+    schedules: tuple[tuple[int, ...], ...] = ()
+    schedule_horizon: int = 60
+    schedule_scaling: Literal["interval", "count"] = "interval"
+    schedule_horizons_s: tuple[float, ...] | None = None  # default: every horizon
+    schedule_seeds: tuple[int, ...] | None = None  # default: seeds
+    ablations: tuple[Ablation, ...] = ()
+    ablation_horizons_s: tuple[float, ...] | None = None  # default: every horizon
+    ablation_seeds: tuple[int, ...] | None = None  # default: seeds
+    seeds: tuple[int, ...] = (0,)
+    runs: str | None = None  # where the cells' runs go (default runs/sweeps/<spec name>)
+    split: Literal["val", "test"] = "val"
+    all_scored: bool = False  # score every scored agent, not only the focal one
+    device: str = "cpu"
+    model: dict[str, Any] = field(default_factory=dict)  # [model] overrides on top of the preset
+    train: dict[str, Any] = field(default_factory=dict)  # [train] overrides on top of the preset
+
+    def __post_init__(self) -> None:
+        if not self.horizons_s or not self.methods or not self.seeds:
+            raise ValueError("horizons_s, methods and seeds must each list at least one value")
+        if "pctp" not in self.methods and (self.schedules or self.ablations):
+            raise ValueError("schedules and ablations vary PCTP: add 'pctp' to methods")
+        for key in ("method", "pivot_schedule", "use_pp", "use_msp", "use_ptp"):
+            if key in self.model:
+                raise ValueError(f"model.{key} is set by the grid, not in [model]")
+        for key in ("horizon", "seed"):
+            if key in self.train:
+                raise ValueError(f"train.{key} is set by the grid, not in [train]")
+        names = [a.name for a in self.ablations]
+        if len(set(names)) != len(names) or "full" in names:
+            raise ValueError("ablation names must be unique and not 'full'")
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One training run: a model configuration at one horizon (steps) and one seed."""
+
+    horizon: int
+    method: str
+    schedule: tuple[int, ...]
+    use_pp: bool
+    use_msp: bool
+    use_ptp: bool
+    seed: int
+
+    @property
+    def key(self) -> str:
+        name = f"h{self.horizon:03d}-{self.method}"
+        if self.method == "pctp":
+            name += "-s" + "_".join(map(str, self.schedule))
+            name += "".join(
+                f"-no{s}"
+                for s, on in (("pp", self.use_pp), ("msp", self.use_msp), ("ptp", self.use_ptp))
+                if not on
+            )
+        return f"{name}-seed{self.seed}"
+
+
+@dataclass(frozen=True)
+class PlanItem:
+    """A cell as it appears in one family of the report, with that family's label."""
+
+    family: Family
+    label: str  # method name, schedule at the reference horizon ("[1, 2, 6]"), or ablation name
+    cell: Cell
+
+
+def load_spec(path: str | Path) -> SweepSpec:
+    """Read and check a sweep spec; bad methods, schedules or horizons raise PctpError naming it."""
+    path = Path(path)
+    spec = load_dataclass(SweepSpec, read_toml(path), str(path))
+    for schedule in (spec.schedule, *spec.schedules):
+        try:
+            pivot_layout(spec.schedule_horizon, schedule)
+        except PctpError as e:
+            raise PctpError(f"{path}: schedule_horizon = {spec.schedule_horizon}: {e}") from None
+    for name in ("horizons_s", "schedule_horizons_s", "ablation_horizons_s"):
+        for s in getattr(spec, name) or ():
+            if s <= 0 or abs(s * STEP_HZ - round(s * STEP_HZ)) > 1e-9:
+                raise PctpError(f"{path}: {name}: {s} s is not a positive whole number of 0.1 s steps")
+            if name != "horizons_s" and s not in spec.horizons_s:
+                raise PctpError(f"{path}: {name}: {s} s is not one of horizons_s")
+    return spec
+
+
+def steps(seconds: float) -> int:
+    return int(round(seconds * STEP_HZ))
+
+
+def schedule_label(schedule: tuple[int, ...]) -> str:
+    return "-".join(map(str, schedule))
+
+
+def plan(spec: SweepSpec) -> list[PlanItem]:
+    """Every (family, label, cell) of the grid, in report order."""
+
+    def scaled(schedule: tuple[int, ...], horizon: int) -> tuple[int, ...]:
+        return scale_schedule(schedule, spec.schedule_horizon, horizon, keep=spec.schedule_scaling)
+
+    def cell(h: int, method: str, schedule: tuple[int, ...], seed: int, abl: Ablation | None = None) -> Cell:
+        a = abl or Ablation("full")
+        return Cell(h, method, scaled(schedule, h), a.use_pp, a.use_msp, a.use_ptp, seed)
+
+    items = []
+    for s in spec.horizons_s:
+        for method in spec.methods:
+            items += [
+                PlanItem("methods", method, cell(steps(s), method, spec.schedule, n)) for n in spec.seeds
+            ]
+    for s in spec.schedule_horizons_s or spec.horizons_s:
+        for schedule in spec.schedules:
+            label = "[" + ", ".join(map(str, schedule)) + "]"
+            seeds = spec.schedule_seeds or spec.seeds
+            items += [PlanItem("schedules", label, cell(steps(s), "pctp", schedule, n)) for n in seeds]
+    for s in spec.ablation_horizons_s or spec.horizons_s:
+        for abl in (Ablation("full"), *spec.ablations) if spec.ablations else ():
+            seeds = spec.ablation_seeds or spec.seeds
+            items += [
+                PlanItem("ablations", abl.name, cell(steps(s), "pctp", spec.schedule, n, abl)) for n in seeds
+            ]
+    return items

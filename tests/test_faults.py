@@ -1,0 +1,951 @@
+"""Fault injection through the CLI, one table row per bad input or broken environment.
+
+Every row builds its fault in a fresh folder, runs ``pctp-sumo`` in-process and checks the promise of
+the README: exit code 2, exactly one line on stderr (``pctp-sumo CMD: error: ...``) that matches the
+row's pattern (which names the file or setting at fault), and nothing half-written (a row's ``clean``
+check, plus no temporary file left anywhere under its folder). Rows with ``rc=0`` are inputs that
+must be *accepted* with a useful result (a sweep without PCTP still gets its report).
+
+The runs and the dataset the rows share are built once per session with the ``tiny`` preset.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import fcntl
+import importlib.util
+import json
+import os
+import re
+import shutil
+import subprocess
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+import torch
+
+from pctp_sumo.cli import main
+
+# ---------------------------------------------------------------------------------------------- world
+
+
+@dataclass
+class World:
+    """What the rows share (read-only for them: a row that edits something copies it first)."""
+
+    data: Path  # hand-made AV2 dataset: train 4, val 2, with a manifest
+    pctp: Path  # a finished tiny pctp run on ``data``
+    cv: Path  # a finished cv run on ``data``
+    tiny_recipe: str
+
+
+@pytest.fixture(scope="session")
+def world(tmp_path_factory: pytest.TempPathFactory, write_dataset, tiny_recipe: str) -> World:
+    from pctp_sumo.training import train
+
+    root = tmp_path_factory.mktemp("faults-world")
+    data = write_dataset(root / "data", {"train": 4, "val": 2})
+    ids = sorted(p.name for p in (data / "val").iterdir())
+    pq.write_table(
+        pa.table(
+            {"scenario_id": ids, "split": ["val"] * len(ids), "focal_behaviour": ["straight"] * len(ids)}
+        ),
+        data / "manifest.parquet",
+    )
+    one_epoch = {"preset": "tiny", "train": {"epochs": 1}}
+    pctp = train(data, one_epoch, root / "pctp", progress=False)
+    cv = train(data, {**one_epoch, "model": {"method": "cv"}}, root / "cv", progress=False)
+    return World(data, pctp, cv, tiny_recipe)
+
+
+@dataclass
+class Ctx:
+    """A row's workspace."""
+
+    tmp: Path
+    world: World
+    monkeypatch: pytest.MonkeyPatch
+
+    def file(self, name: str, content: str | bytes) -> Path:
+        p = self.tmp / name
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_bytes(content if isinstance(content, bytes) else content.encode())
+        return p
+
+    def recipe(self, old: str = "", new: str = "") -> Path:
+        assert old in self.world.tiny_recipe, old
+        return self.file("recipe.toml", self.world.tiny_recipe.replace(old, new))
+
+    def copy_run(self, run: Path) -> Path:
+        return Path(shutil.copytree(run, self.tmp / "run"))
+
+    def copy_data(self) -> Path:
+        return Path(shutil.copytree(self.world.data, self.tmp / "data"))
+
+    def scenario_dir(self, data: Path | None = None) -> Path:
+        return sorted(((data or self.world.data) / "val").iterdir())[0]
+
+    def readonly(self) -> Path:
+        """A folder nobody can write in (for root, whom permissions do not stop: a read-only mount)."""
+        d = self.tmp / "ro"
+        d.mkdir()
+        if os.geteuid() != 0:
+            d.chmod(0o555)
+            _UNDO.append(lambda: d.chmod(0o755))
+            return d
+        res = subprocess.run(
+            ["mount", "-t", "tmpfs", "-o", "ro,size=64k", "tmpfs", str(d)], capture_output=True
+        )
+        if res.returncode != 0:
+            pytest.skip("no way to make a read-only folder here (root without mount)")
+        _UNDO.append(lambda: subprocess.run(["umount", str(d)], check=False))
+        return d
+
+
+_UNDO: list[Callable[[], object]] = []  # what a row's teardown must undo (mounts, modes, held locks)
+
+
+@pytest.fixture()
+def ctx(tmp_path: Path, world: World, monkeypatch: pytest.MonkeyPatch) -> Iterator[Ctx]:
+    monkeypatch.setenv("PCTP_SUMO_CACHE", str(tmp_path / "cache"))
+    yield Ctx(tmp_path, world, monkeypatch)
+    while _UNDO:
+        _UNDO.pop()()
+
+
+# ------------------------------------------------------------------------------------------- builders
+
+
+def _edit_scenario(data: Path, edit: Callable[[pa.Table], pa.Table]) -> Path:
+    """Rewrite the first val scenario of ``data`` through ``edit``; return its Parquet path."""
+    d = sorted((data / "val").iterdir())[0]
+    path = d / f"scenario_{d.name}.parquet"
+    pq.write_table(edit(pq.read_table(path)), path)
+    return path
+
+
+def _set_column(table: pa.Table, name: str, values: pa.Array) -> pa.Table:
+    return table.set_column(table.schema.get_field_index(name), name, values)
+
+
+def _nan_position(table: pa.Table) -> pa.Table:
+    x = table.column("position_x").to_numpy().copy()
+    x[5] = np.nan
+    return _set_column(table, "position_x", pa.array(x))
+
+
+def _inf_velocity(table: pa.Table) -> pa.Table:
+    v = table.column("velocity_y").to_numpy().copy()
+    v[-1] = np.inf
+    return _set_column(table, "velocity_y", pa.array(v))
+
+
+def _string_positions(table: pa.Table) -> pa.Table:
+    return _set_column(
+        table, "position_x", pa.array([f"{v:.3f}" for v in table.column("position_x").to_pylist()])
+    )
+
+
+def _string_categories(table: pa.Table) -> pa.Table:
+    return _set_column(table, "object_category", pa.array(["FOCAL_TRACK"] * table.num_rows))
+
+
+def _unknown_category(table: pa.Table) -> pa.Table:
+    return _set_column(table, "object_category", pa.array([7] * table.num_rows, pa.int64()))
+
+
+def _disconnected_net(c: Ctx) -> Path:
+    from pctp_sumo.sim.networks import sumo_home
+
+    c.file("n.nod.xml", '<nodes><node id="a" x="0" y="0"/><node id="b" x="300" y="0"/>'
+           '<node id="c" x="0" y="500"/><node id="d" x="300" y="500"/></nodes>')  # fmt: skip
+    c.file("e.edg.xml", '<edges><edge id="ab" from="a" to="b" numLanes="1"/>'
+           '<edge id="dc" from="d" to="c" numLanes="1"/></edges>')  # fmt: skip
+    net = c.tmp / "island.net.xml"
+    subprocess.run(
+        [str(sumo_home() / "bin" / "netconvert"), "-n", str(c.tmp / "n.nod.xml"),
+         "-e", str(c.tmp / "e.edg.xml"), "-o", str(net), "--no-warnings"],
+        check=True, capture_output=True,
+    )  # fmt: skip
+    return net
+
+
+def _gen(c: Ctx, recipe: Path | None, *extra: str) -> list[str]:
+    args = ["generate", "--quiet", "--out", str(c.tmp / "out"), "--workers", "1"]
+    return args + (["--recipe", str(recipe)] if recipe is not None else []) + list(extra)
+
+
+def _train(
+    c: Ctx, *extra: str, data: Path | None = None, out: Path | None = None, config: str | Path | None = "tiny"
+) -> list[str]:
+    argv = [
+        "train",
+        "--quiet",
+        "--data",
+        str(data or c.world.data),
+        "--out",
+        str(out or c.tmp / "run"),
+        *extra,
+    ]
+    return argv + (["--config", str(config)] if config is not None else [])
+
+
+def _disk_full_after(c: Ctx, n: int) -> None:
+    """Let ``n`` scenario maps be written, then fail every further one as a full disk does."""
+    original = Path.write_bytes
+    count = {"maps": 0}
+
+    def write_bytes(self: Path, data: bytes) -> int:
+        if self.name.startswith("log_map_archive_"):
+            count["maps"] += 1
+            if count["maps"] > n:
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(self))
+        return original(self, data)
+
+    c.monkeypatch.setattr(Path, "write_bytes", write_bytes)
+
+
+def _hold_generate_lock(c: Ctx) -> list[str]:
+    out = c.tmp / "out"
+    out.mkdir()
+    held = open(out / ".lock", "w")  # noqa: SIM115 (closed by the row's teardown)
+    fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)  # as a running generate holds it
+    _UNDO.append(held.close)
+    return _gen(c, None, "--scenarios", "1")
+
+
+def _sweep_spec(c: Ctx, body: str, data: Path | None = None, horizons: str = "[3]") -> Path:
+    text = f'title = "faults"\npreset = "tiny"\nruns = "{c.tmp / "cells"}"\nhorizons_s = {horizons}\n{body}\n'
+    text += f'[data]\npath = "{data or c.world.data}"\n'
+    return c.file("spec.toml", text)
+
+
+def _nan_loss_at_first_step(c: Ctx) -> None:
+    from pctp_sumo.model import Predictor
+
+    original = Predictor.loss
+
+    def poisoned(self, batch, pred):
+        total, parts = original(self, batch, pred)
+        return total * float("nan"), parts
+
+    c.monkeypatch.setattr(Predictor, "loss", poisoned)
+
+
+# ------------------------------------------------------------------------------------------- checks
+
+
+def no_scenarios(c: Ctx) -> bool:
+    out = c.tmp / "out"
+    return not [p for split in ("train", "val", "test") for p in (out / split).glob("*")]
+
+
+def no_run(c: Ctx) -> bool:
+    run = c.tmp / "run"
+    return not (run / "config.json").exists() and not (run / "checkpoints").exists()
+
+
+def no_metrics(c: Ctx) -> bool:
+    written = [p for p in c.tmp.rglob("*") if p.name.startswith(("m.", "metrics.")) or "submission" in p.name]
+    return not written and not (c.world.cv / "eval").exists()
+
+
+def no_png(c: Ctx) -> bool:
+    return not list(c.tmp.rglob("*.png"))
+
+
+def run_unchanged(c: Ctx) -> bool:
+    """A resume that was refused did not touch the run (its log has the one epoch it had)."""
+    log = (c.tmp / "run" / "log.csv").read_text().strip().splitlines()
+    return len(log) == 2
+
+
+def nan_loss_claims_nothing(c: Ctx) -> bool:
+    return not (c.tmp / "run" / "checkpoints" / "last.pt").exists()
+
+
+def disk_full_resumes(c: Ctx) -> bool:
+    """Staging gone; a rerun with space finishes the dataset with the bytes of an uninterrupted run."""
+    out = c.tmp / "out"
+    if list((out / ".staging").glob("*")) if (out / ".staging").exists() else False:
+        return False
+    c.monkeypatch.undo()
+    c.monkeypatch.setenv("PCTP_SUMO_CACHE", str(c.tmp / "cache"))
+    argv = _gen(c, c.tmp / "recipe.toml", "--scenarios", "3")
+    assert main(argv) == 0
+    fresh = c.tmp / "fresh"
+    assert main([*argv[:2], "--out", str(fresh), *argv[4:]]) == 0
+    return (out / "manifest.parquet").read_bytes() == (fresh / "manifest.parquet").read_bytes()
+
+
+def report_written(c: Ctx) -> bool:
+    md = (c.tmp / "report" / "report.md").read_text()
+    return "could not be computed" in md or "was not computed" in md
+
+
+# --------------------------------------------------------------------------------------------- table
+
+
+@dataclass(frozen=True)
+class Fault:
+    name: str
+    argv: Callable[[Ctx], list[str]]
+    expect: str  # regex the error line must match (empty for rc=0 rows)
+    clean: Callable[[Ctx], bool] | None = None
+    case: int | None = None  # the number of the case in the bad-input list this row fixed, if any
+    rc: int = 2
+    skip: str | None = None
+
+
+W = "[window]\nhistory = 50"
+
+FAULTS: list[Fault] = [
+    # --- generate: the recipe
+    Fault(
+        "gen unknown recipe key",
+        lambda c: _gen(c, c.recipe("[window]", "[window]\nhorizon = 3")),
+        r"recipe\.toml: unknown key 'horizon' in \[window\]",
+        no_scenarios,
+    ),
+    Fault(
+        "gen scenarios_per_run 0",
+        lambda c: _gen(c, c.recipe("scenarios_per_run = 6", "scenarios_per_run = 0")),
+        r"recipe\.toml: .*scenarios_per_run >= 1",
+        no_scenarios,
+    ),
+    Fault(
+        "gen density as a string",
+        lambda c: _gen(c, c.recipe("density = 1.0", 'density = "high"')),
+        r"recipe\.toml: demand\.density must be a number",
+        no_scenarios,
+    ),
+    Fault(
+        "gen unknown network",
+        lambda c: _gen(c, c.recipe('["roundabout", "grid"]', '["nowhere"]')),
+        r"unknown network 'nowhere'",
+        no_scenarios,
+    ),
+    Fault(
+        "gen future 0",
+        lambda c: _gen(c, c.recipe("future = 60", "future = 0")),
+        r"recipe\.toml: window: .*future >= 1",
+        no_scenarios,
+    ),
+    Fault(
+        "gen history 1e9",
+        lambda c: _gen(c, c.recipe(W, "[window]\nhistory = 1000000000")),
+        r"recipe\.toml: window: history = 1000000000 steps is beyond the limit of 6000",
+        no_scenarios,
+        case=7,
+    ),
+    Fault(
+        "gen stride 1e9",
+        lambda c: _gen(c, c.recipe("stride = 10", "stride = 1000000000")),
+        r"recipe\.toml: window: stride = 1000000000 steps is beyond the limit",
+        no_scenarios,
+        case=7,
+    ),
+    Fault(
+        "gen warmup of years",
+        lambda c: _gen(c, c.recipe("warmup_s = 20.0", "warmup_s = 1e9")),
+        r"recipe\.toml: a run could simulate up to 1e\+09 s .* more than the limit",
+        no_scenarios,
+        case=7,
+    ),
+    Fault(
+        "gen recipe is a folder",
+        lambda c: _gen(c, c.tmp),
+        r": is a folder, not a TOML file",
+        no_scenarios,
+        case=8,
+    ),
+    Fault(
+        "gen recipe is binary",
+        lambda c: _gen(c, c.file("r.toml", bytes(range(256)))),
+        r"r\.toml: not a text file",
+        no_scenarios,
+        case=8,
+    ),
+    Fault(
+        "gen recipe missing",
+        lambda c: _gen(c, c.tmp / "nope.toml"),
+        r"nope\.toml: file not found",
+        no_scenarios,
+    ),
+    Fault(
+        "gen recipe not TOML",
+        lambda c: _gen(c, c.file("r.toml", "name = [")),
+        r"r\.toml: not valid TOML",
+        no_scenarios,
+    ),
+    # --- generate: networks and SUMO
+    Fault(
+        "gen broken network file",
+        lambda c: _gen(
+            c,
+            (
+                c.file("broken.net.xml", "<net><edge id='a'><lane id='a_0' shape='0,0 1"),
+                c.recipe('["roundabout", "grid"]', '["broken.net.xml"]'),
+            )[1],
+        ),
+        r"broken\.net\.xml.*not a readable SUMO network",
+        no_scenarios,
+    ),
+    Fault(
+        "gen SUMO cannot route",
+        lambda c: _gen(
+            c, (_disconnected_net(c), c.recipe('["roundabout", "grid"]', '["island.net.xml"]'))[1]
+        ),
+        r"island\.net\.xml.*(duarouter|randomTrips)",
+        no_scenarios,
+    ),
+    # --- generate: the output folder and the machine
+    Fault(
+        "gen out under a file",
+        lambda c: _gen(c, None, "--out", str(c.file("f", "") / "out"), "--scenarios", "3"),
+        r"f/out is not writable",
+    ),
+    Fault(
+        "gen out read-only",
+        lambda c: _gen(c, None, "--out", str(c.readonly() / "out"), "--scenarios", "3"),
+        r"ro/out is not writable: Read-only file system",
+    ),
+    Fault(
+        "gen out holds other data",
+        lambda c: (c.file("out/train/x/y", ""), _gen(c, None, "--scenarios", "3"))[1],
+        r"out already holds data not made by this recipe",
+    ),
+    Fault(
+        "gen out from another recipe",
+        lambda c: (c.file("out/.recipe-digest", "0123\n"), _gen(c, None, "--scenarios", "3"))[1],
+        r"out holds a dataset from another recipe/seed",
+    ),
+    Fault(
+        "gen concurrent on one folder",
+        _hold_generate_lock,
+        r"out is in use by another pctp-sumo generate",
+        no_scenarios,
+    ),
+    Fault("gen workers 0", lambda c: _gen(c, None, "--workers", "0"), r"--workers must be >= 1"),
+    Fault("gen scenarios 0", lambda c: _gen(c, None, "--scenarios", "0"), r"--scenarios must be >= 1"),
+    Fault(
+        "gen ray not installed",
+        lambda c: _gen(c, None, "--backend", "ray", "--scenarios", "3"),
+        r"pip install 'pctp-sumo\[ray\]'",
+        skip="ray is installed" if importlib.util.find_spec("ray") else None,
+    ),
+    Fault(
+        "gen disk full",
+        lambda c: (_disk_full_after(c, 2), _gen(c, c.recipe(), "--scenarios", "3"))[1],
+        r"output folder .*out: disk full after \d+\.\d MB written \(No space left on device\); "
+        r"free some space and rerun the same command to resume",
+        disk_full_resumes,
+        case=2,
+    ),
+    # --- train: inputs
+    Fault(
+        "train no such split",
+        lambda c: _train(c, data=c.tmp / "nothing"),
+        r"nothing/train: no such split",
+        no_run,
+    ),
+    Fault(
+        "train empty split",
+        lambda c: (c.file("empty/train/.keep", ""), _train(c, data=c.tmp / "empty"))[1],
+        r"empty/train: no scenarios",
+        no_run,
+    ),
+    Fault("train unknown preset", lambda c: _train(c, config="huge"), r"'huge': neither a preset", no_run),
+    Fault(
+        "train unknown config key",
+        lambda c: _train(c, config=c.file("c.toml", "[train]\nepoch = 1")),
+        r"c\.toml: unknown key 'epoch' in \[train\]",
+        no_run,
+    ),
+    Fault(
+        "train config is a folder",
+        lambda c: _train(c, config=c.file("d.toml/x", "").parent),
+        r"d\.toml: is a folder",
+        no_run,
+        case=8,
+    ),
+    Fault(
+        "train config is binary",
+        lambda c: _train(c, config=c.file("c.toml", bytes(range(256)))),
+        r"c\.toml: not a text file",
+        no_run,
+        case=8,
+    ),
+    Fault(
+        "train impossible pivot schedule",
+        lambda c: _train(c, config=c.file("c.toml", "[model]\npivot_schedule = [1, 7]")),
+        r"pivot_schedule \[1, 7\]",
+        no_run,
+    ),
+    Fault(
+        "train horizon beyond the data",
+        lambda c: _train(c, "--horizon", "80"),
+        r"horizon 80 exceeds the 60 recorded",
+        no_run,
+    ),
+    Fault(
+        "train bad device",
+        lambda c: _train(c, "--device", "tpu"),
+        r"--device 'tpu': expected cpu or cuda",
+        no_run,
+    ),
+    Fault(
+        "train cuda missing",
+        lambda c: _train(c, "--device", "cuda"),
+        r"CUDA is not available",
+        no_run,
+        skip="CUDA is available" if torch.cuda.is_available() else None,
+    ),
+    Fault(
+        "train NaN in positions",
+        lambda c: _train(c, data=(d := c.copy_data(), _edit_scenario(d, _nan_position))[0]),
+        r"val/\w+/scenario_\w+\.parquet: position is NaN or infinite in 1 state",
+        no_run,
+        case=6,
+    ),
+    Fault(
+        "train inf in velocities",
+        lambda c: _train(c, data=(d := c.copy_data(), _edit_scenario(d, _inf_velocity))[0]),
+        r"scenario_\w+\.parquet: velocity is NaN or infinite",
+        no_run,
+        case=6,
+    ),
+    Fault(
+        "train positions as strings",
+        lambda c: _train(c, data=(d := c.copy_data(), _edit_scenario(d, _string_positions))[0]),
+        r"scenario_\w+\.parquet: column 'position_x' holds string, not numbers",
+        no_run,
+        case=5,
+    ),
+    Fault(
+        "train category as strings",
+        lambda c: _train(c, data=(d := c.copy_data(), _edit_scenario(d, _string_categories))[0]),
+        r"scenario_\w+\.parquet: column 'object_category' holds string",
+        no_run,
+        case=5,
+    ),
+    Fault(
+        "train unknown category number",
+        lambda c: _train(c, data=(d := c.copy_data(), _edit_scenario(d, _unknown_category))[0]),
+        r"scenario_\w+\.parquet: track '1' has object_type 'vehicle' / category 7, not an AV2 value",
+        no_run,
+    ),
+    Fault(
+        "train corrupt scenario Parquet",
+        lambda c: _train(c, data=_corrupt(c.copy_data(), "parquet")),
+        r"scenario_\w+\.parquet: not a readable scenario Parquet file",
+        no_run,
+    ),
+    Fault(
+        "train corrupt map JSON",
+        lambda c: _train(c, data=_corrupt(c.copy_data(), "json")),
+        r"log_map_archive_\w+\.json: not valid JSON",
+        no_run,
+    ),
+    # --- train: the run folder
+    Fault(
+        "train out is a file",
+        lambda c: _train(c, out=c.file("f", "")),
+        r"run folder .*/f is not a folder",
+        case=4,
+    ),
+    Fault(
+        "train out under a file",
+        lambda c: _train(c, out=c.file("f", "") / "run"),
+        r"run folder .*f/run is not a folder \(.*/f is a file\)",
+        case=4,
+    ),
+    Fault(
+        "train out read-only",
+        lambda c: _train(c, out=c.readonly() / "run"),
+        r"run folder .*ro/run is not writable: Read-only file system",
+        case=4,
+    ),
+    Fault(
+        "train existing run without --resume",
+        lambda c: _train(c, out=c.copy_run(c.world.pctp)),
+        r"run folder already has checkpoints; pass --resume",
+        run_unchanged,
+    ),
+    Fault(
+        "train resume with nothing", lambda c: _train(c, "--resume"), r"last\.pt: nothing to resume", no_run
+    ),
+    Fault(
+        "train resume other horizon",
+        lambda c: _train(c, "--resume", "--horizon", "30", out=c.copy_run(c.world.pctp), config=None),
+        r"config\.json: --resume with horizon 30, the run has 60",
+        run_unchanged,
+    ),
+    Fault(
+        "train resume other config",
+        lambda c: _train(c, "--resume", out=c.copy_run(c.world.pctp), config="small"),
+        r"config\.json: --resume with a --config that differs from the run's \(model\.",
+        run_unchanged,
+        case=9,
+    ),
+    Fault(
+        "train resume changed dataset",
+        lambda c: _train(c, "--resume", data=_moved_run_data(c), config=None),
+        r"config\.json: the dataset in .* changed since this run started",
+        run_unchanged,
+    ),
+    Fault(
+        "train NaN loss before any checkpoint",
+        lambda c: (_nan_loss_at_first_step(c), _train(c))[1],
+        r"loss is not finite at epoch 1, step 1 .*no epoch finished, so no checkpoint was written",
+        nan_loss_claims_nothing,
+        case=6,
+    ),
+    Fault(
+        "train diverging learning rate",
+        lambda c: _train(c, config=c.file("c.toml", 'preset = "tiny"\n[train]\nepochs = 1\nlr = 1e30')),
+        r"run: (val predictions \(training diverged\?\): \d+ rows have NaN/inf|loss is not finite)",
+        nan_loss_claims_nothing,
+    ),
+    # --- eval
+    Fault(
+        "eval no such run",
+        lambda c: ["eval", "--run", str(c.tmp / "nowhere")],
+        r"nowhere: no such run folder",
+        no_metrics,
+    ),
+    Fault(
+        "eval run without checkpoint",
+        lambda c: ["eval", "--run", str(c.file("run/config.json", "{}").parent)],
+        r"run: no checkpoint \(expected checkpoints/best\.pt\)",
+        no_metrics,
+    ),
+    Fault(
+        "eval garbage config.json",
+        lambda c: ["eval", "--run", str(_with_config(c, bytes(range(200, 256)) * 4))],
+        r"config\.json: not a text file",
+        no_metrics,
+        case=8,
+    ),
+    Fault(
+        "eval config.json not JSON",
+        lambda c: ["eval", "--run", str(_with_config(c, b"{'model': 1"))],
+        r"config\.json: not valid JSON",
+        no_metrics,
+        case=8,
+    ),
+    Fault(
+        "eval config.json a list",
+        lambda c: ["eval", "--run", str(_with_config(c, b"[1, 2]"))],
+        r"config\.json: must hold a JSON object, got list",
+        no_metrics,
+        case=8,
+    ),
+    Fault(
+        "eval config.json without horizon",
+        lambda c: [
+            "eval",
+            "--run",
+            str(_with_config(c, lambda d: {k: v for k, v in d.items() if k != "horizon"})),
+        ],
+        r"config\.json: missing key 'horizon'",
+        no_metrics,
+        case=8,
+    ),
+    Fault(
+        "eval edited hidden_dim",
+        lambda c: [
+            "eval",
+            "--run",
+            str(_with_config(c, lambda d: {**d, "model": {**d["model"], "hidden_dim": 48}})),
+        ],
+        r"best\.pt: weights do not fit the pctp model of .*config\.json .* of another shape; e\.g\. ",
+        no_metrics,
+        case=3,
+    ),
+    Fault(
+        "eval checkpoint of another method",
+        lambda c: ["eval", "--run", str(_foreign_checkpoint(c))],
+        r"best\.pt: weights do not fit the pctp model .*\d+ missing",
+        no_metrics,
+        case=3,
+    ),
+    Fault(
+        "eval truncated checkpoint",
+        lambda c: ["eval", "--run", str(_truncated_checkpoint(c))],
+        r"best\.pt: not a readable checkpoint",
+        no_metrics,
+    ),
+    Fault(
+        "eval --out not a table",
+        lambda c: ["eval", "--run", str(c.world.cv), "--out", str(c.tmp / "m.txt")],
+        r"m\.txt: metrics file must end in \.csv or \.parquet",
+        no_metrics,
+    ),
+    Fault(
+        "eval --out a folder",
+        lambda c: ["eval", "--run", str(c.world.cv), "--out", str(c.file("d/x", "").parent)],
+        r"--out .*/d is a folder",
+        no_metrics,
+        case=4,
+    ),
+    Fault(
+        "eval --out under a file",
+        lambda c: ["eval", "--run", str(c.world.cv), "--out", str(c.file("f", "") / "m.csv")],
+        r"folder of metrics file 'm\.csv', .*/f is not a folder",
+        no_metrics,
+        case=4,
+    ),
+    Fault(
+        "eval --out read-only",
+        lambda c: ["eval", "--run", str(c.world.cv), "--out", str(c.readonly() / "m.csv")],
+        r"ro is not writable: Read-only file system",
+        no_metrics,
+        case=4,
+    ),
+    Fault(
+        "eval split missing",
+        lambda c: ["eval", "--run", str(c.world.cv), "--split", "test", "--out", str(c.tmp / "m.csv")],
+        r"data/test: no such split folder",
+        no_metrics,
+    ),
+    # --- viz
+    Fault(
+        "viz not a scenario folder",
+        lambda c: ["viz", str(c.tmp), "--out", str(c.tmp / "a.png")],
+        r"scenario_\w+\.parquet: missing; SCENARIO_DIR must be",
+        no_png,
+    ),
+    Fault(
+        "viz checkpoint of another method",
+        lambda c: [
+            "viz",
+            str(c.scenario_dir()),
+            "--run",
+            str(_foreign_checkpoint(c)),
+            "--out",
+            str(c.tmp / "a.png"),
+        ],
+        r"best\.pt: weights do not fit the pctp model",
+        no_png,
+        case=3,
+    ),
+    Fault(
+        "viz edited config.json",
+        lambda c: [
+            "viz",
+            str(c.scenario_dir()),
+            "--run",
+            str(_with_config(c, lambda d: {**d, "model": {**d["model"], "hidden_dim": 48}})),
+            "--out",
+            str(c.tmp / "a.png"),
+        ],
+        r"weights do not fit",
+        no_png,
+        case=3,
+    ),
+    Fault(
+        "viz --out a folder",
+        lambda c: ["viz", str(c.scenario_dir()), "--out", str(c.file("d/x", "").parent)],
+        r"picture .*/d is a folder; give a file path",
+        no_png,
+        case=4,
+    ),
+    Fault(
+        "viz --out under a file",
+        lambda c: ["viz", str(c.scenario_dir()), "--out", str(c.file("f", "") / "a.png")],
+        r"folder of picture 'a\.png', .*/f is not a folder",
+        no_png,
+        case=4,
+    ),
+    Fault(
+        "viz --out read-only",
+        lambda c: ["viz", str(c.scenario_dir()), "--out", str(c.readonly() / "a.png")],
+        r"ro is not writable: Read-only file system",
+        no_png,
+        case=4,
+    ),
+    Fault(
+        "viz --out not a PNG",
+        lambda c: ["viz", str(c.scenario_dir()), "--out", str(c.tmp / "a.jpg")],
+        r"a\.jpg: must be a \.png file path",
+        no_png,
+    ),
+    Fault(
+        "viz NaN in the scenario",
+        lambda c: [
+            "viz",
+            str((d := c.copy_data(), _edit_scenario(d, _nan_position))[1].parent),
+            "--out",
+            str(c.tmp / "a.png"),
+        ],
+        r"scenario_\w+\.parquet: position is NaN or infinite",
+        no_png,
+        case=6,
+    ),
+    Fault(
+        "viz positions as strings",
+        lambda c: [
+            "viz",
+            str((d := c.copy_data(), _edit_scenario(d, _string_positions))[1].parent),
+            "--out",
+            str(c.tmp / "a.png"),
+        ],
+        r"scenario_\w+\.parquet: column 'position_x' holds string",
+        no_png,
+        case=5,
+    ),
+    # --- sweep
+    Fault(
+        "sweep unknown spec key",
+        lambda c: ["sweep", str(c.file("spec.toml", 'titel = "x"\n[data]\npath = "d"'))],
+        r"spec\.toml: unknown key 'titel'",
+    ),
+    Fault(
+        "sweep spec is binary",
+        lambda c: ["sweep", str(c.file("spec.toml", bytes(range(256))))],
+        r"spec\.toml: not a text file",
+        case=8,
+    ),
+    Fault(
+        "sweep no dataset and no recipe",
+        lambda c: [
+            "sweep",
+            str(_sweep_spec(c, 'methods = ["cv"]', data=c.tmp / "none")),
+            "--out",
+            str(c.tmp / "r"),
+        ],
+        r"spec\.toml: data\.path = .*none has no dataset and no data\.recipe",
+    ),
+    Fault(
+        "sweep horizon beyond the data",
+        lambda c: [
+            "sweep",
+            str(_sweep_spec(c, 'methods = ["cv"]', horizons="[9]")),
+            "--out",
+            str(c.tmp / "r"),
+        ],
+        r"longest horizon \(90 steps\) exceeds the 60 future steps",
+    ),
+    Fault(
+        "sweep --report-only with nothing finished",
+        lambda c: [
+            "sweep",
+            str(_sweep_spec(c, 'methods = ["cv"]')),
+            "--report-only",
+            "--out",
+            str(c.tmp / "r"),
+        ],
+        r"cells: no finished cells to report on",
+    ),
+    Fault(
+        "sweep where no pctp cell finishes",
+        lambda c: [
+            "sweep",
+            str(_sweep_spec(c, 'methods = ["pctp", "cv"]\n[train]\nepochs = 1\nlr = 1e30')),
+            "--quiet",
+            "--out",
+            str(c.tmp / "report"),
+        ],
+        r"spec\.toml: 1 of 2 cells failed \(first: h030-pctp-s1_3-seed0: "
+        r".*(loss is not finite|training diverged)",
+        report_written,
+        case=1,
+    ),
+    Fault(
+        "sweep without pctp in methods",
+        lambda c: [
+            "sweep",
+            str(_sweep_spec(c, 'methods = ["mlp", "cv"]\n[train]\nepochs = 1')),
+            "--quiet",
+            "--out",
+            str(c.tmp / "report"),
+        ],
+        "",
+        report_written,
+        case=1,
+        rc=0,
+    ),
+]
+
+
+def _corrupt(data: Path, which: str) -> Path:
+    d = sorted((data / "val").iterdir())[0]
+    name = f"scenario_{d.name}.parquet" if which == "parquet" else f"log_map_archive_{d.name}.json"
+    (d / name).write_bytes(b"PAR1 this is not" if which == "parquet" else b"{")
+    return data
+
+
+def _with_config(c: Ctx, change: bytes | Callable[[dict], dict]) -> Path:
+    """A copy of the pctp run with its config.json replaced (bytes) or edited (a function)."""
+    run = c.copy_run(c.world.pctp)
+    cfg = run / "config.json"
+    cfg.write_bytes(
+        change if isinstance(change, bytes) else json.dumps(change(json.loads(cfg.read_text()))).encode()
+    )
+    return run
+
+
+def _foreign_checkpoint(c: Ctx) -> Path:
+    run = c.copy_run(c.world.pctp)
+    shutil.copy(c.world.cv / "checkpoints" / "best.pt", run / "checkpoints" / "best.pt")
+    return run
+
+
+def _truncated_checkpoint(c: Ctx) -> Path:
+    run = c.copy_run(c.world.pctp)
+    best = run / "checkpoints" / "best.pt"
+    best.write_bytes(best.read_bytes()[:1000])
+    return run
+
+
+def _moved_run_data(c: Ctx) -> Path:
+    """A copy of the pctp run whose dataset (a copy too) gained a scenario since the run started."""
+    data = c.copy_data()
+    run = c.copy_run(c.world.pctp)
+    info = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**info, "data": str(data.resolve())}))
+    src = sorted((data / "train").iterdir())[0]
+    extra = data / "train" / "train9999"
+    extra.mkdir()
+    for f in src.iterdir():
+        (extra / f.name.replace(src.name, "train9999")).write_bytes(f.read_bytes())
+    return data
+
+
+def _tmp_files(root: Path) -> list[Path]:
+    return [p for p in root.rglob("*") if ".tmp" in p.name and "cache" not in p.parts]
+
+
+@pytest.mark.parametrize("fault", FAULTS, ids=[f.name for f in FAULTS])
+def test_fault(fault: Fault, ctx: Ctx, capsys: pytest.CaptureFixture) -> None:
+    if fault.skip:
+        pytest.skip(fault.skip)
+    argv = fault.argv(ctx)
+    capsys.readouterr()
+    with contextlib.chdir(ctx.tmp):  # a default output path (viz) lands in the row's folder
+        rc = main(argv)
+    err = capsys.readouterr().err.strip()
+    if fault.rc == 0:
+        assert rc == 0, err
+    else:
+        assert rc == 2, err
+        lines = err.splitlines()
+        assert len(lines) == 1, err
+        prefix = f"pctp-sumo {argv[0]}: error: "
+        assert lines[0].startswith(prefix), err
+        assert re.search(fault.expect, lines[0]), f"{fault.expect!r} not in {lines[0]!r}"
+    assert not _tmp_files(ctx.tmp), _tmp_files(ctx.tmp)
+    if fault.clean is not None:
+        assert fault.clean(ctx), f"{fault.clean.__name__} failed"
+
+
+def test_every_case_of_the_bad_input_list_has_a_row() -> None:
+    assert {f.case for f in FAULTS if f.case} == set(range(1, 10))
+    assert len(FAULTS) >= 44
