@@ -24,9 +24,9 @@ import orjson
 
 from pctp_sumo import __version__
 from pctp_sumo.config import to_dict
-from pctp_sumo.constants import SPLITS
+from pctp_sumo.constants import DATASET_INFO_FILE, SPLITS
 from pctp_sumo.errors import PctpError
-from pctp_sumo.fileio import is_disk_full
+from pctp_sumo.fileio import atomic_write, is_disk_full
 from pctp_sumo.scenarios.manifest import build_manifest, shard_count
 from pctp_sumo.scenarios.mapcrop import NetworkMap
 from pctp_sumo.sim.job import RunTask
@@ -217,9 +217,9 @@ def _generate_locked(
         "scenarios": counts,
         "layout": "<split>/<scenario_id>/scenario_<scenario_id>.parquet + log_map_archive_<scenario_id>.json",
     }
-    tmp = out / ".dataset.json.tmp"
-    tmp.write_bytes(orjson.dumps(info, option=orjson.OPT_INDENT_2 | orjson.OPT_SORT_KEYS))
-    os.replace(tmp, out / "dataset.json")
+    atomic_write(
+        out / DATASET_INFO_FILE, orjson.dumps(info, option=orjson.OPT_INDENT_2 | orjson.OPT_SORT_KEYS)
+    )
     elapsed = time.perf_counter() - t_start
     total = sum(counts.values())
     summary = {"scenarios": total, **counts, "seconds": elapsed, "disk_bytes": _disk_bytes(out)}

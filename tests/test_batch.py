@@ -56,3 +56,15 @@ def test_collate_offsets_and_horizon():
 def test_collate_refuses_horizon_beyond_recording():
     with pytest.raises(ValueError, match="exceeds the recorded future"):
         Batch.collate([scene("a", 2, 2, future=8)], horizon=9)
+
+
+def test_field_groups_cover_every_array_of_scene_features() -> None:
+    from dataclasses import fields
+
+    from pctp_sumo.data.batch import FIELD_GROUPS, SceneFeatures
+
+    grouped = [n for names in FIELD_GROUPS.values() for n in names]
+    arrays = [
+        f.name for f in fields(SceneFeatures) if f.name not in ("scenario_id", "track_ids", "focal_index")
+    ]
+    assert sorted(grouped) == sorted(arrays) and len(grouped) == len(set(grouped))

@@ -77,27 +77,35 @@ class SceneFeatures:
         return int(self.target.shape[1])
 
 
-# Per-element fields concatenated along their first axis, grouped by the count that offsets them.
-_AGENT_FIELDS = (
-    "agent_position",
-    "agent_heading",
-    "agent_velocity",
-    "agent_valid",
-    "agent_type",
-    "agent_category",
-    "origin",
-    "theta",
-    "target",
-    "target_valid",
-)
-_POLYGON_FIELDS = ("polygon_position", "polygon_orientation", "polygon_type", "polygon_is_intersection")
-_POINT_FIELDS = (
-    "point_position",
-    "point_orientation",
-    "point_magnitude",
-    "point_type",
-    "point_side",
-)
+# Every array field of SceneFeatures, grouped by the per-scene element count along whose axis it is
+# concatenated: the one list that ``Batch.collate`` and the feature cache both follow.
+FIELD_GROUPS: dict[str, tuple[str, ...]] = {
+    "agent": (
+        "agent_position",
+        "agent_heading",
+        "agent_velocity",
+        "agent_valid",
+        "agent_type",
+        "agent_category",
+        "origin",
+        "theta",
+        "target",
+        "target_valid",
+    ),
+    "polygon": ("polygon_position", "polygon_orientation", "polygon_type", "polygon_is_intersection"),
+    "point": (
+        "point_position",
+        "point_orientation",
+        "point_magnitude",
+        "point_type",
+        "point_side",
+        "point_polygon",
+    ),
+    "edge": ("polygon_edge_index", "polygon_edge_type"),  # (2, E): concatenated along axis 1
+}
+_AGENT_FIELDS = FIELD_GROUPS["agent"]
+_POLYGON_FIELDS = FIELD_GROUPS["polygon"]
+_POINT_FIELDS = tuple(n for n in FIELD_GROUPS["point"] if n != "point_polygon")  # that one is offset
 
 
 @dataclass

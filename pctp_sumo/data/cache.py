@@ -27,37 +27,14 @@ from pathlib import Path
 
 import numpy as np
 
-from pctp_sumo.data.batch import SceneFeatures
+from pctp_sumo.data.batch import FIELD_GROUPS, SceneFeatures
 from pctp_sumo.data.features import FEATURES_VERSION, build_features
 from pctp_sumo.data.reader import ScenarioFiles, list_scenarios, read_map, read_scenario
 from pctp_sumo.errors import PctpError
 
 # (field, group whose per-scene count offsets it); edges are stored (E, 2), transposed at read time.
-_FIELDS: tuple[tuple[str, str], ...] = (
-    ("agent_position", "agent"),
-    ("agent_heading", "agent"),
-    ("agent_velocity", "agent"),
-    ("agent_valid", "agent"),
-    ("agent_type", "agent"),
-    ("agent_category", "agent"),
-    ("origin", "agent"),
-    ("theta", "agent"),
-    ("target", "agent"),
-    ("target_valid", "agent"),
-    ("polygon_position", "polygon"),
-    ("polygon_orientation", "polygon"),
-    ("polygon_type", "polygon"),
-    ("polygon_is_intersection", "polygon"),
-    ("point_position", "point"),
-    ("point_orientation", "point"),
-    ("point_magnitude", "point"),
-    ("point_type", "point"),
-    ("point_side", "point"),
-    ("point_polygon", "point"),
-    ("polygon_edge_index", "edge"),
-    ("polygon_edge_type", "edge"),
-)
-_GROUPS = ("agent", "polygon", "point", "edge")
+_FIELDS: tuple[tuple[str, str], ...] = tuple((n, g) for g, names in FIELD_GROUPS.items() for n in names)
+_GROUPS = tuple(FIELD_GROUPS)
 
 
 def _scene_arrays(f: SceneFeatures) -> dict[str, np.ndarray]:

@@ -21,6 +21,7 @@ import orjson
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from pctp_sumo.constants import map_file, scenario_file
 from pctp_sumo.errors import PctpError
 from pctp_sumo.scenarios.types import (
     DrivableArea,
@@ -85,7 +86,7 @@ def list_scenarios(root: str | Path, split: str) -> list[ScenarioFiles]:
     out = []
     for d in sorted(p for p in split_dir.iterdir() if p.is_dir() and not p.name.startswith(".")):
         sid = d.name
-        parquet, map_json = d / f"scenario_{sid}.parquet", d / f"log_map_archive_{sid}.json"
+        parquet, map_json = d / scenario_file(sid), d / map_file(sid)
         if not parquet.is_file():
             continue  # not a scenario folder (e.g. a cache or a half-written export)
         if not map_json.is_file():

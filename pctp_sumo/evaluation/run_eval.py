@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from pctp_sumo.constants import MANIFEST_FILE
 from pctp_sumo.errors import PctpError
 from pctp_sumo.evaluation.submission import write_submission
 from pctp_sumo.fileio import atomic_path, atomic_write, writable_file
@@ -58,9 +59,9 @@ class EvalResult:
 def focal_behaviours(data_root: Path | None, scenario_ids: Sequence[str]) -> list[str] | None:
     """Each row's focal behaviour label from ``<data>/manifest.parquet``; None without a manifest
     (real AV2 data) or without a behaviour column."""
-    if data_root is None or not (data_root / "manifest.parquet").is_file():
+    if data_root is None or not (data_root / MANIFEST_FILE).is_file():
         return None
-    path = data_root / "manifest.parquet"
+    path = data_root / MANIFEST_FILE
     try:
         manifest = pd.read_parquet(path)
     except Exception as e:  # pyarrow raises several types for a broken file

@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from pctp_sumo.constants import MANIFEST_FILE
 from pctp_sumo.errors import PctpError
 from pctp_sumo.evaluation.run_eval import focal_behaviours, json_ready
 from pctp_sumo.evaluation.spec import Cell, SweepSpec, load_spec, plan, steps
@@ -61,7 +62,7 @@ def _recorded_future(data: Path, split: str) -> int:
 def ensure_data(spec: SweepSpec, spec_path: Path, progress: bool) -> Path:
     """The dataset folder, generated from the recipe when it has no manifest yet (resumable)."""
     data = Path(spec.data.path)
-    if not (data / "manifest.parquet").is_file():
+    if not (data / MANIFEST_FILE).is_file():
         if spec.data.recipe is None:
             raise PctpError(f"{spec_path}: data.path = {data} has no dataset and no data.recipe to make one")
         from pctp_sumo.generation import generate

@@ -21,6 +21,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Polygon  # noqa: E402
 
+from pctp_sumo.constants import map_file, scenario_file  # noqa: E402
 from pctp_sumo.errors import PctpError  # noqa: E402
 from pctp_sumo.fileio import atomic_path, writable_file  # noqa: E402
 from pctp_sumo.scenarios.types import AV_TRACK_ID, Scenario, StaticMap  # noqa: E402
@@ -35,8 +36,7 @@ def scenario_files(scenario_dir: Path) -> tuple[str, Path, Path]:
     """(scenario id, Parquet path, map path) of a ``<split>/<id>/`` folder; PctpError if incomplete."""
     scenario_dir = Path(scenario_dir)
     sid = scenario_dir.name
-    parquet = scenario_dir / f"scenario_{sid}.parquet"
-    map_json = scenario_dir / f"log_map_archive_{sid}.json"
+    parquet, map_json = scenario_dir / scenario_file(sid), scenario_dir / map_file(sid)
     for p in (parquet, map_json):
         if not p.is_file():
             raise PctpError(f"{p}: missing; SCENARIO_DIR must be a <split>/<scenario_id>/ folder")

@@ -12,10 +12,10 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from pctp_sumo.constants import STEP_HZ
 from pctp_sumo.data.batch import Batch
 from pctp_sumo.model.config import ModelConfig
 from pctp_sumo.model.prediction import Prediction
-from pctp_sumo.scenarios.types import STEP_HZ
 
 
 class ConstantVelocity(nn.Module):

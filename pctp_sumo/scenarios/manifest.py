@@ -7,12 +7,14 @@ count, backend or number of interruptions.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import pyarrow as pa
 import pyarrow.parquet as pq
+
+from pctp_sumo.constants import MANIFEST_FILE
+from pctp_sumo.fileio import atomic_path
 
 if TYPE_CHECKING:
     from pctp_sumo.scenarios.windows import ScenarioInfo
@@ -72,7 +74,6 @@ def build_manifest(out: Path, run_ids: list[str]) -> pa.Table:
     """Join the shards of ``run_ids`` (in that order) into ``<out>/manifest.parquet`` atomically."""
     tables = [pq.read_table(out / ".runs" / f"{r}.parquet") for r in run_ids]
     table = pa.concat_tables(tables) if tables else SCHEMA.empty_table()
-    tmp = out / ".manifest.parquet.tmp"
-    pq.write_table(table, tmp)
-    os.replace(tmp, out / "manifest.parquet")
+    with atomic_path(out / MANIFEST_FILE) as tmp:
+        pq.write_table(table, tmp)
     return table

@@ -19,8 +19,8 @@ from enum import IntEnum, StrEnum
 
 import numpy as np
 
-STEP_HZ = 10
-STEP_NS = 100_000_000
+from pctp_sumo.constants import STEP_HZ, STEP_NS  # noqa: F401 (STEP_HZ: part of this module's API)
+
 AV_TRACK_ID = "AV"
 
 

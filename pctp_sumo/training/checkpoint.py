@@ -16,10 +16,11 @@ from typing import Any
 
 import torch
 
+from pctp_sumo.constants import BEST_CHECKPOINT, LAST_CHECKPOINT
 from pctp_sumo.errors import PctpError
 from pctp_sumo.fileio import atomic_write
 
-LAST, BEST = "last.pt", "best.pt"
+LAST, BEST = LAST_CHECKPOINT, BEST_CHECKPOINT
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
