@@ -1,13 +1,13 @@
 """Model benchmark: parameters per method and preset, training samples/s, PCTP/QCNet step-time ratio.
 
-Synthetic AV2-like batches (tests/model_fixtures.py): 30–60 agents spread over 200 m × 200 m,
+Synthetic AV2-like batches (``tests/model_fixtures.py``): 30–60 agents spread over 200 m × 200 m,
 100–200 lane polygons with 7 points each over 300 m × 300 m, 50 history and 60 future steps.
 A training step is forward + loss + backward + AdamW.
 
     python benchmarks/bench_model.py --presets small paper --batch 8 --steps 5
     python benchmarks/bench_model.py --presets small --batch 16 --data /path/to/generated/dataset
 
-Reference points (issue 3): reference QCNet at AV2 size trains at 0.37 scenarios/s on this 2-core
+Reference points: reference QCNet at AV2 size trains at 0.37 scenarios/s on this 2-core
 CPU; targets are paper ≥ 0.74/s, small ≥ 50/s, PCTP step ≤ 1.3× QCNet-style, PCTP params < +27 %.
 """
 

@@ -3,7 +3,7 @@ counts of PCTP and the QCNet-style baseline at the same preset, and PCTP's step 
 
     python benchmarks/bench_train.py --data DIR [--presets tiny small paper] [--steps 10] [--threads 2]
 
-Aims (issue 3): PCTP adds < 27 % parameters over the baseline (the reference code adds ~27 %) and
+Aims: PCTP adds < 27 % parameters over the baseline (the reference code adds ~27 %) and
 takes <= 1.3x its step time (compared in CPU time: on a shared machine wall time mostly measures the
 other jobs; one thread by default for the same reason). Batches are the preset's batch size
 (``--batch`` overrides), shuffled from the train split's feature cache; the first ``--warmup`` steps

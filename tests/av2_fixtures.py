@@ -1,6 +1,6 @@
-"""Hand-made AV2-layout scenarios written with plain pyarrow + json, shared (through the fixtures of
-``conftest.py``) by the data, trainer and fault tests; ``test_data_reader.py`` checks that the real
-``av2`` loaders accept them.
+"""Hand-made AV2-layout scenarios written with plain pyarrow + json (the schema av2's loaders read),
+shared (through the fixtures of ``conftest.py``) by the data, trainer and fault tests;
+``test_data_reader.py`` checks that the real ``av2`` loaders accept them.
 
 Each scenario: two parallel +x lanes (101 with right neighbour 102, 102 with a successor outside the
 map, 103 after 101 without a ``centerline`` key), one crosswalk, and tracks

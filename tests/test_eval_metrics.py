@@ -40,7 +40,8 @@ def _av2_reference(pred: np.ndarray, prob: np.ndarray, gt: np.ndarray, k: int) -
 
 
 def test_av2_doc_deterministic_case() -> None:
-    """av2.md §3.4: modes A (+1 m), B (+3 m then exact at the end), C (+2.5 m); p = .6/.3/.1."""
+    """Numbers from the av2 package's per-actor functions: modes A (+1 m), B (+3 m then exact at the
+    end), C (+2.5 m); p = .6/.3/.1."""
     t = np.arange(60, dtype=np.float64)
     gt = np.stack([t + 1, np.zeros(60)], axis=1)
     a = gt + [0.0, 1.0]
@@ -61,7 +62,8 @@ def test_av2_doc_deterministic_case() -> None:
 
 
 def test_av2_doc_random_case() -> None:
-    """av2.md §3.4 random case: k*=4, minFDE 1.073047, minADE 0.673353, b-minFDE 1.953654."""
+    """av2's per-actor functions on this random case give k*=4, minFDE 1.073047, minADE 0.673353,
+    b-minFDE 1.953654."""
     rng = np.random.default_rng(0)
     gt = np.cumsum(rng.normal(size=(60, 2)), axis=0)
     pred = gt + np.cumsum(rng.normal(scale=1.5, size=(6, 60, 2)), axis=1) * 0.2

@@ -119,3 +119,20 @@ def test_every_package_has_a_layer() -> None:
 
 def test_the_checker_finds_a_circle() -> None:
     assert circles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [{"a", "b", "c"}]
+
+
+def test_comments_cite_nothing_the_repository_lacks() -> None:
+    """Comments state facts; they do not point at research notes or issue numbers outside the repo."""
+    import re
+
+    root = PACKAGE.parent
+    pattern = re.compile(r"\b(pcnet|av2|peers|design)\.md\b|\bissue \d+\b|shared/research")
+    hits = [
+        f"{p.relative_to(root)}:{i}"
+        for d in ("pctp_sumo", "tests", "benchmarks")
+        for p in (root / d).rglob("*.py")
+        if p.name != "test_imports.py"
+        for i, line in enumerate(p.read_text().splitlines(), 1)
+        if pattern.search(line)
+    ]
+    assert not hits, hits

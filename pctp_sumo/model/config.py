@@ -29,8 +29,8 @@ class ModelConfig:
     - ``mlp``: one-shot MLP decoder on the agent's last encoding plus a mode embedding, no attention.
     - ``cv``: constant velocity from the last observed velocity; no parameters (see ``cv_modes``).
 
-    PCTP departs from the reference code in three defaults. Two keep its cost near QCNet's (issue 3:
-    parameters below the reference's +27 %, step time ≤ 1.3×): the pivot block has
+    PCTP departs from the reference code in three defaults. Two keep its cost near QCNet's (the aims:
+    parameters below the reference code's +27 % over QCNet, step time ≤ 1.3× QCNet's): the pivot block has
     ``num_pivot_layers = 1`` cross-attention layer per pass (reference: 2) and the trajectory is decoded
     ``one_shot`` (the reference's shipped config; its compiled config uses ``recurrent``). The third,
     ``pivot_per_step``, makes pivot heads learn at the trajectory heads' output scale (see

@@ -1,4 +1,5 @@
-"""QCNet-style query-centric scene encoder (pcnet.md §4.2–4.3) on a ``Batch``.
+"""QCNet-style query-centric scene encoder (QCNet's map and agent encoders, unchanged in PCTP's
+reference code) on a ``Batch``.
 
 Map encoder: point tokens (segment length + type/side) → their polygon (pt2pl), then polygon ↔
 polygon within ``pl2pl_radius`` plus lane topology (pl2pl). Agent encoder: one token per agent and

@@ -1,5 +1,5 @@
-"""Losses (paper §3.4, pcnet.md §2), all in the agent frame, masked by ``batch.target_valid``
-(QCNet's predict mask: agents valid at the last observed step, per future step).
+"""Losses (paper §3.4; the reference code's ``training_step``), all in the agent frame, masked by
+``batch.target_valid`` (QCNet's predict mask: agents valid at the last observed step, per future step).
 
 - **WTA.** With pivots: k* = argmin_k Σ_levels Σ_j valid·‖μ^l_{k,j} − y‖₂ (reference: all levels);
   without: k* = argmin_k Σ_t valid·‖ŷ_{k,t} − y_t‖₂ on the proposal (QCNet) or the trajectory.
@@ -7,7 +7,8 @@
 - **Regression.** Laplace NLL ``log 2b + |y − μ|/b`` summed over x, y; reduced per index (time step or
   pivot) as a mean over the agents valid there, then a mean over indices (QCNet).
 - **Pivot weights.** ``paper``: level l weighted Δ_l/T_f (1, ½, ⅙ for (1, 2, 6)); ``reference``:
-  0.75·P_l/P_max (pcnet.md §2.4).
+  0.75·P_l/P_max (what the reference code hard-codes: 0.75·[1/6, 1/3, 1] for (1, 2, 6), so every
+  pivot weighs the same whatever its level).
 - **Classification.** Mixture NLL of the endpoint under the detached final locations/scales,
   −logsumexp_k(log softmax π_k − NLL_k), mean over agents whose last future step is valid; weight β.
 """

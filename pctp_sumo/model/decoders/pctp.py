@@ -1,4 +1,4 @@
-"""PCTP decoder (paper §3.2–3.3, pcnet.md §1.3–1.9).
+"""PCTP decoder (paper §3.2–3.3; the reference code's ``modules/pctp_decoder.py``).
 
 1. **Multi-scale pivot prediction.** Learnable mode queries pass through the pivot block once per
    level (weights tied across levels); a level-specific head emits that level's ``P_l`` pivots as
