@@ -12,7 +12,7 @@ from pctp_sumo.scenarios.mapcrop import NetworkMap
 from pctp_sumo.sim.networks import build_network, resolve_network
 
 REPO = Path(__file__).resolve().parents[1]
-SHIPPED_OSM = REPO / "networks" / "samples" / "tiny-town.osm"
+SHIPPED_OSM = REPO / "pctp_sumo" / "networks" / "samples" / "tiny-town.osm"
 
 
 def tiny_osm() -> str:

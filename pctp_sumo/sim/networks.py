@@ -1,4 +1,4 @@
-"""Road networks: recipes kept as data (``networks/*.toml``), built with SUMO's own tools, cached.
+"""Road networks: recipes kept as package data (``pctp_sumo/networks/*.toml``), built with SUMO's own tools, cached.
 
 A recipe names a ``kind``: ``grid``/``spider``/``rand`` go through ``netgenerate``; ``roundabout`` and
 ``highway`` are written as plain nodes/edges XML and go through ``netconvert`` (``--roundabouts.guess``,
@@ -24,7 +24,7 @@ import orjson
 from pctp_sumo.config import load_dataclass, read_toml, to_dict
 from pctp_sumo.errors import PctpError
 
-NETWORKS_DIR = Path(__file__).resolve().parents[2] / "networks"
+NETWORKS_DIR = Path(__file__).resolve().parents[1] / "networks"  # shipped in the wheel (package data)
 
 
 @dataclass(frozen=True)
