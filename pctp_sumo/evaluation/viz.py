@@ -21,7 +21,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Polygon  # noqa: E402
 
-from pctp_sumo.constants import map_file, scenario_file  # noqa: E402
+from pctp_sumo.constants import STEP_HZ, map_file, scenario_file  # noqa: E402
 from pctp_sumo.errors import PctpError  # noqa: E402
 from pctp_sumo.fileio import atomic_path, writable_file  # noqa: E402
 from pctp_sumo.scenarios.types import AV_TRACK_ID, Scenario, StaticMap  # noqa: E402
@@ -134,32 +134,20 @@ def draw_predictions(ax: plt.Axes, preds, start: np.ndarray) -> np.ndarray:
     return loc.reshape(-1, 2)
 
 
-def visualize(
-    scenario_dir: str | Path, run_dir: str | Path | None = None, out: str | Path | None = None
-) -> Path:
-    """Draw the scenario (and the run's predictions) to ``out`` (default ``<scenario_id>.png``)."""
-    from pctp_sumo.data.reader import read_map, read_scenario
-
-    sid, parquet, map_json = scenario_files(Path(scenario_dir))
-    out = Path(out) if out is not None else Path(f"{sid}.png")
-    if out.suffix.lower() != ".png" and not out.is_dir():
-        raise PctpError(f"--out {out}: must be a .png file path")
-    writable_file(out, "picture")
-    scenario, static_map = read_scenario(parquet), read_map(map_json)
-    preds, info = (None, None) if run_dir is None else _predict_one(Path(run_dir), scenario, static_map)
+def scene_figure(scenario: Scenario, static_map: StaticMap, preds=None, info=None) -> plt.Figure:
+    """The figure of ``scenario`` (and, with map-frame ``preds`` of its focal track and the run's
+    ``RunInfo``, the predicted futures and pivots), framed on the focal track and the predictions."""
     horizon = None if info is None else info.horizon
-
     fig, ax = plt.subplots(figsize=(8, 8))
     draw_map(ax, static_map)
     pts = [draw_tracks(ax, scenario, horizon)]
-    title = f"scenario {sid}"
+    title = f"scenario {scenario.scenario_id}"
     if preds is not None:
         focal = scenario.focal_track
         start = focal.position[focal.timesteps < scenario.num_observed][-1]
         pts.append(draw_predictions(ax, preds, start))
-        method = info.method
         levels = len(preds.pivots or [])
-        title += f"\n{Path(run_dir).name}: {method}, {preds.loc.shape[1]} modes, {horizon / 10:g} s"
+        title += f"\n{info.run_dir.name}: {info.method}, {preds.loc.shape[1]} modes, {horizon / STEP_HZ:g} s"
         title += f", pivots of {levels} levels" if levels else ""
     pts = np.concatenate([p for p in pts if len(p)])
     centre = (pts.min(0) + pts.max(0)) / 2
@@ -173,6 +161,23 @@ def visualize(
     handles, labels = ax.get_legend_handles_labels()
     uniq = dict(zip(labels, handles))
     ax.legend(uniq.values(), uniq.keys(), loc="upper right", fontsize=8)
+    return fig
+
+
+def visualize(
+    scenario_dir: str | Path, run_dir: str | Path | None = None, out: str | Path | None = None
+) -> Path:
+    """Draw the scenario (and the run's predictions) to ``out`` (default ``<scenario_id>.png``)."""
+    from pctp_sumo.data.reader import read_map, read_scenario
+
+    sid, parquet, map_json = scenario_files(Path(scenario_dir))
+    out = Path(out) if out is not None else Path(f"{sid}.png")
+    if out.suffix.lower() != ".png" and not out.is_dir():
+        raise PctpError(f"--out {out}: must be a .png file path")
+    writable_file(out, "picture")
+    scenario, static_map = read_scenario(parquet), read_map(map_json)
+    preds, info = (None, None) if run_dir is None else _predict_one(Path(run_dir), scenario, static_map)
+    fig = scene_figure(scenario, static_map, preds, info)
     try:
         with atomic_path(out, keep_suffix=True) as tmp:
             fig.savefig(tmp, dpi=120, bbox_inches="tight", metadata={"Software": None})

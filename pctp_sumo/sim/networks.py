@@ -1,4 +1,5 @@
-"""Road networks: recipes kept as package data (``pctp_sumo/networks/*.toml``), built with SUMO's own tools, cached.
+"""Road networks: recipes kept as package data (``pctp_sumo/networks/*.toml``), built with SUMO's own
+tools, cached.
 
 A recipe names a ``kind``: ``grid``/``spider``/``rand`` go through ``netgenerate``; ``roundabout`` and
 ``highway`` are written as plain nodes/edges XML and go through ``netconvert`` (``--roundabouts.guess``,
