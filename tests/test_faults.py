@@ -845,6 +845,22 @@ FAULTS: list[Fault] = [
         r"cells: no finished cells to report on",
     ),
     Fault(
+        "sweep --report-only with a damaged cell",
+        lambda c: [
+            "sweep",
+            str(
+                (
+                    _sweep_spec(c, 'methods = ["cv"]'),
+                    c.file("cells/h030-cv-seed0/metrics.json", '{"by_cut": '),
+                )[0]
+            ),
+            "--report-only",
+            "--out",
+            str(c.tmp / "r"),
+        ],
+        r"cells/h030-cv-seed0/metrics\.json: unreadable \(JSONDecodeError\); delete it to redo that cell",
+    ),
+    Fault(
         "sweep where no pctp cell finishes",
         lambda c: [
             "sweep",

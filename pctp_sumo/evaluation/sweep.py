@@ -51,6 +51,17 @@ def _write_json(path: Path, data: Any) -> None:
     atomic_write(path, json.dumps(data, indent=2))
 
 
+def _read_json(path: Path) -> dict[str, Any]:
+    """A cell's own JSON file; a damaged one is an error naming it (deleting the file redoes it)."""
+    try:
+        data = json.loads(path.read_bytes().decode("utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise PctpError(f"{path}: unreadable ({type(e).__name__}); delete it to redo that cell") from None
+    if not isinstance(data, dict):
+        raise PctpError(f"{path}: not a JSON object; delete it to redo that cell")
+    return data
+
+
 def _recorded_future(data: Path, split: str) -> int:
     from pctp_sumo.data.reader import list_scenarios, read_scenario
 
@@ -109,7 +120,7 @@ def _check_settings(cell_dir: Path, settings: dict[str, Any]) -> None:
     """Record a cell's settings on first use; PctpError if an existing cell was made with others."""
     path = cell_dir / "settings.json"
     if path.is_file():
-        old = json.loads(path.read_text())
+        old = _read_json(path)
         changed = sorted(k for k in settings.keys() | old.keys() if old.get(k) != settings.get(k))
         if changed:
             raise PctpError(
@@ -128,7 +139,7 @@ def run_cell(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path, progress: 
     done = cell_dir / "metrics.json"
     _check_settings(cell_dir, cell_settings(spec, cell, data))
     if done.is_file():
-        return json.loads(done.read_text())
+        return _read_json(done)
     run_dir = cell_dir / "run"
     t0 = time.perf_counter()
     train(
@@ -178,7 +189,7 @@ def run_sweep(
         for key in cells:
             f = runs / key / "metrics.json"
             if f.is_file():
-                results[key] = json.loads(f.read_text())
+                results[key] = _read_json(f)
         if not results:
             raise PctpError(f"{runs}: no finished cells to report on; run the sweep first")
     else:

@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from pctp_sumo.config import load_dataclass
 from pctp_sumo.constants import BEST_CHECKPOINT, CHECKPOINT_DIR, LAST_CHECKPOINT, RUN_CONFIG_FILE
@@ -71,23 +70,6 @@ class RunInfo:
     def checkpoint(self, which: str = "best") -> Path:
         """Path of the run's best (or last) checkpoint; PctpError if the run has none."""
         return checkpoint_path(self.run_dir, which)
-
-    def to_json(self) -> dict[str, Any]:
-        from pctp_sumo.config import to_dict
-
-        return {
-            **to_dict(self.run),
-            "data": None if self.data is None else str(self.data),
-            "horizon": self.horizon,
-            "num_history": self.num_history,
-            "data_caches": dict(self.data_caches),
-            "seed": self.seed,
-            "world_size": self.world_size,
-            "device": self.device,
-            "num_parameters": self.num_parameters,
-            "versions": dict(self.versions),
-            "command": self.command,
-        }
 
 
 def run_config_path(run_dir: str | Path) -> Path:
