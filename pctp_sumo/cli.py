@@ -1,7 +1,8 @@
 """``pctp-sumo``: a thin face over each stage. Every stage is usable from Python without it.
 
 Each subcommand parses its arguments and calls one function of its stage:
-generate → ``pctp_sumo.generation.generate``; train → ``pctp_sumo.training.train``;
+generate → ``pctp_sumo.generation.generate``; stats → ``pctp_sumo.scenarios.stats``;
+train → ``pctp_sumo.training.train``;
 eval / sweep / viz → ``pctp_sumo.evaluation``. Stage modules are imported lazily so that
 ``pctp-sumo --help`` is instant and one stage's heavy imports (torch, libsumo) do not slow another.
 
@@ -65,6 +66,12 @@ def _cmd_viz(args: argparse.Namespace) -> None:
     visualize(scenario_dir=args.scenario_dir, run_dir=args.run, out=args.out)
 
 
+def _cmd_stats(args: argparse.Namespace) -> None:
+    from pctp_sumo.scenarios.stats import run_stats
+
+    run_stats(data=args.data, out=args.out, progress=not args.quiet)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="pctp-sumo", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"pctp-sumo {__version__}")
@@ -79,6 +86,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", choices=("local", "ray"), default="local")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_generate)
+
+    p = sub.add_parser("stats", help="datasheet of a dataset: counts, motion, maps, impossible steps")
+    p.add_argument("data", type=Path, help="dataset folder in the AV2 layout")
+    p.add_argument("--out", type=Path, default=None, help="datasheet folder (default: DATA/datasheet)")
+    p.add_argument("--quiet", action="store_true", help="no terminal table")
+    p.set_defaults(func=_cmd_stats)
 
     p = sub.add_parser("train", help="train a model (pctp, qcnet, endpoint, mlp, cv)")
     p.add_argument("--data", type=Path, required=True, help="dataset folder in the AV2 layout")
