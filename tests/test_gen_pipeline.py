@@ -148,3 +148,11 @@ def test_resume_after_kill_gives_the_same_tree(dataset: Path, tmp_path: Path, ca
     res = subprocess.run(cmd + ["--quiet"], env=env, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert tree_digest(out) == tree_digest(dataset)
+
+
+def test_generated_dataset_has_no_impossible_steps(dataset: Path, tmp_path: Path) -> None:
+    from pctp_sumo.scenarios.stats import run_stats
+
+    tally = run_stats(dataset, tmp_path / "sheet", progress=False)
+    assert tally.scenes == 24 and tally.track_steps > 10_000
+    assert (tally.bad_position, tally.bad_heading) == (0, 0)

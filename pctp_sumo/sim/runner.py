@@ -4,7 +4,8 @@ libsumo holds one simulation per process and is not thread-safe, so each worker 
 runs one after another. Every vehicle and person is read with plain per-object getters each 0.1 s step
 after the warm-up (under libsumo these are faster than subscriptions); the static attributes (type,
 class, length, width) are read once per object. A vehicle that teleports (SUMO's jam resolution)
-gets a new track from then on, so no track jumps across the map.
+gets a new track from then on, and so does one whose front jumps further in a step than its speed
+allows (``sim.frames``), so no track jumps across the map.
 """
 
 from __future__ import annotations
@@ -21,8 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from pctp_sumo.errors import PctpError
-from pctp_sumo.scenarios.frames import sumo_to_av2
 from pctp_sumo.scenarios.types import STEP_NS, ObjectType
+from pctp_sumo.sim.frames import limit_turn_rate, path_boxes, split_jumps, sumo_angle_to_heading
 
 STEP_S = 0.1
 
@@ -38,7 +39,7 @@ _VCLASS_TYPES = {
 
 @dataclass
 class RunRecord:
-    """All states of one run after warm-up, in AV2 conventions, rows in step order.
+    """All states of one run after warm-up, in AV2 conventions, rows sorted by (object, step).
 
     ``step`` counts 0.1 s steps from the end of the warm-up (step 0 is simulation time
     ``first_step_ns``); ``obj`` indexes the object tables. Positions are box centres (metres, network
@@ -169,7 +170,7 @@ def _add_lane_changes(rec: RunRecord, path: Path, warm_steps: int) -> None:
             step = int(round(float(el.get("time", "0")) / STEP_S)) - warm_steps - 1
             cands = [o for o in by_id.get(el.get("id", ""), []) if first[o] <= step]
             if cands and 0 <= step < rec.num_steps:
-                objs.append(cands[-1])
+                objs.append(max(cands, key=lambda o: first[o]))  # the piece driving then
                 steps.append(step)
                 dirs.append(1 if int(el.get("dir", "0")) > 0 else -1)
             el.clear()
@@ -274,21 +275,53 @@ class _Recorder:
         self.steps += n
 
     def snapshot(self) -> RunRecord:
-        """The record so far (the same object until more steps are recorded)."""
+        """The record so far (the same object until more steps are recorded), rows sorted by
+        (object, step), with boxes, headings and track splits as ``sim.frames`` describes."""
         if self._snapshot is not None and self._snapshot.num_steps == self.steps:
             return self._snapshot
         step = np.repeat(np.arange(self.steps, dtype=np.int64), self.counts)
         obj = np.array(self.obj, dtype=np.int64)
-        xy = np.array(self.xy, dtype=np.float64).reshape(-1, 2)
-        speed = np.array(self.speed, dtype=np.float64)
-        lengths = np.asarray(self.lengths, dtype=np.float64)
-        centre, heading, velocity = sumo_to_av2(
-            xy, np.array(self.angle, dtype=np.float64), speed, lengths[obj]
-        )
+        order = np.lexsort((step, obj))
+        step, obj = step[order], obj[order]
+        front = np.array(self.xy, dtype=np.float64).reshape(-1, 2)[order]
+        speed = np.array(self.speed, dtype=np.float64)[order]
+        raw_heading = sumo_angle_to_heading(np.array(self.angle, dtype=np.float64)[order])
+        ids, types, vclasses = list(self.ids), list(self.types), list(self.vclasses)
+        lengths = list(self.lengths)
+        cut = split_jumps(obj, step, front, speed)
+        if cut.any():
+            # every piece after a jump becomes an object of its own, numbered after all others
+            c = np.cumsum(cut)
+            first = np.flatnonzero(np.r_[True, obj[1:] != obj[:-1]])
+            c_first = np.repeat(c[first], np.diff(np.r_[first, len(obj)]))
+            piece = c - c_first
+            parents = obj[cut]
+            k_in_parent = piece[cut]
+            for p, k in zip(parents.tolist(), k_in_parent.tolist()):
+                ids.append(f"{ids[p]}#j{k}")
+                types.append(types[p])
+                vclasses.append(vclasses[p])
+                lengths.append(lengths[p])
+            obj = np.where(piece > 0, len(self.ids) + c - 1, obj)
+            order = np.lexsort((step, obj))
+            step, obj, front, speed, raw_heading = (
+                step[order],
+                obj[order],
+                front[order],
+                speed[order],
+                raw_heading[order],
+            )
+        length = np.asarray(lengths, dtype=np.float64)[obj]
+        centre, heading = path_boxes(obj, front, raw_heading, length)
+        is_ped = np.array([t == ObjectType.PEDESTRIAN for t in types], dtype=bool)[obj]
+        # pedestrians: SUMO's walking direction (their 0.3 m box follows their sideways dodges)
+        heading = limit_turn_rate(obj, np.where(is_ped, raw_heading, heading))
+        direction = np.stack([np.cos(heading), np.sin(heading)], axis=1)
+        centre = np.where(is_ped[:, None], front - 0.5 * length[:, None] * direction, centre)
         empty = np.zeros(0, dtype=np.int64)
         self._snapshot = RunRecord(
-            step=step, obj=obj, position=centre, heading=heading, velocity=velocity, speed=speed,
-            object_ids=list(self.ids), object_types=list(self.types), object_vclass=list(self.vclasses),
+            step=step, obj=obj, position=centre, heading=heading, velocity=speed[:, None] * direction,
+            speed=speed, object_ids=ids, object_types=types, object_vclass=vclasses,
             num_steps=self.steps, first_step_ns=(self.warm_steps + 1) * STEP_NS,
             lc_obj=empty, lc_step=empty, lc_dir=empty,
         )  # fmt: skip
