@@ -76,3 +76,41 @@ def test_user_osm_and_net_files_generate(tmp_path: Path, monkeypatch) -> None:
     (tmp_path / "r.toml").write_text(recipe)
     summary = generate(tmp_path / "r.toml", tmp_path / "out", scenarios=6, workers=1, progress=False)
     assert summary["scenarios"] == 6
+
+
+@pytest.mark.parametrize("name", ["grid", "urban"])
+def test_one_lane_segment_per_junction_connection(name: str, tmp_path: Path, monkeypatch) -> None:
+    """SUMO's chained internal pieces (left turns waiting inside the junction) merge into one segment
+    per connection, as AV2 has; successors and predecessors agree and the shapes join up."""
+    import xml.etree.ElementTree as ET
+
+    import orjson
+
+    monkeypatch.setenv("PCTP_SUMO_CACHE", str(tmp_path))
+    net = build_network(resolve_network(name))
+    m = NetworkMap.from_net_xml(net)
+    lanes = {d["id"]: d for d in map(orjson.loads, m.lane_json)}
+    root = ET.parse(net).getroot()
+    kept = set(m.sumo_lane_index)
+    via = [c for c in root.iter("connection")
+           if not c.get("from", "").startswith(":") and c.get("via") in kept]  # fmt: skip
+    chained = [c for c in root.iter("connection") if c.get("from", "").startswith(":") and c.get("via")]
+    assert chained, "the network should have chained internal lanes to merge"
+    internal = [d for d in lanes.values() if d["is_intersection"]]
+    assert len(internal) == len({c.get("via") for c in via})  # one per connection
+    assert not {c.get("via") for c in chained} & kept  # no later piece is a segment of its own
+
+    def xy(p: dict) -> tuple[float, float]:
+        return p["x"], p["y"]
+
+    for d in lanes.values():
+        for s in d["successors"]:
+            assert d["id"] in lanes[s]["predecessors"]
+            if d["is_intersection"] or lanes[s]["is_intersection"]:
+                gap = math.dist(xy(d["centerline"][-1]), xy(lanes[s]["centerline"][0]))
+                assert gap < 0.5, (d["id"], s, gap)
+        for p in d["predecessors"]:
+            assert d["id"] in lanes[p]["successors"]
+    for d in internal:
+        assert d["successors"] and all(not lanes[s]["is_intersection"] for s in d["successors"])
+        assert d["predecessors"] and all(not lanes[p]["is_intersection"] for p in d["predecessors"])

@@ -59,7 +59,7 @@ def test_windows_focal_av_range_and_categories() -> None:
             assert np.all(np.abs(t3.position[:, 0] - av_x[t3.timesteps]) <= 100.0)
             assert t3.category != TrackCategory.SCORED_TRACK  # it drops out of range
         assert scenario.start_timestamp_ns == 123 * 100_000_000 + info.window_start * 100_000_000
-        assert len(points) == sum(len(t.timesteps) for t in scenario.tracks)
+        np.testing.assert_array_equal(points, tracks["AV"].position)  # AV2 crops the map around the ego
     first = out[0][2]
     assert first.window_start == 0 and first.focal_behaviour.value == "lane_change_left"  # step 75: future
     assert out[1][2].focal_behaviour.value == "straight"  # the change at step 75 is in its history

@@ -1,8 +1,9 @@
 """A network's AV2 map elements, precomputed once, and the local map of one scenario.
 
 ``NetworkMap.from_net_xml`` turns a SUMO ``.net.xml`` into AV2 elements:
-- every lane that carries vehicles, bikes or buses (sidewalks excluded) becomes a lane segment;
-  junction-internal lanes are ``is_intersection``; boundaries are the centerline offset by ±width/2;
+- every lane that carries vehicles, bikes or buses (sidewalks excluded) becomes a lane segment, and
+  so does every junction connection (``is_intersection``), as in AV2: SUMO's chained internal lane
+  pieces of one connection are merged into one segment; boundaries are the centerline offset by ±width/2;
   left/right neighbours are the adjacent lanes of the same edge (SUMO's index 0 is the rightmost);
   successors/predecessors follow SUMO's connections (through the internal lanes);
 - each junction shape and each road's outline (outer boundaries of its lanes) is a drivable area;
@@ -118,16 +119,40 @@ class NetworkMap:
             lanes.extend(kept)
         if not lanes:
             raise PctpError(f"{path}: network has no drivable lanes")
-        lanes.sort(key=lambda r: r["sumo"])
-        ids = {r["sumo"]: i for i, r in enumerate(lanes)}
-        succ: dict[int, list[int]] = {i: [] for i in range(len(lanes))}
-        pred: dict[int, list[int]] = {i: [] for i in range(len(lanes))}
+        # SUMO splits a junction connection that waits inside the junction (a left turn) into
+        # chained internal lanes; AV2 has one lane segment per connection, so a chain becomes one
+        # segment under its first piece's id, its shapes joined
+        nxt: dict[str, list[str]] = {}
         for c in root.iter("connection"):
             src = f"{c.get('from')}_{c.get('fromLane')}"
             dst = c.get("via") or f"{c.get('to')}_{c.get('toLane')}"
-            if src in ids and dst in ids and ids[dst] not in succ[ids[src]]:
-                succ[ids[src]].append(ids[dst])
-                pred[ids[dst]].append(ids[src])
+            if dst not in nxt.setdefault(src, []):
+                nxt[src].append(dst)
+        by_sumo = {r["sumo"]: r for r in lanes}
+        later = {n for src, ns in nxt.items() if src.startswith(":") for n in ns if n.startswith(":")}
+        lanes = sorted((r for r in lanes if r["sumo"] not in later), key=lambda r: r["sumo"])
+        last: dict[str, str] = {}
+        for r in lanes:
+            if not r["internal"]:
+                continue
+            piece, shapes = r["sumo"], [r["shape"]]
+            while len(nxt.get(piece, [])) == 1 and nxt[piece][0] in by_sumo and nxt[piece][0] in later:
+                piece = nxt[piece][0]
+                s2 = by_sumo[piece]["shape"]
+                shapes.append(s2[1:] if np.allclose(s2[0], shapes[-1][-1], atol=0.05) else s2)
+            last[r["sumo"]] = piece
+            r["shape"] = np.concatenate(shapes)
+        ids = {r["sumo"]: i for i, r in enumerate(lanes)}
+        succ: dict[int, list[int]] = {i: [] for i in range(len(lanes))}
+        pred: dict[int, list[int]] = {i: [] for i in range(len(lanes))}
+        for r in lanes:
+            i = ids[r["sumo"]]
+            for n in nxt.get(last.get(r["sumo"], r["sumo"]), []):
+                if n in ids and ids[n] not in succ[i]:
+                    succ[i].append(ids[n])
+                    pred[ids[n]].append(i)
+        for e, kept in edges.items():
+            edges[e] = [r for r in kept if r["sumo"] in ids]
         lane_json, lane_box = [], []
         for r in lanes:
             i = ids[r["sumo"]]
@@ -194,18 +219,10 @@ class NetworkMap:
                        for frags in (self.crossing_json, self.lane_json, self.area_json)]  # fmt: skip
 
     def local_map_json(self, points: np.ndarray, radius: float) -> bytes:
-        """AV2 map JSON of the elements within ``radius`` metres of any of ``points`` ((P, 2), metres).
-
-        Points are first snapped to a 10 m grid and deduplicated (the radius is widened by the snap's
-        worst case), so the test is cheap for thousands of positions.
-        """
-        cell = 10.0
-        # every 4th state is enough: consecutive states are < 10 m apart, which the slack below covers
-        grid = np.round(np.asarray(points)[::4] / cell).astype(np.int64)
-        keys = np.unique(grid[:, 0] * 1_000_003 + grid[:, 1])  # 1-D unique: far cheaper than axis=0
-        gx = np.floor_divide(keys + 500_001, 1_000_003)
-        snapped = np.stack([gx, keys - gx * 1_000_003], axis=1).astype(np.float64) * cell
-        r = radius + cell * 0.7072 + 10.0
+        """AV2 map JSON of the elements within ``radius`` metres of any of ``points`` ((P, 2), metres):
+        AV2's local map is everything within 100 m of the ego's trajectory, so ``points`` are the
+        ego's positions (one per step: an exact point-to-box test is cheap)."""
+        snapped, r = np.asarray(points, dtype=np.float64), radius
         parts = []
         for key, keyed, box in (
             (b"pedestrian_crossings", self._keyed[0], self.crossing_box),

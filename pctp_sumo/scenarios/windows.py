@@ -166,7 +166,8 @@ def cut_scenarios(
     quota: int,
     prepared: PreparedRun | None = None,
 ) -> Iterator[tuple[Scenario, np.ndarray, ScenarioInfo]]:
-    """Yield up to ``quota`` (scenario, positions for the map crop, info), in a deterministic order.
+    """Yield up to ``quota`` (scenario, the ego's positions for the map crop, info), in a deterministic
+    order.
 
     ``id_prefix`` makes scenario ids unique across the dataset (uuid5 of prefix/window/focal); the
     start timestamp is the simulation time of the window's first step. ``prepared`` (for this very
@@ -235,4 +236,4 @@ def cut_scenarios(
                 counts[TrackCategory.TRACK_FRAGMENT],
             )  # fmt: skip
             made += 1
-            yield scenario, k_pos, info
+            yield scenario, av_pos, info
