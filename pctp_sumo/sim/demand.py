@@ -43,6 +43,9 @@ CLASSES: dict[str, dict[str, str]] = {
 class DemandRecipe:
     """Departures per second of each class (before ``density``) and the ranges drivers are drawn from.
 
+    ``parked`` is parked cars per 100 m of kerb on urban roads (speed limit up to 15 m/s), each in a
+    SUMO roadside parking area on the rightmost car lane for longer than any run; pedestrians walk
+    only on networks with sidewalks (elsewhere SUMO would have them cross junctions in one jump).
     ``speed_factor`` is (mean, std) of the factor on the lane speed limit; the others are uniform
     (low, high) ranges: ``imperfection`` is SUMO's Krauss ``sigma``, ``headway`` its ``tau`` in seconds,
     ``lane_change_eagerness`` scales ``lcSpeedGain`` and ``lcAssertive``.
@@ -55,6 +58,7 @@ class DemandRecipe:
     motorcycle: float = 0.08
     bicycle: float = 0.06
     pedestrian: float = 0.3
+    parked: float = 0.0
     fringe_factor: float = 5.0
     behaviour_variants: int = 6
     speed_factor: tuple[float, float] = (1.0, 0.12)
@@ -64,8 +68,8 @@ class DemandRecipe:
 
     def __post_init__(self) -> None:
         rates = [self.passenger, self.bus, self.truck, self.motorcycle, self.bicycle, self.pedestrian]
-        if self.density <= 0 or min(rates) < 0 or max(rates) == 0:
-            raise ValueError("demand: density must be > 0 and class rates >= 0, not all zero")
+        if self.density <= 0 or min(rates) < 0 or max(rates) == 0 or self.parked < 0:
+            raise ValueError("demand: density must be > 0, parked and class rates >= 0, not all zero")
         if self.behaviour_variants < 1:
             raise ValueError("demand: behaviour_variants must be >= 1")
         for name in ("imperfection", "headway", "lane_change_eagerness"):
@@ -132,6 +136,57 @@ def vtypes_xml(recipe: DemandRecipe, seed: int, classes: list[str]) -> str:
     return "\n".join(out)
 
 
+PARKED_PREFIX = "park"
+#: Files SUMO must load as additional files (parking areas), not as route files.
+AREAS_SUFFIX = ".areas.xml"
+#: Room per parked car along the kerb, metres (a 4.5 m car plus gaps).
+PARKING_SPACE_M = 6.5
+
+
+@lru_cache(maxsize=8)
+def has_sidewalks(net: Path) -> bool:
+    """Whether the network has pedestrian-only lanes (sidewalks), which walking areas join up."""
+    return 'allow="pedestrian"' in net.read_text()
+
+
+def write_parking(net: Path, per_100m: float, seed: int, folder: Path) -> tuple[Path, Path] | None:
+    """Roadside parking areas and the cars parked in them: (additional file, route file), or None.
+
+    Edges with a speed limit up to 15 m/s and 30 m of kerb get a Poisson number of parked cars (mean
+    ``per_100m`` per 100 m), each a one-edge route with a stop in the area that outlasts the run;
+    they depart at t = 0 and are parked before any recording (the warm-up is longer than that).
+    """
+    rt = _random_trips()
+    sumo_net = _caching_reader(rt.sumolib.net.readNet)(str(net))
+    rng = np.random.default_rng([seed, 7])
+    areas, cars = ["<additional>"], ['<routes>\n  <vType id="parked" vClass="passenger" length="4.5" '
+                                     'width="1.8" maxSpeed="10"/>']  # fmt: skip
+    for edge in sorted(sumo_net.getEdges(), key=lambda e: e.getID()):  # type: ignore[attr-defined]
+        if edge.getFunction() or edge.getSpeed() > 15.0:
+            continue
+        lane = next((ln for ln in edge.getLanes() if ln.allows("passenger")), None)
+        usable = edge.getLength() - 20.0  # clear of the junctions at both ends
+        if lane is None or usable < 30.0:
+            continue
+        n = min(int(rng.poisson(per_100m * usable / 100.0)), int(usable // PARKING_SPACE_M))
+        if n == 0:
+            continue
+        eid = edge.getID()
+        room = int(usable // PARKING_SPACE_M)
+        areas.append(f'  <parkingArea id="pa.{eid}" lane="{lane.getID()}" startPos="10" '
+                     f'endPos="{10 + usable:.1f}" roadsideCapacity="{room}"/>')  # fmt: skip
+        for k in range(n):
+            cars.append(f'  <vehicle id="{PARKED_PREFIX}.{eid}.{k}" type="parked" depart="0" '
+                        f'departPos="stop"><route edges="{eid}"/>'
+                        f'<stop parkingArea="pa.{eid}" duration="1000000"/></vehicle>')  # fmt: skip
+    if len(cars) == 1:
+        return None
+    add, rou = folder / f"parking{AREAS_SUFFIX}", folder / "parked.rou.xml"
+    add.write_text("\n".join([*areas, "</additional>\n"]))
+    rou.write_text("\n".join([*cars, "</routes>\n"]))
+    return add, rou
+
+
 def write_demand(net: Path, recipe: DemandRecipe, seed: int, end_s: float, folder: Path) -> list[Path]:
     """Write the vType file and the routes of all classes into ``folder``; return SUMO's route files.
 
@@ -148,7 +203,7 @@ def write_demand(net: Path, recipe: DemandRecipe, seed: int, end_s: float, folde
     walks: list[Path] = []
     for k, cls in enumerate(CLASSES):
         rate = recipe.rate(cls)
-        if rate <= 0:
+        if rate <= 0 or (cls == "pedestrian" and not has_sidewalks(net)):
             continue
         out = folder / f"{cls}.trips.xml"
         args = ["-n", str(net), "-o", str(out), "-b", "0", "-e", f"{end_s:.1f}", "-p", f"{1.0 / rate:.4f}",
@@ -189,4 +244,8 @@ def write_demand(net: Path, recipe: DemandRecipe, seed: int, end_s: float, folde
     if "<vehicle" not in routes.read_text():
         raise PctpError(f"{net}: duarouter could route none of the trips (is the network connected?)")
     # duarouter writes the drawn vehicle vTypes into the routes file itself
-    return [routes] + ([ped_types, *walks] if walks else [])
+    out = [routes] + ([ped_types, *walks] if walks else [])
+    parking = write_parking(net, recipe.parked, seed, folder) if recipe.parked > 0 else None
+    if parking is not None:
+        out += list(parking)  # the runner passes the *.areas.xml file as an additional file
+    return out

@@ -23,6 +23,7 @@ import numpy as np
 
 from pctp_sumo.errors import PctpError
 from pctp_sumo.scenarios.types import STEP_NS, ObjectType
+from pctp_sumo.sim.demand import PARKED_PREFIX
 from pctp_sumo.sim.frames import limit_turn_rate, path_boxes, split_jumps, sumo_angle_to_heading
 
 STEP_S = 0.1
@@ -64,7 +65,11 @@ class RunRecord:
 
 
 def _sumo_args(net: Path, route_files: list[Path], seed: int, end_s: float, tmp: Path) -> list[str]:
-    return ["sumo", "-n", str(net), "-r", ",".join(map(str, route_files)),
+    # parking areas are infrastructure: SUMO reads them only from additional files
+    areas = [str(p) for p in route_files if p.name.endswith(".areas.xml")]
+    routes = [str(p) for p in route_files if not p.name.endswith(".areas.xml")]
+    extra = ["--additional-files", ",".join(areas)] if areas else []
+    return ["sumo", "-n", str(net), "-r", ",".join(routes), *extra,
             "--step-length", f"{STEP_S}", "--seed", str(seed % 2**31),
             "--begin", "0", "--end", f"{end_s:.1f}",
             "--no-step-log", "--no-warnings", "--duration-log.disable",
@@ -222,9 +227,14 @@ class _Recorder:
         o = self.index[vid] = len(self.ids)
         k = self.teleports.get(vid, 0)
         self.ids.append(f"{vid}#{k}" if k else vid)
-        vc = veh.getVehicleClass(vid)
-        self.vclasses.append(vc)
-        self.types.append(_VCLASS_TYPES.get(vc, ObjectType.VEHICLE))
+        if vid.startswith(PARKED_PREFIX):
+            # parked for longer than the run: a static object, as AV2 labels parked cars
+            self.vclasses.append("parked")
+            self.types.append(ObjectType.STATIC)
+        else:
+            vc = veh.getVehicleClass(vid)
+            self.vclasses.append(vc)
+            self.types.append(_VCLASS_TYPES.get(vc, ObjectType.VEHICLE))
         self.lengths.append(veh.getLength(vid))
         return o
 
