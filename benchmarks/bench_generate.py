@@ -20,9 +20,9 @@ from pathlib import Path
 import pyarrow.parquet as pq
 
 from pctp_sumo.generation import generate
+from pctp_sumo.generation.recipe import load_recipe
 from pctp_sumo.sim.demand import write_demand
 from pctp_sumo.sim.networks import build_network, resolve_network
-from pctp_sumo.sim.recipe import load_recipe
 from pctp_sumo.sim.runner import simulate
 
 REPO = Path(__file__).resolve().parents[1]

@@ -6,9 +6,9 @@ from dataclasses import replace
 
 import numpy as np
 
+from pctp_sumo.scenarios.record import RunRecord
 from pctp_sumo.scenarios.types import ObjectType, TrackCategory
 from pctp_sumo.scenarios.windows import WindowRecipe, count_scenarios, cut_scenarios
-from pctp_sumo.sim.runner import RunRecord
 
 STEPS = 400
 

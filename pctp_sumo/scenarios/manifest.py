@@ -16,7 +16,6 @@ import pyarrow.parquet as pq
 
 if TYPE_CHECKING:
     from pctp_sumo.scenarios.windows import ScenarioInfo
-    from pctp_sumo.sim.job import RunTask
 
 SCHEMA = pa.schema(
     [
@@ -40,15 +39,26 @@ SCHEMA = pa.schema(
 )
 
 
-def write_shard(path: Path, task: RunTask, infos: list[ScenarioInfo], recorded_steps: int) -> None:
+def write_shard(
+    path: Path,
+    infos: list[ScenarioInfo],
+    *,
+    split: str,
+    network: str,
+    run_id: str,
+    run_seed: int,
+    history: int,
+    future: int,
+    recorded_steps: int,
+) -> None:
+    """One run's manifest rows: its scenarios' infos plus the run's own fields on every row."""
     n = len(infos)
-    w = task.recipe.window
     cols = {
         "scenario_id": [i.scenario_id for i in infos],
-        "split": [task.split] * n,
-        "network": [task.network.name] * n,
-        "run_id": [task.run_id] * n,
-        "run_seed": [task.seed] * n,
+        "split": [split] * n,
+        "network": [network] * n,
+        "run_id": [run_id] * n,
+        "run_seed": [run_seed] * n,
         "window_start": [i.window_start for i in infos],
         "focal_track_id": [i.focal_track_id for i in infos],
         "focal_behaviour": [i.focal_behaviour.value for i in infos],
@@ -57,8 +67,8 @@ def write_shard(path: Path, task: RunTask, infos: list[ScenarioInfo], recorded_s
         "num_scored": [i.num_scored for i in infos],
         "num_unscored": [i.num_unscored for i in infos],
         "num_fragments": [i.num_fragments for i in infos],
-        "history": [w.history] * n,
-        "future": [w.future] * n,
+        "history": [history] * n,
+        "future": [future] * n,
         "run_recorded_steps": [recorded_steps] * n,
     }
     pq.write_table(pa.table(cols, schema=SCHEMA), path)

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pctp_sumo.scenarios.categories import DYNAMIC, behaviour, track_category
+from pctp_sumo.scenarios.record import RunRecord
 from pctp_sumo.scenarios.types import (
     AV_TRACK_ID,
     STEP_NS,
@@ -27,7 +28,6 @@ from pctp_sumo.scenarios.types import (
     Track,
     TrackCategory,
 )
-from pctp_sumo.sim.runner import RunRecord
 
 NAMESPACE = uuid.UUID("6f0c4d52-3c1e-4b8e-9a65-2f4e1f1a9c7d")
 

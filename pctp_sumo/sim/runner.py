@@ -16,12 +16,12 @@ import os
 import tempfile
 import xml.etree.ElementTree as ET
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from pctp_sumo.errors import PctpError
+from pctp_sumo.scenarios.record import RunRecord
 from pctp_sumo.scenarios.types import STEP_NS, ObjectType
 from pctp_sumo.sim.demand import PARKED_PREFIX
 from pctp_sumo.sim.frames import limit_turn_rate, path_boxes, split_jumps, sumo_angle_to_heading
@@ -36,32 +36,6 @@ _VCLASS_TYPES = {
     "bicycle": ObjectType.CYCLIST,
     "pedestrian": ObjectType.PEDESTRIAN,
 }
-
-
-@dataclass
-class RunRecord:
-    """All states of one run after warm-up, in AV2 conventions, rows sorted by (object, step).
-
-    ``step`` counts 0.1 s steps from the end of the warm-up (step 0 is simulation time
-    ``first_step_ns``); ``obj`` indexes the object tables. Positions are box centres (metres, network
-    frame), headings radians CCW from +x, velocities m/s vectors. Lane changes come from SUMO's own
-    lane-change output: object, step and direction (+1 left, -1 right).
-    """
-
-    step: np.ndarray  # (N,) int64
-    obj: np.ndarray  # (N,) int64
-    position: np.ndarray  # (N, 2) float64
-    heading: np.ndarray  # (N,) float64
-    velocity: np.ndarray  # (N, 2) float64
-    speed: np.ndarray  # (N,) float64
-    object_ids: list[str]  # SUMO id (+ "#k" after the k-th teleport)
-    object_types: list[ObjectType]
-    object_vclass: list[str]
-    num_steps: int
-    first_step_ns: int
-    lc_obj: np.ndarray  # (C,) int64
-    lc_step: np.ndarray  # (C,) int64
-    lc_dir: np.ndarray  # (C,) int64
 
 
 def _sumo_args(net: Path, route_files: list[Path], seed: int, end_s: float, tmp: Path) -> list[str]:

@@ -11,7 +11,7 @@ import multiprocessing as mp
 from collections.abc import Iterator
 
 from pctp_sumo.errors import PctpError
-from pctp_sumo.sim.job import RunTask, execute
+from pctp_sumo.generation.job import RunTask, execute
 
 
 def run_local(tasks: list[RunTask], workers: int) -> Iterator[tuple[str, int]]:

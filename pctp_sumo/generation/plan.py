@@ -25,12 +25,12 @@ import orjson
 from pctp_sumo import __version__
 from pctp_sumo.config import to_dict
 from pctp_sumo.errors import PctpError
+from pctp_sumo.generation.job import RunTask
+from pctp_sumo.generation.pool import check_backend, run_tasks
+from pctp_sumo.generation.recipe import SPLITS, DatasetRecipe, load_recipe, with_overrides
 from pctp_sumo.scenarios.manifest import build_manifest, shard_count
 from pctp_sumo.scenarios.mapcrop import NetworkMap
-from pctp_sumo.sim.job import RunTask
 from pctp_sumo.sim.networks import NetworkRecipe, build_network, recipe_hash, resolve_network, sumo_version
-from pctp_sumo.sim.pool import check_backend, run_tasks
-from pctp_sumo.sim.recipe import SPLITS, DatasetRecipe, load_recipe, with_overrides
 
 MAX_WAVES = 6
 

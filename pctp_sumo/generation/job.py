@@ -15,14 +15,15 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
+from pctp_sumo.generation.recipe import DatasetRecipe
 from pctp_sumo.scenarios.export import write_scenario_files
 from pctp_sumo.scenarios.manifest import write_shard
 from pctp_sumo.scenarios.mapcrop import NetworkMap
+from pctp_sumo.scenarios.record import RunRecord
 from pctp_sumo.scenarios.windows import PreparedRun, cut_scenarios
 from pctp_sumo.sim.demand import write_demand
 from pctp_sumo.sim.networks import NetworkRecipe, build_network
-from pctp_sumo.sim.recipe import DatasetRecipe
-from pctp_sumo.sim.runner import RunRecord, simulate
+from pctp_sumo.sim.runner import simulate
 
 
 @dataclass(frozen=True)
@@ -81,7 +82,11 @@ def execute(task: RunTask) -> tuple[str, int]:
             write_scenario_files(staged / scenario.scenario_id, scenario, map_bytes)
             infos.append(info)
         shard = staging / "shard.parquet"
-        write_shard(shard, task, infos, rec.num_steps)
+        write_shard(
+            shard, infos, split=task.split, network=task.network.name, run_id=task.run_id,
+            run_seed=task.seed, history=recipe.window.history, future=recipe.window.future,
+            recorded_steps=rec.num_steps,
+        )  # fmt: skip
         final = out / task.split
         final.mkdir(parents=True, exist_ok=True)
         for info in infos:
