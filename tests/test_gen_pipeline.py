@@ -156,3 +156,23 @@ def test_generated_dataset_has_no_impossible_steps(dataset: Path, tmp_path: Path
     tally = run_stats(dataset, tmp_path / "sheet", progress=False)
     assert tally.scenes == 24 and tally.track_steps > 10_000
     assert (tally.bad_position, tally.bad_heading) == (0, 0)
+
+
+def test_parked_cars_are_static_context(dataset: Path) -> None:
+    """Cars parked in SUMO's roadside parking areas come out as AV2 ``static`` tracks that never move,
+    are never scored, never the ego and never focal."""
+    import pyarrow.compute as pc
+
+    seen = 0
+    for path in sorted(dataset.glob("*/*/scenario_*.parquet")):
+        t = pq.read_table(path)
+        static = t.filter(pc.equal(t.column("object_type"), "static"))
+        if static.num_rows == 0:
+            continue
+        seen += 1
+        assert set(static.column("object_category").to_pylist()) <= {0, 1}
+        assert "AV" not in static.column("track_id").to_pylist()
+        assert t.column("focal_track_id")[0].as_py() not in static.column("track_id").to_pylist()
+        v = np.hypot(static.column("velocity_x").to_numpy(), static.column("velocity_y").to_numpy())
+        assert v.max() == 0.0
+    assert seen >= 12  # of 24 scenes
