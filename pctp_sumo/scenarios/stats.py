@@ -329,12 +329,24 @@ def _plots(t: Tally, out: Path) -> list[tuple[str, str]]:
     return figs
 
 
+def _provenance(data: Path) -> str:
+    info = data / "dataset.json"
+    if not info.is_file():
+        return ""
+    d = orjson.loads(info.read_bytes())
+    return (f"Dataset: recipe `{d.get('name')}` (digest `{d.get('recipe_digest')}`, seed "
+            f"{d.get('recipe', {}).get('seed')}), SUMO {d.get('sumo_version')}, pctp-sumo "
+            f"{d.get('pctp_sumo_version')}.")  # fmt: skip
+
+
 def datasheet_markdown(t: Tally, data: Path, figs: list[tuple[str, str]]) -> str:
     lines = [
         f"# Datasheet: `{data.name}`",
         "",
         f"Made by `pctp-sumo stats {data}`. AV2 figures are those of the real sample scenario in "
         "av2-api's test data (one scene) and of the AV2 release, cited as figures only.",
+        "",
+        _provenance(data),
         "",
         "| measure | this dataset | AV2 |",
         "|---|---|---|",
@@ -346,8 +358,8 @@ def datasheet_markdown(t: Tally, data: Path, figs: list[tuple[str, str]]) -> str
         "",
         "## Per object type",
         "",
-        "| type | tracks | per scene | speed m/s (mean, 95%) | |accel| m/s² 95% "
-        "| |yaw rate| rad/s 95% (moving) |",
+        "| type | tracks | per scene | speed m/s (mean, 95%) | abs. accel. m/s² (95%) "
+        "| abs. yaw rate rad/s (95%, moving) |",
         "|---|---|---|---|---|---|",
     ]
     for kind, n in t.types.most_common():
