@@ -19,6 +19,7 @@ import numpy as np
 
 from pctp_sumo.constants import MAX_WINDOW_STEPS, STEP_HZ
 from pctp_sumo.scenarios.categories import DYNAMIC, behaviour, track_category
+from pctp_sumo.scenarios.record import RunRecord
 from pctp_sumo.scenarios.types import (
     AV_TRACK_ID,
     STEP_NS,
@@ -28,7 +29,6 @@ from pctp_sumo.scenarios.types import (
     Track,
     TrackCategory,
 )
-from pctp_sumo.sim.runner import RunRecord
 
 NAMESPACE = uuid.UUID("6f0c4d52-3c1e-4b8e-9a65-2f4e1f1a9c7d")
 
@@ -173,7 +173,8 @@ def cut_scenarios(
     quota: int,
     prepared: PreparedRun | None = None,
 ) -> Iterator[tuple[Scenario, np.ndarray, ScenarioInfo]]:
-    """Yield up to ``quota`` (scenario, positions for the map crop, info), in a deterministic order.
+    """Yield up to ``quota`` (scenario, the ego's positions for the map crop, info), in a deterministic
+    order.
 
     ``id_prefix`` makes scenario ids unique across the dataset (uuid5 of prefix/window/focal); the
     start timestamp is the simulation time of the window's first step. ``prepared`` (for this very
@@ -242,4 +243,4 @@ def cut_scenarios(
                 counts[TrackCategory.TRACK_FRAGMENT],
             )  # fmt: skip
             made += 1
-            yield scenario, k_pos, info
+            yield scenario, av_pos, info

@@ -27,12 +27,12 @@ from pctp_sumo.config import to_dict
 from pctp_sumo.constants import DATASET_INFO_FILE, SPLITS
 from pctp_sumo.errors import PctpError
 from pctp_sumo.fileio import atomic_write, is_disk_full
+from pctp_sumo.generation.job import RunTask
+from pctp_sumo.generation.pool import check_backend, run_tasks
+from pctp_sumo.generation.recipe import DatasetRecipe, load_recipe, with_overrides
 from pctp_sumo.scenarios.manifest import build_manifest, shard_count
 from pctp_sumo.scenarios.mapcrop import NetworkMap
-from pctp_sumo.sim.job import RunTask
 from pctp_sumo.sim.networks import NetworkRecipe, build_network, recipe_hash, resolve_network, sumo_version
-from pctp_sumo.sim.pool import check_backend, run_tasks
-from pctp_sumo.sim.recipe import DatasetRecipe, load_recipe, with_overrides
 
 MAX_WAVES = 6
 
