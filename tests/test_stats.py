@@ -10,7 +10,6 @@ import pytest
 from pctp_sumo.cli import main
 from pctp_sumo.scenarios.stats import collect, impossible_steps, run_stats
 from pctp_sumo.scenarios.types import ObjectType, Track, TrackCategory
-from tests.test_data_fixtures import write_dataset
 
 
 def _line(speed: float, n: int = 20, heading: float = 0.0) -> Track:
@@ -50,7 +49,7 @@ def test_steps_across_a_gap_are_not_compared() -> None:
     assert impossible_steps(gap) == (0, 0)
 
 
-def test_datasheet_of_a_small_dataset(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+def test_datasheet_of_a_small_dataset(tmp_path: Path, capsys: pytest.CaptureFixture, write_dataset) -> None:
     data = write_dataset(tmp_path / "data", {"train": 3, "val": 2})
     tally = run_stats(data, tmp_path / "sheet")
     assert tally.scenes == 5 and tally.tracks == [7] * 5
@@ -69,7 +68,7 @@ def test_datasheet_of_a_small_dataset(tmp_path: Path, capsys: pytest.CaptureFixt
     assert "impossible steps" in out and "0 of" in out
 
 
-def test_stats_counts_a_planted_jump(tmp_path: Path) -> None:
+def test_stats_counts_a_planted_jump(tmp_path: Path, write_dataset) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -95,7 +94,7 @@ def test_no_scenarios_is_one_line_and_exit_2(tmp_path: Path, capsys: pytest.Capt
 
 
 @pytest.mark.parametrize("which", ["parquet", "json"])
-def test_corrupt_file_is_one_line_naming_it(tmp_path: Path, capsys, which: str) -> None:
+def test_corrupt_file_is_one_line_naming_it(tmp_path: Path, capsys, which: str, write_dataset) -> None:
     data = write_dataset(tmp_path / "data", {"train": 2})
     bad = sorted((data / "train").rglob(f"*.{which}"))[1]
     bad.write_bytes(b"garbage")
