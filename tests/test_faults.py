@@ -161,7 +161,7 @@ def _unknown_category(table: pa.Table) -> pa.Table:
 
 
 def _disconnected_net(c: Ctx) -> Path:
-    from pctp_sumo.sim.networks import sumo_home
+    from pctp_sumo.sim.toolchain import sumo_home
 
     c.file("n.nod.xml", '<nodes><node id="a" x="0" y="0"/><node id="b" x="300" y="0"/>'
            '<node id="c" x="0" y="500"/><node id="d" x="300" y="500"/></nodes>')  # fmt: skip

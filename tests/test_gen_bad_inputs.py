@@ -10,8 +10,8 @@ import pytest
 
 from pctp_sumo.cli import main
 from pctp_sumo.errors import PctpError
-from pctp_sumo.sim.networks import sumo_home
 from pctp_sumo.sim.runner import simulate
+from pctp_sumo.sim.toolchain import sumo_home
 
 TINY = (Path(__file__).resolve().parents[1] / "datasets" / "tiny.toml").read_text()
 

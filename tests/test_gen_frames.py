@@ -82,7 +82,8 @@ def test_sumo_positions_are_lane_positions_for_vehicles_and_persons(tmp_path: Pa
     front in walking direction, ``getMaxX``), so one front → centre shift serves both."""
     import sumolib
 
-    from pctp_sumo.sim.runner import _sumo_args, import_libsumo
+    from pctp_sumo.sim.runner import _sumo_args
+    from pctp_sumo.sim.toolchain import import_libsumo
 
     monkeypatch.setenv("PCTP_SUMO_CACHE", str(tmp_path))
     net = build_network(resolve_network("urban"))

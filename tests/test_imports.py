@@ -20,20 +20,17 @@ LAYERS = {
     "fileio": 0,
     "config": 0,
     "recipes": 0,  # package data (the embedded default recipe)
-    "scenarios": 1,
-    "sim": 1,
+    "scenarios": 1,  # the AV2 format, a run's record, windows: what simulation hands down
+    "sim": 2,  # SUMO: networks, demand, libsumo runs, SUMO -> AV2 frames
     "data": 2,
     "metrics": 2,
-    "generation": 2,
+    "generation": 3,  # orchestration above sim and scenarios
     "model": 3,
     "training": 4,
     "evaluation": 5,
     "cli": 6,
     "__main__": 7,
 }
-# sim and scenarios are being separated (one-way: sim above scenarios); until then their mutual
-# imports are listed here, and only these.
-KNOWN_CIRCLES = {frozenset({"pctp_sumo.scenarios.manifest", "pctp_sumo.sim.job"})}
 
 
 def module_name(path: Path) -> str:
@@ -98,7 +95,7 @@ def layer(module: str) -> int:
 
 
 def test_no_import_circles() -> None:
-    found = [c for c in circles(import_graph()) if frozenset(c) not in KNOWN_CIRCLES]
+    found = circles(import_graph())
     assert not found, f"import circles: {[sorted(c) for c in found]}"
 
 
@@ -108,7 +105,7 @@ def test_no_upward_imports() -> None:
         f"{m} -> {d}"
         for m, deps in graph.items()
         for d in deps
-        if layer(d) > layer(m) and {m.split(".")[1], d.split(".")[1]} != {"scenarios", "sim"}
+        if layer(d) > layer(m)
     )
     assert not upward, upward
 

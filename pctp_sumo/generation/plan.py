@@ -32,7 +32,8 @@ from pctp_sumo.generation.pool import check_backend, run_tasks
 from pctp_sumo.generation.recipe import DatasetRecipe, load_recipe, with_overrides
 from pctp_sumo.scenarios.manifest import build_manifest, shard_count
 from pctp_sumo.scenarios.mapcrop import NetworkMap
-from pctp_sumo.sim.networks import NetworkRecipe, build_network, recipe_hash, resolve_network, sumo_version
+from pctp_sumo.sim.networks import NetworkRecipe, build_network, recipe_hash, resolve_network
+from pctp_sumo.sim.toolchain import sumo_version
 
 MAX_WAVES = 6
 

@@ -26,7 +26,7 @@ from types import ModuleType
 import numpy as np
 
 from pctp_sumo.errors import PctpError
-from pctp_sumo.sim.networks import sumo_home
+from pctp_sumo.sim.toolchain import sumo_home
 
 #: SUMO vClass, its vType defaults (length, width in metres; max speed in m/s; gui shape is irrelevant).
 CLASSES: dict[str, dict[str, str]] = {

@@ -24,6 +24,7 @@ import orjson
 
 from pctp_sumo.config import load_dataclass, read_toml, to_dict
 from pctp_sumo.errors import PctpError
+from pctp_sumo.sim.toolchain import sumo_home, sumo_version
 
 NETWORKS_DIR = Path(__file__).resolve().parents[1] / "networks"  # shipped in the wheel (package data)
 
@@ -69,18 +70,6 @@ class NetworkRecipe:
             raise ValueError(f"network {self.name!r}: lanes >= 1, grid_number >= 2, arms >= 3 required")
         if self.kind == "file" and not self.path:
             raise ValueError(f"network {self.name!r}: kind 'file' needs a path")
-
-
-def sumo_home() -> Path:
-    import sumo
-
-    return Path(sumo.SUMO_HOME)
-
-
-def sumo_version() -> str:
-    from pctp_sumo.sim.runner import import_libsumo
-
-    return str(import_libsumo().__version__)
 
 
 def cache_dir() -> Path:

@@ -11,7 +11,6 @@ allows (``sim.frames``), so no track jumps across the map.
 from __future__ import annotations
 
 import contextlib
-import io
 import os
 import tempfile
 import xml.etree.ElementTree as ET
@@ -25,6 +24,7 @@ from pctp_sumo.scenarios.record import RunRecord
 from pctp_sumo.scenarios.types import STEP_NS, ObjectType
 from pctp_sumo.sim.demand import PARKED_PREFIX
 from pctp_sumo.sim.frames import limit_turn_rate, path_boxes, split_jumps, sumo_angle_to_heading
+from pctp_sumo.sim.toolchain import import_libsumo
 
 STEP_S = 0.1
 
@@ -69,14 +69,6 @@ def _quiet_fds():
         os.dup2(saved[1], 2)
         for fd in (*saved, devnull):
             os.close(fd)
-
-
-def import_libsumo():  # noqa: ANN201
-    """``import libsumo`` without its import-time chatter: libsumo 1.28 prints a pyarrow-version
-    warning to stdout when pyarrow is not the 23.x series it was built against."""
-    with contextlib.redirect_stdout(io.StringIO()):
-        import libsumo
-    return libsumo
 
 
 def simulate(
