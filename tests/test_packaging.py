@@ -26,9 +26,13 @@ def _sources(dest: Path) -> Path:
     """The repository's tracked files (no build leftovers, no data), copied to ``dest``."""
     files = subprocess.run(["git", "ls-files"], cwd=REPO, capture_output=True, text=True, check=True)
     for name in files.stdout.splitlines():
-        if (REPO / name).is_file():
+        src = REPO / name
+        if src.is_symlink():  # pctp_sumo/networks -> ../networks: the wheel build follows it
             (dest / name).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(REPO / name, dest / name)
+            (dest / name).symlink_to(os.readlink(src))
+        elif src.is_file():
+            (dest / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dest / name)
     return dest
 
 

@@ -1,4 +1,5 @@
-"""Road networks: recipes kept as package data (``pctp_sumo/networks/*.toml``), built with SUMO's own
+"""Road networks: recipes kept as data (``networks/*.toml``, shipped in the wheel as package data through
+the link ``pctp_sumo/networks``), built with SUMO's own
 tools, cached.
 
 A recipe names a ``kind``: ``grid``/``spider``/``rand`` go through ``netgenerate``; ``roundabout`` and
@@ -26,7 +27,7 @@ from pctp_sumo.config import load_dataclass, read_toml, to_dict
 from pctp_sumo.errors import PctpError
 from pctp_sumo.sim.toolchain import sumo_home, sumo_version
 
-NETWORKS_DIR = Path(__file__).resolve().parents[1] / "networks"  # shipped in the wheel (package data)
+NETWORKS_DIR = Path(__file__).resolve().parents[1] / "networks"  # the link in a checkout, real files in a wheel
 
 
 @dataclass(frozen=True)
