@@ -27,7 +27,7 @@ from pctp_sumo.config import load_dataclass, read_toml, to_dict
 from pctp_sumo.errors import PctpError
 from pctp_sumo.sim.toolchain import sumo_home, sumo_version
 
-NETWORKS_DIR = Path(__file__).resolve().parents[1] / "networks"  # the link in a checkout, real files in a wheel
+NETWORKS_DIR = Path(__file__).resolve().parents[1] / "networks"  # a link in a checkout, files in a wheel
 
 
 @dataclass(frozen=True)
