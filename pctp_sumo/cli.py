@@ -1,7 +1,7 @@
 """``pctp-sumo``: a thin face over each stage. Every stage is usable from Python without it.
 
 Each subcommand parses its arguments and calls one function of its stage:
-generate → ``pctp_sumo.generation.generate``; stats → ``pctp_sumo.scenarios.stats``;
+generate → ``pctp_sumo.generation.generate``; stats → ``pctp_sumo.datasheet``;
 train → ``pctp_sumo.training.train``;
 eval / sweep / viz → ``pctp_sumo.evaluation``. Stage modules are imported lazily so that
 ``pctp-sumo --help`` is instant and one stage's heavy imports (torch, libsumo) do not slow another.
@@ -67,7 +67,7 @@ def _cmd_viz(args: argparse.Namespace) -> None:
 
 
 def _cmd_stats(args: argparse.Namespace) -> None:
-    from pctp_sumo.scenarios.stats import run_stats
+    from pctp_sumo.datasheet import run_stats
 
     run_stats(data=args.data, out=args.out, progress=not args.quiet)
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from pctp_sumo.cli import main
-from pctp_sumo.scenarios.stats import collect, impossible_steps, run_stats
+from pctp_sumo.datasheet import collect, impossible_steps, run_stats
 from pctp_sumo.scenarios.types import ObjectType, Track, TrackCategory
 from tests.test_data_fixtures import write_dataset
 

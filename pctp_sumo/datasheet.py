@@ -1,5 +1,7 @@
 """``pctp-sumo stats DATA``: a datasheet of a dataset in the AV2 layout (ours or real AV2).
 
+It sits above ``scenarios`` and ``data``: it reads datasets the way training does (``data.reader``).
+
 It reads every scenario of every split through the same reader training uses, and writes
 ``datasheet.md`` with PNG histograms: tracks per scene, object-type and category mix, speed /
 acceleration / yaw rate per type, the focal agents' behaviour mix (turns at each horizon), lane
