@@ -1,8 +1,7 @@
 """``pctp-sumo stats DATA``: a datasheet of a dataset in the AV2 layout (ours or real AV2).
 
-It sits above ``scenarios`` and ``data``: it reads datasets the way training does (``data.reader``).
-
-It reads every scenario of every split through the same reader training uses, and writes
+It sits above ``scenarios`` and ``data``: it reads every scenario of every split through the reader
+training uses (``data.reader``), and writes
 ``datasheet.md`` with PNG histograms: tracks per scene, object-type and category mix, speed /
 acceleration / yaw rate per type, the focal agents' behaviour mix (turns at each horizon), lane
 segments and crosswalks per scene, the constant-velocity FDE at 3/6/9/12 s, and the count of
