@@ -9,6 +9,7 @@ from __future__ import annotations
 # AV2 motion forecasting samples every track at 10 Hz.
 STEP_HZ = 10
 STEP_NS = 1_000_000_000 // STEP_HZ
+STEP_S = 1.0 / STEP_HZ  # SUMO's --step-length, so one simulation step is one AV2 step
 
 # Dataset splits, in plan order (generation seeds runs by the split's index, so the order is fixed).
 SPLITS = ("train", "val", "test")

@@ -27,6 +27,7 @@ import numpy as np
 import orjson
 import pyarrow.parquet as pq
 
+from pctp_sumo.constants import SPLITS
 from pctp_sumo.errors import PctpError
 from pctp_sumo.scenarios.types import STEP_HZ, Scenario, Track, TrackCategory
 
@@ -34,7 +35,6 @@ EXCESS_M = 1.0
 TURN_RAD = 0.4
 MOVING_MS = 1.0
 HORIZONS_S = (3, 6, 9, 12)
-SPLITS = ("train", "val", "test")
 
 #: Figures of the real AV2 sample scenario in av2-api's test data (cited as figures only) and of
 #: AV2's release; None where no figure is known.

@@ -25,6 +25,7 @@ LAYERS = {
     "data": 2,
     "metrics": 2,
     "generation": 3,  # orchestration above sim and scenarios
+    "datasheet": 3,  # `pctp-sumo stats`: reads a generated dataset through the data reader
     "model": 3,
     "training": 4,
     "evaluation": 5,
@@ -101,12 +102,7 @@ def test_no_import_circles() -> None:
 
 def test_no_upward_imports() -> None:
     graph = import_graph()
-    upward = sorted(
-        f"{m} -> {d}"
-        for m, deps in graph.items()
-        for d in deps
-        if layer(d) > layer(m)
-    )
+    upward = sorted(f"{m} -> {d}" for m, deps in graph.items() for d in deps if layer(d) > layer(m))
     assert not upward, upward
 
 

@@ -24,12 +24,13 @@ import math
 
 import numpy as np
 
+from pctp_sumo.constants import STEP_S
+
 #: Most heading change per 0.1 s step (3 rad/s: a pedestrian turning on the spot, well inside the
 #: 0.4 rad per step that would be impossible).
 MAX_TURN_RAD = 0.3
 #: A front that moves more than 0.1 s × speed plus this many metres in one step has jumped.
 JUMP_SLACK_M = 0.5
-STEP_S = 0.1
 
 
 def sumo_angle_to_heading(angle_deg: np.ndarray) -> np.ndarray:

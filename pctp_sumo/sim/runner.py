@@ -19,14 +19,13 @@ from pathlib import Path
 
 import numpy as np
 
+from pctp_sumo.constants import STEP_S
 from pctp_sumo.errors import PctpError
 from pctp_sumo.scenarios.record import RunRecord
 from pctp_sumo.scenarios.types import STEP_NS, ObjectType
 from pctp_sumo.sim.demand import PARKED_PREFIX
 from pctp_sumo.sim.frames import limit_turn_rate, path_boxes, split_jumps, sumo_angle_to_heading
 from pctp_sumo.sim.toolchain import import_libsumo
-
-STEP_S = 0.1
 
 _VCLASS_TYPES = {
     "bus": ObjectType.BUS,
