@@ -1,52 +1,150 @@
 """Training speed per preset: samples (scenes) per second of full optimizer steps on CPU, parameter
-counts of PCTP and the QCNet-style baseline at the same preset, and PCTP's step time relative to it.
+counts of PCTP and the QCNet-style baseline at the same preset, PCTP's step time relative to it, and
+(with ``--against REV``) the speed-up of this tree over a git revision timed in the same run.
 
-    python benchmarks/bench_train.py --data DIR [--presets tiny small paper] [--steps 10] [--threads 2]
+    python benchmarks/bench_train.py --data DIR [--presets tiny small paper] [--steps 8] [--threads 2]
+    python benchmarks/bench_train.py --data DIR --presets small paper --against 51bf36d
 
-Aims (issue 3): PCTP adds < 27 % parameters over the baseline (the reference code adds ~27 %) and
-takes <= 1.3x its step time (compared in CPU time: on a shared machine wall time mostly measures the
-other jobs; one thread by default for the same reason). Batches are the preset's batch size
-(``--batch`` overrides), shuffled from the train split's feature cache; the first ``--warmup`` steps
-are not timed.
+A step is what ``pctp-sumo train`` does per batch: forward (under the preset's ``train.precision``
+autocast when the revision has one), the float32 loss, backward, gradient clipping when the preset
+clips, AdamW. Batches are the preset's batch size of this tree (``--batch`` overrides; the other
+revision gets the same size), shuffled with a fixed seed from the train split's feature cache, so
+both revisions see the same scenes; the first ``--warmup`` steps are not timed.
+
+``--against REV`` checks ``REV`` out in a temporary ``git worktree`` and times it in a subprocess
+with that tree's package first on ``sys.path``; this tree is timed the same way, alternately, and
+each side keeps its fastest of ``--repeat`` rounds (the machine is shared: the minimum is the least
+disturbed). The speed-up is wall time per step (both use ``--threads`` intra-op threads).
+
+PCTP vs QCNet aims: PCTP adds < 27 % parameters over the baseline (the reference code adds ~27 %)
+and takes <= 1.3x its step time.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import functools
+import json
 import math
+import os
+import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-import torch
-from torch.utils.data import DataLoader
-
-from pctp_sumo.data.batch import Batch
-from pctp_sumo.data.cache import open_split
-from pctp_sumo.model import build_model
-from pctp_sumo.training.config import preset
-from pctp_sumo.training.loop import param_groups
+ROOT = Path(__file__).resolve().parents[1]
 
 
-def time_steps(model, batches, lr: float, warmup: int) -> tuple[float, float]:
+def time_steps(model, batches, train, warmup: int) -> tuple[float, float]:
     """(wall, CPU) seconds per optimizer step, averaged over the timed batches."""
-    opt = torch.optim.AdamW(param_groups(model, 1e-4), lr=lr)
+    import torch
+
+    from pctp_sumo.training.loop import param_groups
+
+    try:  # this tree's loop: autocast forward, float32 loss
+        from pctp_sumo.training.loop import autocast, to_float32
+    except ImportError:  # a revision before mixed precision: plain float32
+
+        def autocast(device, precision):  # noqa: ARG001
+            return contextlib.nullcontext()
+
+        def to_float32(x):
+            return x
+
+    precision = getattr(train, "precision", "fp32")
+    device = torch.device("cpu")
+    opt = torch.optim.AdamW(param_groups(model, 1e-4), lr=train.lr)
     model.train()
     wall = cpu = 0.0
     for i, batch in enumerate(batches):
         t0, c0 = time.perf_counter(), time.process_time()
-        loss, _ = model.loss(batch, model(batch))
+        with autocast(device, precision):
+            pred = model(batch)
+        loss, _ = model.loss(batch, to_float32(pred))
         opt.zero_grad(set_to_none=True)
         loss.backward()
+        if train.grad_clip > 0:
+            torch.nn.utils.clip_grad_norm_(model.parameters(), train.grad_clip)
         opt.step()
         if i >= warmup:
             wall += time.perf_counter() - t0
             cpu += time.process_time() - c0
     n = max(1, len(batches) - warmup)
     return wall / n, cpu / n
+
+
+def worker(args: argparse.Namespace) -> None:
+    """Time one preset's methods in this process (whatever ``pctp_sumo`` is importable) → JSON line."""
+    import torch
+    from torch.utils.data import DataLoader
+
+    from pctp_sumo.data.batch import Batch
+    from pctp_sumo.data.cache import open_split
+    from pctp_sumo.model import build_model
+    from pctp_sumo.training.config import preset
+
+    torch.set_num_threads(args.threads)
+    scenes = open_split(args.data, "train")
+    run = preset(args.presets[0])
+    loader = DataLoader(
+        scenes,
+        batch_size=args.batch,
+        shuffle=True,
+        generator=torch.Generator().manual_seed(0),
+        collate_fn=functools.partial(Batch.collate, horizon=args.horizon),
+    )
+    batches: list = []
+    while not args.params_only and len(batches) < args.steps + args.warmup:
+        batches += list(loader)
+    batches = batches[: args.steps + args.warmup]
+    out = {"precision": getattr(run.train, "precision", "fp32"), "methods": {}}
+    for method in args.methods:
+        torch.manual_seed(0)
+        cfg = dataclasses.replace(run.model, method=method)
+        model = build_model(cfg, num_history=scenes.num_history, horizon=args.horizon)
+        n = sum(p.numel() for p in model.parameters())
+        wall = cpu = math.nan
+        if n and not args.params_only:
+            wall, cpu = time_steps(model, batches, run.train, args.warmup)
+        out["methods"][method] = {"params": n, "wall": wall, "cpu": cpu}
+    print("RESULT " + json.dumps(out), flush=True)
+
+
+def run_worker(tree: Path, args: argparse.Namespace, name: str, batch: int) -> dict:
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--data", str(args.data)]
+    cmd += ["--presets", name, "--methods", *args.methods, "--steps", str(args.steps)]
+    cmd += ["--warmup", str(args.warmup), "--batch", str(batch), "--horizon", str(args.horizon)]
+    cmd += ["--threads", str(args.threads)] + (["--params-only"] if args.params_only else [])
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    res = subprocess.run(cmd, env=env, cwd=tree, capture_output=True, text=True)
+    lines = [line for line in res.stdout.splitlines() if line.startswith("RESULT ")]
+    if res.returncode or not lines:
+        sys.exit(f"bench_train: timing {name} in {tree} failed:\n{res.stderr[-3000:]}")
+    return json.loads(lines[-1][len("RESULT ") :])
+
+
+def fastest(a: dict | None, b: dict) -> dict:
+    if a is None:
+        return b
+    for m, r in b["methods"].items():
+        if not r["wall"] >= a["methods"][m]["wall"]:
+            a["methods"][m] = r
+    return a
+
+
+@contextlib.contextmanager
+def worktree(rev: str):
+    tmp = tempfile.mkdtemp(prefix="bench_train_")
+    path = Path(tmp) / "tree"
+    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(path), rev], check=True)
+    try:
+        yield path
+    finally:
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(path)], check=False)
+        os.rmdir(tmp)
 
 
 def main() -> None:
@@ -56,66 +154,71 @@ def main() -> None:
     ap.add_argument("--methods", nargs="+", default=["pctp", "qcnet"])
     ap.add_argument("--steps", type=int, default=8)
     ap.add_argument("--warmup", type=int, default=2)
-    ap.add_argument("--batch", type=int, default=None)
+    ap.add_argument("--batch", type=int, default=None, help="scenes per step (default: the preset's)")
     ap.add_argument("--horizon", type=int, default=60)
-    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--threads", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--against", metavar="REV", default=None, help="git revision to time in the same run")
+    ap.add_argument("--repeat", type=int, default=1, help="rounds per side with --against (fastest kept)")
     ap.add_argument("--params-only", action="store_true", help="count parameters, time nothing")
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
-    torch.set_num_threads(args.threads)
+    if args.worker:
+        return worker(args)
+
+    from pctp_sumo.training.config import preset
+
     tmp = None
     if args.data is None:
-        sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+        sys.path.insert(0, str(ROOT / "tests"))
         from test_data_fixtures import write_dataset
 
         tmp = tempfile.TemporaryDirectory()
         args.data = write_dataset(Path(tmp.name), {"train": 64})
         print("no --data: timing the hand-made test scenarios")
-    scenes = open_split(args.data, "train")
-    print(f"{len(scenes)} train scenes from {args.data}; horizon {args.horizon}; {args.threads} threads")
+    args.data = args.data.resolve()
+    rev = None
+    if args.against:
+        rev = subprocess.run(
+            ["git", "-C", str(ROOT), "rev-parse", "--short", args.against], capture_output=True, text=True
+        ).stdout.strip() or sys.exit(f"bench_train: --against {args.against}: not a git revision")
+    print(f"train scenes from {args.data}; horizon {args.horizon}; {args.threads} threads")
     print(
-        f"{'preset':7s} {'method':7s} {'params':>10s} {'batch':>5s} {'wall s/step':>11s} {'CPU s/step':>10s} "
-        f"{'samples/s':>9s} {'per CPU-s':>9s}"
+        f"{'preset':7s} {'tree':8s} {'method':7s} {'prec':4s} {'params':>9s} {'batch':>5s} {'wall s/step':>11s} "
+        f"{'CPU s/step':>10s} {'samples/s':>9s}"
     )
-    for name in args.presets:
-        run = preset(name)
-        batch_size = args.batch or run.train.batch_size
-        loader = DataLoader(
-            scenes,
-            batch_size=batch_size,
-            shuffle=True,
-            generator=torch.Generator().manual_seed(0),
-            collate_fn=functools.partial(Batch.collate, horizon=args.horizon),
-        )
-        batches = []
-        while not args.params_only and len(batches) < args.steps + args.warmup:
-            batches += list(loader)
-        batches = batches[: args.steps + args.warmup]
-        results = {}
-        for method in args.methods:
-            torch.manual_seed(0)
-            cfg = dataclasses.replace(run.model, method=method)
-            model = build_model(cfg, num_history=scenes.num_history, horizon=args.horizon)
-            n = sum(p.numel() for p in model.parameters())
-            if n == 0:
-                print(f"{name:7s} {method:7s} {n:10d}  (no weights: not trained)")
-                continue
-            if args.params_only:
-                results[method] = (n, math.nan)
-                print(f"{name:7s} {method:7s} {n:10d}")
-                continue
-            dt, cpu = time_steps(model, batches, run.train.lr, args.warmup)
-            results[method] = (n, cpu)
-            print(
-                f"{name:7s} {method:7s} {n:10d} {batch_size:5d} {dt:11.3f} {cpu:10.3f} "
-                f"{batch_size / dt:9.1f} {batch_size / cpu:9.1f}"
-            )
-        if "pctp" in results and "qcnet" in results:
-            (np_, tp), (nq, tq) = results["pctp"], results["qcnet"]
-            timing = "" if args.params_only else f", step time {tp / tq:.2f}x (aim <= 1.3x)"
-            print(
-                f"{name:7s} pctp/qcnet: parameters {np_ / nq:.3f}x (+{(np_ / nq - 1) * 100:.1f} %; reference "
-                f"+27 %){timing}"
-            )
+    with worktree(args.against) if rev else contextlib.nullcontext() as old_tree:
+        for name in args.presets:
+            batch = args.batch or preset(name).train.batch_size
+            sides = {"this": (ROOT, None)} | ({rev: (old_tree, None)} if rev else {})
+            results: dict[str, dict | None] = {k: None for k in sides}
+            for _ in range(args.repeat if rev else 1):
+                for side, (tree, _) in sides.items():
+                    results[side] = fastest(results[side], run_worker(tree, args, name, batch))
+            for side, res in results.items():
+                for method, r in res["methods"].items():
+                    if not r["params"]:
+                        print(f"{name:7s} {side:8s} {method:7s} {'':4s} {0:9d}  (no weights: not trained)")
+                        continue
+                    print(
+                        f"{name:7s} {side:8s} {method:7s} {res['precision']:4s} {r['params']:9d} {batch:5d} "
+                        f"{r['wall']:11.3f} {r['cpu']:10.3f} {batch / r['wall']:9.1f}"
+                    )
+            this = results["this"]["methods"]
+            if "pctp" in this and "qcnet" in this and this["qcnet"]["params"]:
+                (np_, tp), (nq, tq) = [(this[m]["params"], this[m]["wall"]) for m in ("pctp", "qcnet")]
+                timing = "" if args.params_only else f", step time {tp / tq:.2f}x (aim <= 1.3x)"
+                print(
+                    f"{name:7s} pctp/qcnet: parameters {np_ / nq:.3f}x (+{(np_ / nq - 1) * 100:.1f} %; "
+                    f"reference +27 %){timing}"
+                )
+            if rev and not args.params_only:
+                for method, r in this.items():
+                    o = results[rev]["methods"].get(method)
+                    if r["params"] and o and o["params"]:
+                        print(
+                            f"{name:7s} {method:7s} speed-up vs {rev}: {o['wall'] / r['wall']:.2f}x "
+                            f"({o['wall']:.3f} -> {r['wall']:.3f} s/step, batch {batch})"
+                        )
     if tmp is not None:
         tmp.cleanup()
 

@@ -64,39 +64,63 @@ class MapEncoder(nn.Module):
         self.pt2pl_layers = nn.ModuleList(layer(True) for _ in range(cfg.num_map_layers))
         self.pl2pl_layers = nn.ModuleList(layer(False) for _ in range(cfg.num_map_layers))
 
-    def forward(self, b: Batch) -> torch.Tensor:
+    def forward(self, b: Batch, seeds: torch.Tensor | None = None) -> torch.Tensor:
+        """Polygon encodings (M, H). With ``seeds`` (M,) bool, the polygons some agent token or decoder
+        query attends to, only those and the polygons feeding them through the ``num_map_layers`` pl2pl
+        hops are encoded (only the pl2pl edges that feed them are embedded); every other row is zero
+        and is never read (see ``reachable_polygons``)."""
+        n_pl = len(b.polygon_type)
+        e_pl2pl, t_pl2pl = self._pl2pl_edges(b, n_pl)
+        pl = pt = None
+        if seeds is not None:
+            # Layer l's pl2pl output is needed at the polygons l hops upstream of the seeds: the last
+            # layer needs the seeds, the first their (L-1)-hop neighbourhood, whose sources close the set.
+            needed = seeds
+            for _ in range(len(self.pl2pl_layers) - 1):
+                needed = needed.clone()
+                needed[e_pl2pl[0][needed[e_pl2pl[1]]]] = True
+            into = needed[e_pl2pl[1]]
+            keep = needed.clone()
+            keep[e_pl2pl[0][into]] = True
+            pl = keep.nonzero().squeeze(1)
+            pt = keep[b.point_polygon].nonzero().squeeze(1)
+            remap = torch.full((n_pl,), -1, dtype=torch.long, device=keep.device)
+            remap[pl] = torch.arange(len(pl), device=keep.device)
+            e_pl2pl, t_pl2pl = remap[e_pl2pl[:, into]], t_pl2pl[into]
+            point_polygon = remap[b.point_polygon[pt]]
+        else:
+            point_polygon = b.point_polygon
+        sel_pl = (lambda x: x) if pl is None else (lambda x: x.index_select(0, pl))  # noqa: E731
+        sel_pt = (lambda x: x) if pt is None else (lambda x: x.index_select(0, pt))  # noqa: E731
+        pl_pos, pl_ori = sel_pl(b.polygon_position), sel_pl(b.polygon_orientation)
         x_pt = self.x_pt_emb(
-            b.point_magnitude.unsqueeze(-1), [self.type_pt_emb(b.point_type), self.side_pt_emb(b.point_side)]
+            sel_pt(b.point_magnitude).unsqueeze(-1),
+            [self.type_pt_emb(sel_pt(b.point_type)), self.side_pt_emb(sel_pt(b.point_side))],
         )
         x_pl = self.x_pl_emb(
-            None, [self.type_pl_emb(b.polygon_type), self.int_pl_emb(b.polygon_is_intersection)]
+            None,
+            [self.type_pl_emb(sel_pl(b.polygon_type)), self.int_pl_emb(sel_pl(b.polygon_is_intersection))],
         )
-        n_pl = len(b.polygon_type)
-        pt = torch.arange(len(b.point_polygon), device=x_pt.device)
-        e_pt2pl = torch.stack([pt, b.point_polygon])
+        e_pt2pl = torch.stack([torch.arange(len(point_polygon), device=x_pt.device), point_polygon])
         r_pt2pl = self.r_pt2pl_emb(
             relative_features(
-                b.point_position,
-                b.point_orientation,
-                b.polygon_position[b.point_polygon],
-                b.polygon_orientation[b.point_polygon],
+                sel_pt(b.point_position),
+                sel_pt(b.point_orientation),
+                pl_pos[point_polygon],
+                pl_ori[point_polygon],
             )
         )
-        e_pl2pl, t_pl2pl = self._pl2pl_edges(b, n_pl)
         src, dst = e_pl2pl
         r_pl2pl = self.r_pl2pl_emb(
-            relative_features(
-                b.polygon_position[src],
-                b.polygon_orientation[src],
-                b.polygon_position[dst],
-                b.polygon_orientation[dst],
-            ),
+            relative_features(pl_pos[src], pl_ori[src], pl_pos[dst], pl_ori[dst]),
             [self.type_pl2pl_emb(t_pl2pl)],
         )
         for pt2pl, pl2pl in zip(self.pt2pl_layers, self.pl2pl_layers):
             x_pl = pt2pl(x_pl, x_pt, r_pt2pl, e_pt2pl)
             x_pl = pl2pl(x_pl, None, r_pl2pl, e_pl2pl)
-        return x_pl
+        if pl is None:
+            return x_pl
+        return x_pl.new_zeros(n_pl, x_pl.shape[-1]).index_copy(0, pl, x_pl)
 
     def _pl2pl_edges(self, b: Batch, n_pl: int) -> tuple[torch.Tensor, torch.Tensor]:
         """Radius edges (type 0) united with lane topology (types 1–4), the larger type kept."""
@@ -131,16 +155,34 @@ class AgentEncoder(nn.Module):
         self.pl2a_layers = nn.ModuleList(layer(True) for _ in range(cfg.num_agent_layers))
         self.a2a_layers = nn.ModuleList(layer(False) for _ in range(cfg.num_agent_layers))
 
-    def forward(self, b: Batch, x_pl: torch.Tensor) -> SceneEncoding:
+    def tokens(self, b: Batch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The encoded steps (T,) and each token's position (N, T, 2), heading, velocity and validity."""
         cfg = self.cfg
         steps = encoded_steps(b.num_history, cfg).to(b.agent_position.device)
         prev = steps - cfg.history_stride
         has_prev = prev >= 0
         prev = prev.clamp(min=0)
-        pos = b.agent_position[:, steps]
-        head = b.agent_heading[:, steps]
-        vel = b.agent_velocity[:, steps]
         valid = b.agent_valid[:, steps] & b.agent_valid[:, prev] & has_prev
+        return steps, b.agent_position[:, steps], b.agent_heading[:, steps], b.agent_velocity[:, steps], valid
+
+    def pl2a_edges(self, b: Batch, pos: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        """Polygon → token edges (token index n·T + k): the nearest polygons within ``pl2a_radius``."""
+        t = valid.shape[1]
+        return radius_edges(
+            b.polygon_position,
+            b.polygon_batch,
+            pos.reshape(-1, 2),
+            b.agent_batch.repeat_interleave(t),
+            self.cfg.pl2a_radius,
+            self.cfg.max_neighbors,
+            mask_dst=valid.reshape(-1),
+        )
+
+    def forward(self, b: Batch, x_pl: torch.Tensor, e_pl2a: torch.Tensor | None = None) -> SceneEncoding:
+        cfg = self.cfg
+        steps, pos, head, vel, valid = self.tokens(b)
+        prev = (steps - cfg.history_stride).clamp(min=0)
+        has_prev = steps >= cfg.history_stride
         motion = torch.where(has_prev.view(1, -1, 1), pos - b.agent_position[:, prev], 0.0)
         hv = heading_vector(head)
         feats = torch.stack(
@@ -164,15 +206,8 @@ class AgentEncoder(nn.Module):
         r_t = self.r_t_emb(torch.cat([rel_t, dt.unsqueeze(-1)], dim=-1))
 
         scene = b.agent_batch.repeat_interleave(t)
-        e_pl2a = radius_edges(
-            b.polygon_position,
-            b.polygon_batch,
-            flat_pos,
-            scene,
-            cfg.pl2a_radius,
-            cfg.max_neighbors,
-            mask_dst=flat_valid,
-        )
+        if e_pl2a is None:
+            e_pl2a = self.pl2a_edges(b, pos, valid)
         src, dst = e_pl2a
         r_pl2a = self.r_pl2a_emb(
             relative_features(
@@ -220,6 +255,39 @@ class SceneEncoder(nn.Module):
         super().__init__()
         self.map_encoder = MapEncoder(cfg)
         self.agent_encoder = AgentEncoder(cfg)
+        # Exact: only polygons that nothing can attend to are skipped (off = encode all, for tests).
+        self.prune_map = True
 
     def forward(self, b: Batch) -> SceneEncoding:
-        return self.agent_encoder(b, self.map_encoder(b))
+        if not self.prune_map:
+            return self.agent_encoder(b, self.map_encoder(b))
+        _, pos, _, _, valid = self.agent_encoder.tokens(b)
+        e_pl2a = self.agent_encoder.pl2a_edges(b, pos, valid)
+        seeds = reachable_polygons(b, self.agent_encoder.cfg, e_pl2a)
+        return self.agent_encoder(b, self.map_encoder(b, seeds), e_pl2a)
+
+
+def reachable_polygons(b: Batch, cfg: ModelConfig, e_pl2a: torch.Tensor) -> torch.Tensor:
+    """(M,) bool: the polygons some attention reads: the sources of the agent encoder's pl2a edges
+    ``e_pl2a`` and of the decoders' mode→map (pl2m) edges, which are the nearest ``max_neighbors``
+    polygons within ``pl2m_radius`` of each agent valid at its last observed step (the graph
+    ``decoders.common.ContextBuilder`` builds; the same call here gives the same edges).
+
+    The generated maps reach a few hundred metres past the agents, and each token or query keeps
+    only its nearest polygons, so at ``small`` about a quarter of the polygons are read; encoding only
+    those, plus the polygons feeding them through the map layers, gives the same output for a
+    fraction of the cost.
+    """
+    keep = torch.zeros(len(b.polygon_type), dtype=torch.bool, device=b.polygon_position.device)
+    keep[e_pl2a[0]] = True
+    e_pl2m = radius_edges(
+        b.polygon_position,
+        b.polygon_batch,
+        b.agent_position[:, -1],
+        b.agent_batch,
+        cfg.pl2m_radius,
+        cfg.max_neighbors,
+        mask_dst=b.agent_valid[:, -1],
+    )
+    keep[e_pl2m[0]] = True
+    return keep

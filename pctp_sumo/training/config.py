@@ -15,12 +15,15 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, get_args
 
 from pctp_sumo.config import load_dataclass, read_toml, to_dict
 from pctp_sumo.errors import PctpError
 from pctp_sumo.model import PRESETS as MODEL_PRESETS
 from pctp_sumo.model import ModelConfig
+
+Precision = Literal["fp32", "bf16", "fp16"]
+PRECISIONS: tuple[str, ...] = get_args(Precision)
 
 
 @dataclass(frozen=True)
@@ -43,6 +46,10 @@ class TrainConfig:
     num_workers: int = 0  # DataLoader worker processes per training process
     cache_workers: int = 0  # feature-building processes (0 = CPU count)
     threads: int = 0  # torch intra-op threads per process (0 = CPU count // processes)
+    # Autocast dtype of the forward pass; weights, optimizer state and the loss stay float32. "bf16"
+    # runs on CPU (AMX/AVX-512 bf16) and CUDA; "fp16" on CUDA only, with a gradient scaler.
+    precision: Precision = "fp32"
+    compile: bool = False  # torch.compile the model (dynamic shapes); eager with a log line if it cannot
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size", "val_batch_size", "val_every", "num_history"):
@@ -53,6 +60,10 @@ class TrainConfig:
                 raise ValueError(f"train.{name} must not be negative, got {getattr(self, name)}")
         if self.lr <= 0 or self.weight_decay < 0 or self.grad_clip < 0:
             raise ValueError("train.lr must be positive, weight_decay and grad_clip not negative")
+        if self.precision not in PRECISIONS:
+            raise ValueError(
+                f"train.precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}"
+            )
         if self.horizon is not None and self.horizon < 1:
             raise ValueError(f"train.horizon must be at least 1 step, got {self.horizon}")
 
@@ -71,9 +82,9 @@ TRAIN_PRESETS: dict[str, TrainConfig] = {
     "tiny": TrainConfig(epochs=2, batch_size=4, lr=2e-3, val_batch_size=8, cache_workers=1, threads=1),
     # ~30 min on 2 CPU cores for ~400 train scenes. lr 3e-3 beat 1e-3 clearly on a short run (80 train
     # scenes, 12 epochs: val minFDE6 16.6 vs 21.6 m); warm-up and clipping keep the high rate stable.
-    # One intra-op thread: on 2 shared cores a second thread made steps several times slower; use
-    # torchrun --nproc_per_node 2 to use both cores.
-    "small": TrainConfig(epochs=30, batch_size=16, lr=3e-3, warmup_steps=50, grad_clip=5.0, threads=1),
+    # threads = 0: the whole machine (2 intra-op threads on 2 cores); a sweep running cells side by
+    # side sets train.threads per cell.
+    "small": TrainConfig(epochs=30, batch_size=16, lr=3e-3, warmup_steps=50, grad_clip=5.0),
     "paper": TrainConfig(),
 }
 PRESET_NAMES = tuple(TRAIN_PRESETS)

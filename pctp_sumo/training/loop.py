@@ -13,14 +13,17 @@ Methods with no weights (``cv``) are evaluated once and checkpointed, not fitted
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import logging
 import math
 import os
 import platform
+import shutil
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -43,7 +46,7 @@ from pctp_sumo.training.checkpoint import (
     write_json,
     write_log_csv,
 )
-from pctp_sumo.training.config import RunConfig, resolve_config
+from pctp_sumo.training.config import PRECISIONS, RunConfig, TrainConfig, resolve_config
 from pctp_sumo.training.predict import collect_predictions, read_run_config
 
 BEST_METRIC = "brier_minFDE_6"
@@ -183,63 +186,153 @@ def train(
         D.cleanup(info)
 
 
+@dataclass
+class _Progress:
+    """Where a run stands: the next epoch, optimizer steps so far, the best val metric, the log rows."""
+
+    epoch: int = 0
+    step: int = 0
+    best: float = math.inf
+    rows: list[dict[str, Any]] = field(default_factory=list)
+
+
+@dataclass
+class _Fit:
+    """The objects one training run steps: ``net`` is ``model`` as called (DDP and/or compiled)."""
+
+    model: torch.nn.Module
+    net: Any
+    optimizer: torch.optim.Optimizer
+    scheduler: torch.optim.lr_scheduler.LambdaLR
+    scaler: torch.amp.GradScaler
+    loader: DataLoader
+    sampler: DistributedSampler
+
+
 def _train(
     data: Path, run: RunConfig, out: Path, info: D.DistInfo, resume: bool, progress: bool, build_model
 ) -> Path:
     t = run.train
-    if t.batch_size % info.world_size:
-        raise PctpError(f"train.batch_size = {t.batch_size} is not divisible by {info.world_size} processes")
     ckpt_dir = out / "checkpoints"
-    if resume and not (ckpt_dir / LAST).is_file():
-        raise PctpError(f"{ckpt_dir / LAST}: nothing to resume (no last checkpoint in {out})")
-    if not resume and (ckpt_dir / LAST).is_file():
-        raise PctpError(f"{out}: run folder already has checkpoints; pass --resume or choose a new --out")
+    _check_start(run, out, info, resume)
     torch.set_num_threads(t.threads or max(1, (os.cpu_count() or 1) // info.world_size))
 
     train_set, val_set = _open_data(data, run, info, progress and info.is_main)
-    horizon = t.horizon if t.horizon is not None else train_set.num_future
-    for split, ds in (("train", train_set), (t.val_split, val_set)):
-        if horizon > ds.num_future:
-            raise PctpError(
-                f"{data / split}: horizon {horizon} exceeds the {ds.num_future} recorded future steps"
-            )
+    horizon = _horizon(data, t, train_set, val_set)
     if resume:
         _check_resume(out, data, horizon, [train_set, val_set])
     # A model that cannot be built (e.g. pivots that do not divide the horizon) fails before any write.
     torch.manual_seed(t.seed)
     model = build_model(run.model, num_history=t.num_history, horizon=horizon).to(info.device)
     n_params = sum(p.numel() for p in model.parameters())
-    trainable = bool(getattr(model, "trainable", True)) and n_params > 0
-
     if info.is_main:
         ckpt_dir.mkdir(parents=True, exist_ok=True)
         if not resume:
-            write_json(
-                out / "config.json",
-                {
-                    **to_dict(run),
-                    "data": str(data.resolve()),
-                    "horizon": horizon,
-                    "num_history": t.num_history,
-                    "data_caches": {"train": train_set.folder.name, "val": val_set.folder.name},
-                    "seed": t.seed,
-                    "world_size": info.world_size,
-                    "device": str(info.device.type),
-                    "num_parameters": n_params,
-                    "versions": _versions(),
-                    "command": " ".join(sys.argv),
-                },
-            )
+            _write_config(out, data, run, horizon, train_set, val_set, info, n_params)
     log = _logger(out, info.is_main)
     log.info(
         f"{'resume' if resume else 'start'}: {run.preset} {run.model.method}, {n_params} parameters, "
         f"horizon {horizon}, {len(train_set)} train / {len(val_set)} val scenes, "
-        f"{info.world_size} process(es) on {info.device}"
+        f"{info.world_size} process(es) on {info.device}, {t.precision}"
     )
-
-    if not trainable:
+    if not (bool(getattr(model, "trainable", True)) and n_params > 0):
         return _evaluate_only(model, val_set, horizon, run, out, info, log)
 
+    fit = _setup_fit(model, train_set, horizon, t, info, log)
+    state = _restore(ckpt_dir / LAST, fit, info) if resume else _fresh(t, info)
+    tb = _tensorboard(out, info.is_main)
+    bar = _progress_bar(run, len(fit.loader), state, progress and info.is_main)
+    for epoch in range(state.epoch, t.epochs):
+        t0 = time.perf_counter()
+        train_means = _train_epoch(fit, epoch, state, t, info, bar, log, ckpt_dir)
+        _end_of_epoch(fit, epoch, state, train_means, t0, run, val_set, horizon, out, info, log, tb)
+    bar.close()
+    if tb is not None:
+        tb.close()
+    if info.is_main and not (ckpt_dir / BEST).is_file():  # no finite val metric ever: best = last
+        save_checkpoint(ckpt_dir / BEST, load_checkpoint(ckpt_dir / LAST))
+    log.info("done")
+    _close(log)
+    return out
+
+
+def _check_start(run: RunConfig, out: Path, info: D.DistInfo, resume: bool) -> None:
+    """Everything that can be refused before any file is read or written."""
+    t = run.train
+    if t.batch_size % info.world_size:
+        raise PctpError(f"train.batch_size = {t.batch_size} is not divisible by {info.world_size} processes")
+    check_precision(t.precision, info.device)
+    ckpt_dir = out / "checkpoints"
+    if resume and not (ckpt_dir / LAST).is_file():
+        raise PctpError(f"{ckpt_dir / LAST}: nothing to resume (no last checkpoint in {out})")
+    if not resume and (ckpt_dir / LAST).is_file():
+        raise PctpError(f"{out}: run folder already has checkpoints; pass --resume or choose a new --out")
+
+
+def check_precision(precision: str, device: torch.device) -> None:
+    """A ``PctpError`` for a precision this device cannot train in."""
+    if precision not in PRECISIONS:
+        raise PctpError(f"train.precision {precision!r}: expected one of {', '.join(PRECISIONS)}")
+    if precision == "fp16" and device.type != "cuda":
+        raise PctpError("train.precision = 'fp16' needs --device cuda; on CPU use 'bf16' or 'fp32'")
+    if precision == "bf16" and device.type == "cuda" and not torch.cuda.is_bf16_supported():
+        raise PctpError(f"train.precision = 'bf16': {torch.cuda.get_device_name(device)} has no bf16")
+
+
+def autocast(device: torch.device, precision: str):
+    """The forward pass's autocast context (none for fp32): matmuls in the low precision, weights
+    and their gradients stay float32 (the master copy AdamW updates)."""
+    if precision == "fp32":
+        return contextlib.nullcontext()
+    return torch.autocast(device.type, dtype=torch.bfloat16 if precision == "bf16" else torch.float16)
+
+
+def to_float32(obj: Any) -> Any:
+    """``obj`` (a Prediction, or tensors in dataclasses/lists/tuples) with floating tensors as float32,
+    so that the loss is computed in full precision whatever the forward's autocast produced."""
+    if isinstance(obj, torch.Tensor):
+        return obj.float() if obj.is_floating_point() else obj
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return dataclasses.replace(
+            obj, **{f.name: to_float32(getattr(obj, f.name)) for f in dataclasses.fields(obj) if f.init}
+        )
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(to_float32(x) for x in obj)
+    return obj
+
+
+def _horizon(data: Path, t: TrainConfig, train_set: SceneCache, val_set: SceneCache) -> int:
+    horizon = t.horizon if t.horizon is not None else train_set.num_future
+    for split, ds in (("train", train_set), (t.val_split, val_set)):
+        if horizon > ds.num_future:
+            raise PctpError(
+                f"{data / split}: horizon {horizon} exceeds the {ds.num_future} recorded future steps"
+            )
+    return horizon
+
+
+def _write_config(out, data, run, horizon, train_set, val_set, info, n_params) -> None:
+    write_json(
+        out / "config.json",
+        {
+            **to_dict(run),
+            "data": str(data.resolve()),
+            "horizon": horizon,
+            "num_history": run.train.num_history,
+            "data_caches": {"train": train_set.folder.name, "val": val_set.folder.name},
+            "seed": run.train.seed,
+            "world_size": info.world_size,
+            "device": str(info.device.type),
+            "num_parameters": n_params,
+            "versions": _versions(),
+            "command": " ".join(sys.argv),
+        },
+    )
+
+
+def _setup_fit(
+    model: torch.nn.Module, train_set: SceneCache, horizon: int, t: TrainConfig, info: D.DistInfo, log
+) -> _Fit:
     per_rank = t.batch_size // info.world_size
     sampler = DistributedSampler(
         train_set, num_replicas=info.world_size, rank=info.rank, shuffle=True, seed=t.seed, drop_last=False
@@ -252,113 +345,189 @@ def _train(
         num_workers=t.num_workers,
         persistent_workers=t.num_workers > 0,
     )
-    steps_per_epoch = len(loader)
-    optimizer = torch.optim.AdamW(param_groups(model, t.weight_decay), lr=t.lr)
+    # fused: one kernel per step for all parameters instead of ~10 ops per parameter tensor
+    optimizer = torch.optim.AdamW(param_groups(model, t.weight_decay), lr=t.lr, fused=True)
     scheduler = torch.optim.lr_scheduler.LambdaLR(
-        optimizer, cosine_lambda(t.epochs * steps_per_epoch, t.warmup_steps)
+        optimizer, cosine_lambda(t.epochs * len(loader), t.warmup_steps)
     )
-    start_epoch, step, best, rows = 0, 0, math.inf, []
-    if resume:
-        ckpt = load_checkpoint(ckpt_dir / LAST, map_location=info.device)
-        model.load_state_dict(ckpt["model"])
-        optimizer.load_state_dict(ckpt["optimizer"])
-        scheduler.load_state_dict(ckpt["scheduler"])
-        start_epoch, step, best, rows = ckpt["epoch"], ckpt["step"], ckpt["best"], list(ckpt["log"])
-        _set_rng_state(info, ckpt["rng"][info.rank] if info.rank < len(ckpt["rng"]) else ckpt["rng"][0])
-    else:
-        torch.manual_seed(t.seed + 1 + info.rank)  # dropout streams differ per rank, fixed per seed
+    # fp16 needs loss scaling (its range is narrow); bf16 has float32's range and does not.
+    scaler = torch.amp.GradScaler(info.device.type, enabled=t.precision == "fp16")
     # Every method uses all its parameters in each step (checked for all methods and ablations).
-    net = DistributedDataParallel(model) if info.enabled else model
-    tb = _tensorboard(out, info.is_main)
+    net: Any = DistributedDataParallel(model) if info.enabled else model
+    if t.compile:
+        net = compiled(net, log.info)
+    return _Fit(model, net, optimizer, scheduler, scaler, loader, sampler)
 
+
+def _fresh(t: TrainConfig, info: D.DistInfo) -> _Progress:
+    torch.manual_seed(t.seed + 1 + info.rank)  # dropout streams differ per rank, fixed per seed
+    return _Progress()
+
+
+def _restore(path: Path, fit: _Fit, info: D.DistInfo) -> _Progress:
+    """Model, optimizer, schedule, RNG and log as ``last.pt`` saved them at the end of an epoch."""
+    ckpt = load_checkpoint(path, map_location=info.device)
+    fit.model.load_state_dict(ckpt["model"])
+    fit.optimizer.load_state_dict(ckpt["optimizer"])
+    fit.scheduler.load_state_dict(ckpt["scheduler"])
+    if "scaler" in ckpt:
+        fit.scaler.load_state_dict(ckpt["scaler"])
+    _set_rng_state(info, ckpt["rng"][info.rank] if info.rank < len(ckpt["rng"]) else ckpt["rng"][0])
+    return _Progress(ckpt["epoch"], ckpt["step"], ckpt["best"], list(ckpt["log"]))
+
+
+def _progress_bar(run: RunConfig, steps_per_epoch: int, state: _Progress, enabled: bool):
     from tqdm import tqdm
 
-    bar = tqdm(
-        total=t.epochs * steps_per_epoch,
-        initial=start_epoch * steps_per_epoch,
+    return tqdm(
+        total=run.train.epochs * steps_per_epoch,
+        initial=state.epoch * steps_per_epoch,
         desc=f"train {run.model.method}",
         unit="step",
-        disable=not (progress and info.is_main),
+        disable=not enabled,
         dynamic_ncols=True,
     )
-    for epoch in range(start_epoch, t.epochs):
-        t0 = time.perf_counter()
-        sampler.set_epoch(epoch)
-        net.train()
-        sums: dict[str, float] = {}
-        n_batches = 0
-        for i, batch in enumerate(loader):
-            batch = batch.to(info.device)
-            pred = net(batch)
-            loss, parts = model.loss(batch, pred)
-            if D.any_flag(info, not bool(torch.isfinite(loss))):
-                bar.close()
-                msg = (
-                    f"loss is not finite at epoch {epoch + 1}, step {step + 1} (batch {i + 1} of "
-                    f"{steps_per_epoch}; parts {parts}); stopped, {ckpt_dir / LAST} from the last "
-                    "finished epoch kept"
-                )
-                log.info(msg)
-                raise PctpError(msg)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            if t.grad_clip > 0:
-                torch.nn.utils.clip_grad_norm_(model.parameters(), t.grad_clip)
-            optimizer.step()
-            scheduler.step()
-            step += 1
-            n_batches += 1
-            loss_value = float(loss.detach())
-            for k, v in {"loss": loss_value, **{k: float(v) for k, v in parts.items()}}.items():
-                sums[k] = sums.get(k, 0.0) + v
-            bar.update()
-            bar.set_postfix(epoch=epoch + 1, loss=f"{loss_value:.3f}", lr=f"{scheduler.get_last_lr()[0]:.2e}")
-        keys = sorted(sums)
-        totals = D.all_reduce_sum(
-            info, torch.tensor([sums[k] for k in keys] + [n_batches], dtype=torch.float64)
-        )
-        train_means = {f"train_{k}": float(v / totals[-1]) for k, v in zip(keys, totals[:-1])}
-        rng = _gather_rng(info)
-        if info.is_main:
-            row: dict[str, Any] = {"epoch": epoch + 1, "step": step, "lr": float(scheduler.get_last_lr()[0])}
-            row.update(train_means)
-            is_last = epoch + 1 == t.epochs
-            if (epoch + 1) % t.val_every == 0 or is_last:
-                row.update(_evaluate(model, val_set, horizon, run, info.device))
-            row["time_s"] = time.perf_counter() - t0
-            rows.append(row)
-            metric = row.get(f"val_{BEST_METRIC}", math.nan)
-            improved = math.isfinite(metric) and metric < best
-            best = metric if improved else best
-            state = {
-                "model": model.state_dict(),
-                "optimizer": optimizer.state_dict(),
-                "scheduler": scheduler.state_dict(),
-                "epoch": epoch + 1,
-                "step": step,
-                "best": best,
-                "rng": rng,
-                "log": rows,
-            }
-            save_checkpoint(ckpt_dir / LAST, state)
-            if improved:
-                save_checkpoint(ckpt_dir / BEST, state)
-            write_log_csv(out / "log.csv", rows)
-            log.info(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()))
-            if tb is not None:
-                for k, v in row.items():
-                    if isinstance(v, float) and k not in ("time_s",):
-                        tb.add_scalar(k.replace("_", "/", 1), v, epoch + 1)
-                tb.flush()
-        D.barrier(info)
-    bar.close()
-    if tb is not None:
-        tb.close()
-    if info.is_main and not (ckpt_dir / BEST).is_file():  # no finite val metric ever: best = last
-        save_checkpoint(ckpt_dir / BEST, load_checkpoint(ckpt_dir / LAST))
-    log.info("done")
-    _close(log)
-    return out
+
+
+def _train_epoch(
+    fit: _Fit, epoch: int, state: _Progress, t: TrainConfig, info: D.DistInfo, bar, log, ckpt_dir: Path
+) -> dict[str, float]:
+    """One pass over this rank's share of the train split; the per-term loss means over all ranks."""
+    fit.sampler.set_epoch(epoch)
+    fit.net.train()
+    sums: dict[str, float] = {}
+    n_batches = 0
+    for i, batch in enumerate(fit.loader):
+        batch = batch.to(info.device)
+        with autocast(info.device, t.precision):
+            pred = fit.net(batch)
+        loss, parts = fit.model.loss(batch, to_float32(pred))
+        if D.any_flag(info, not bool(torch.isfinite(loss))):
+            bar.close()
+            msg = (
+                f"loss is not finite at epoch {epoch + 1}, step {state.step + 1} (batch {i + 1} of "
+                f"{len(fit.loader)}; parts {parts}); stopped, {ckpt_dir / LAST} from the last "
+                "finished epoch kept"
+            )
+            log.info(msg)
+            raise PctpError(msg)
+        fit.optimizer.zero_grad(set_to_none=True)
+        fit.scaler.scale(loss).backward()
+        if t.grad_clip > 0:
+            fit.scaler.unscale_(fit.optimizer)
+            torch.nn.utils.clip_grad_norm_(fit.model.parameters(), t.grad_clip)
+        fit.scaler.step(fit.optimizer)
+        fit.scaler.update()
+        fit.scheduler.step()
+        state.step += 1
+        n_batches += 1
+        loss_value = float(loss.detach())
+        for k, v in {"loss": loss_value, **{k: float(v) for k, v in parts.items()}}.items():
+            sums[k] = sums.get(k, 0.0) + v
+        bar.update()
+        bar.set_postfix(epoch=epoch + 1, loss=f"{loss_value:.3f}", lr=f"{fit.scheduler.get_last_lr()[0]:.2e}")
+    keys = sorted(sums)
+    totals = D.all_reduce_sum(info, torch.tensor([sums[k] for k in keys] + [n_batches], dtype=torch.float64))
+    return {f"train_{k}": float(v / totals[-1]) for k, v in zip(keys, totals[:-1])}
+
+
+def _end_of_epoch(
+    fit: _Fit,
+    epoch: int,
+    state: _Progress,
+    train_means: dict[str, float],
+    t0: float,
+    run: RunConfig,
+    val_set: SceneCache,
+    horizon: int,
+    out: Path,
+    info: D.DistInfo,
+    log,
+    tb,
+) -> None:
+    """Val metrics (when due), the log row, ``last.pt`` (and ``best.pt`` on a new best), on rank 0."""
+    t = run.train
+    rng = _gather_rng(info)
+    if info.is_main:
+        row: dict[str, Any] = {
+            "epoch": epoch + 1,
+            "step": state.step,
+            "lr": float(fit.scheduler.get_last_lr()[0]),
+        }
+        row.update(train_means)
+        if (epoch + 1) % t.val_every == 0 or epoch + 1 == t.epochs:
+            row.update(_evaluate(fit.model, val_set, horizon, run, info.device))
+        row["time_s"] = time.perf_counter() - t0
+        state.rows.append(row)
+        metric = row.get(f"val_{BEST_METRIC}", math.nan)
+        improved = math.isfinite(metric) and metric < state.best
+        state.best = metric if improved else state.best
+        ckpt = {
+            "model": fit.model.state_dict(),
+            "optimizer": fit.optimizer.state_dict(),
+            "scheduler": fit.scheduler.state_dict(),
+            "epoch": epoch + 1,
+            "step": state.step,
+            "best": state.best,
+            "rng": rng,
+            "log": state.rows,
+        }
+        if fit.scaler.is_enabled():
+            ckpt["scaler"] = fit.scaler.state_dict()
+        ckpt_dir = out / "checkpoints"
+        save_checkpoint(ckpt_dir / LAST, ckpt)
+        if improved:
+            save_checkpoint(ckpt_dir / BEST, ckpt)
+        write_log_csv(out / "log.csv", state.rows)
+        log.info(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()))
+        if tb is not None:
+            for k, v in row.items():
+                if isinstance(v, float) and k not in ("time_s",):
+                    tb.add_scalar(k.replace("_", "/", 1), v, epoch + 1)
+            tb.flush()
+    D.barrier(info)
+
+
+def compile_available(device: torch.device) -> str | None:
+    """None when ``torch.compile`` can run on ``device``, else why not (one phrase)."""
+    if not hasattr(torch, "compile"):
+        return f"torch {torch.__version__} has no torch.compile"
+    if device.type == "cpu" and not (shutil.which("c++") or shutil.which("g++") or shutil.which("clang++")):
+        return "no C++ compiler on PATH for inductor's CPU kernels"
+    if device.type == "cuda":
+        try:
+            import triton  # noqa: F401
+        except ImportError:
+            return "triton is not installed"
+    return None
+
+
+class compiled:  # noqa: N801 - used like a function: compiled(module, log)
+    """``torch.compile(module, dynamic=True)`` called in place of ``module``; if compilation is not
+    available or fails at a call, a log line says why and the eager module runs from then on
+    (dynamic shapes: every batch has other agent/polygon counts)."""
+
+    def __init__(self, module: torch.nn.Module, log=print) -> None:
+        self.module, self.log = module, log
+        device = next(module.parameters()).device
+        why = compile_available(device)
+        self.fn = None if why else torch.compile(module, dynamic=True)
+        if why:
+            log(f"train.compile: {why}; running eager")
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.__dict__["module"], name)
+
+    def __call__(self, *args, **kwargs):
+        if self.fn is not None:
+            import torch._dynamo
+
+            try:
+                return self.fn(*args, **kwargs)
+            except torch._dynamo.exc.BackendCompilerFailed as e:
+                self.log(f"train.compile: {type(e).__name__}: {str(e).splitlines()[0]}; running eager")
+                self.fn = None
+        return self.module(*args, **kwargs)
 
 
 def _close(log: logging.Logger) -> None:

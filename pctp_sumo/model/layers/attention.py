@@ -15,6 +15,7 @@ dense self-attention among the ``Q`` queries of each destination (mode ↔ mode)
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 
@@ -97,12 +98,16 @@ class AttentionLayer(nn.Module):
         h, d = self.num_heads, self.head_dim
         xd = self.norm_dst(x_dst)
         if edge_index is None:  # dense self-attention among the Q queries of each destination
-            q = self.to_q(xd).view(n_dst, n_q, h, d)
-            k = self.to_k(xd).view(n_dst, n_q, h, d)
-            v = self.to_v(xd).view(n_dst, n_q, h, d)
-            sim = torch.einsum("nqhd,nkhd->nhqk", q, k) * self.scale
-            attn = self.attn_drop(sim.softmax(-1))
-            agg = torch.einsum("nhqk,nkhd->nqhd", attn, v).reshape(n_dst, n_q, h * d)
+            # one fused kernel (scale 1/sqrt(d), softmax, dropout on the weights) instead of einsums
+            q, k, v = (
+                f(xd).view(n_dst, n_q, h, d).transpose(1, 2) for f in (self.to_q, self.to_k, self.to_v)
+            )
+            p = self.attn_drop.p if self.training else 0.0
+            agg = (
+                F.scaled_dot_product_attention(q, k, v, dropout_p=p)
+                .transpose(1, 2)
+                .reshape(n_dst, n_q, h * d)
+            )
         else:
             if kv is None:
                 kv = self.keys_values(x_dst[:, 0] if x_src is None else x_src, r, edge_index)

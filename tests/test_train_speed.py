@@ -1,0 +1,129 @@
+"""The speed features keep the numbers: exact map pruning, bf16 autocast against fp32, a compiled
+model against the eager one, and the one-line refusals of an unsupported precision or device."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import torch
+from model_fixtures import synthetic_batch
+from test_data_fixtures import write_dataset
+
+from pctp_sumo.cli import main
+from pctp_sumo.errors import PctpError
+from pctp_sumo.model import PRESETS, build_model
+from pctp_sumo.model.encoder import reachable_polygons
+from pctp_sumo.training.config import TrainConfig
+from pctp_sumo.training.loop import (
+    autocast,
+    check_precision,
+    compile_available,
+    compiled,
+    param_groups,
+    to_float32,
+)
+
+# Tolerance of one bf16 step against fp32 on the tiny model: bf16 keeps 8 mantissa bits (relative
+# rounding 2^-9 ≈ 0.2 %) in every matmul, so after a whole forward the loss agrees to ~1 % and
+# the gradient direction to a cosine > 0.99; a wrong cast (bf16 loss, lost master weights) misses
+# both by far.
+BF16_LOSS_RTOL = 0.02
+BF16_GRAD_COS = 0.99
+
+
+def _model(method="pctp", **over):
+    torch.manual_seed(0)
+    cfg = dataclasses.replace(PRESETS["tiny"], method=method, **over)
+    return build_model(cfg, num_history=50, horizon=60)
+
+
+@pytest.fixture(scope="module")
+def batch():
+    # agents within 20 m of the centre of a 300 m map: most polygons are out of every agent's reach
+    return synthetic_batch(num_scenes=2, num_agents=6, num_polygons=40, agent_extent=20.0, map_extent=150.0)
+
+
+@pytest.mark.parametrize("method", ["pctp", "qcnet"])
+def test_map_pruning_is_exact(batch, method):
+    """Encoding only the polygons some attention reads gives the outputs of encoding all of them,
+    on a map where most polygons are out of every agent's reach."""
+    m = _model(method, pl2a_radius=8.0, pl2m_radius=12.0, pl2pl_radius=6.0, max_neighbors=3).eval()
+    agents = m.encoder.agent_encoder
+    _, pos, _, _, valid = agents.tokens(batch)
+    seeds = reachable_polygons(batch, m.cfg, agents.pl2a_edges(batch, pos, valid))
+    assert 0 < int(seeds.sum()) < len(seeds) // 2  # the test prunes something, and not everything
+    with torch.no_grad():
+        m.encoder.prune_map = False
+        full = m(batch)
+        m.encoder.prune_map = True
+        pruned = m(batch)
+    for name in ("loc", "scale", "pi"):
+        torch.testing.assert_close(getattr(pruned, name), getattr(full, name), rtol=1e-5, atol=1e-5)
+
+
+def _step(model, batch, precision):
+    model.zero_grad(set_to_none=True)
+    with autocast(torch.device("cpu"), precision):
+        pred = model(batch)
+    loss, _ = model.loss(batch, to_float32(pred))
+    loss.backward()
+    grad = torch.cat([p.grad.flatten() for p in model.parameters() if p.grad is not None])
+    return loss.detach(), grad
+
+
+def test_bf16_step_agrees_with_fp32(batch):
+    model = _model()
+    loss32, g32 = _step(model, batch, "fp32")
+    loss16, g16 = _step(model, batch, "bf16")
+    assert loss16.dtype == torch.float32 and all(p.dtype == torch.float32 for p in model.parameters())
+    assert abs(float(loss16) - float(loss32)) <= BF16_LOSS_RTOL * abs(float(loss32))
+    assert float(torch.nn.functional.cosine_similarity(g16, g32, dim=0)) > BF16_GRAD_COS
+    # and one AdamW step from each keeps the weights float32 and close
+    opt = torch.optim.AdamW(param_groups(model, 1e-4), lr=1e-3)
+    opt.step()
+    assert all(p.dtype == torch.float32 and torch.isfinite(p).all() for p in model.parameters())
+
+
+def test_compiled_model_matches_eager(batch):
+    why = compile_available(torch.device("cpu"))
+    if why:
+        pytest.skip(f"torch.compile unavailable: {why}")
+    model = _model("mlp").eval()
+    logs: list[str] = []
+    net = compiled(model, logs.append)
+    with torch.no_grad():
+        eager = model(batch)
+        comp = net(batch)
+    if net.fn is None:  # compilation failed at the call: the fallback ran, and said so
+        assert logs and "running eager" in logs[-1]
+    for name in ("loc", "scale", "pi"):
+        torch.testing.assert_close(getattr(comp, name), getattr(eager, name), rtol=1e-4, atol=1e-4)
+
+
+def test_precision_is_checked():
+    with pytest.raises(ValueError, match="train.precision"):
+        TrainConfig(precision="int8")
+    with pytest.raises(PctpError, match="needs --device cuda"):
+        check_precision("fp16", torch.device("cpu"))
+    check_precision("bf16", torch.device("cpu"))
+    check_precision("fp32", torch.device("cpu"))
+
+
+def test_cli_refuses_precision_and_device_in_one_line(tmp_path, capsys):
+    data = write_dataset(tmp_path / "ds", {"train": 2, "val": 1})
+    for i, (text, match) in enumerate(
+        [
+            ('[train]\nprecision = "int8"\n', "precision"),
+            ('[train]\nprecision = "fp16"\n', "needs --device cuda"),
+        ]
+    ):
+        cfg = tmp_path / f"c{i}.toml"
+        cfg.write_text('preset = "tiny"\n' + text)
+        out = tmp_path / f"r{i}"
+        assert main(["train", "--data", str(data), "--config", str(cfg), "--out", str(out), "--quiet"]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and match in err and not (out / "checkpoints").exists()
+    assert main(["train", "--data", str(data), "--device", "tpu", "--out", str(tmp_path / "r9")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "expected cpu or cuda" in err
