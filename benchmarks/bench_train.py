@@ -183,8 +183,8 @@ def main() -> None:
         ).stdout.strip() or sys.exit(f"bench_train: --against {args.against}: not a git revision")
     print(f"train scenes from {args.data}; horizon {args.horizon}; {args.threads} threads")
     print(
-        f"{'preset':7s} {'tree':8s} {'method':7s} {'prec':4s} {'params':>9s} {'batch':>5s} {'wall s/step':>11s} "
-        f"{'CPU s/step':>10s} {'samples/s':>9s}"
+        f"{'preset':7s} {'tree':8s} {'method':7s} {'prec':4s} {'params':>9s} {'batch':>5s} "
+        f"{'wall s/step':>11s} {'CPU s/step':>10s} {'samples/s':>9s}"
     )
     with worktree(args.against) if rev else contextlib.nullcontext() as old_tree:
         for name in args.presets:

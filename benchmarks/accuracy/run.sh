@@ -7,7 +7,9 @@ DATA=$1; OUT=$2; shift 2
 HERE=$(dirname "$0")
 for v in "$@"; do
   for seed in 1 2 3; do
-    [ -f "$OUT/$v-s$seed/log.csv" ] || pctp-sumo train --data "$DATA" --config "$HERE/$v.toml" \
+    grep -qs "done" "$OUT/$v-s$seed/train.log" && continue
+    rm -rf "$OUT/$v-s$seed"
+    pctp-sumo train --data "$DATA" --config "$HERE/$v.toml" \
       --out "$OUT/$v-s$seed" --seed "$seed" --quiet
   done
 done

@@ -5,7 +5,8 @@ import sys
 from pathlib import Path
 
 out, variants = Path(sys.argv[1]), sys.argv[2:]
-print(f"{'variant':10s} {'seed 1':>7s} {'seed 2':>7s} {'seed 3':>7s} {'mean':>7s} {'spread':>7s} {'s/epoch':>7s}")
+head = ["seed 1", "seed 2", "seed 3", "mean", "spread", "s/epoch"]
+print(f"{'variant':10s} " + " ".join(f"{h:>7s}" for h in head))
 for v in variants:
     vals, secs = [], []
     for seed in (1, 2, 3):

@@ -25,7 +25,9 @@ PRESETS: dict[str, ModelConfig] = {
     ),
     # Where the CPU time goes at AV2 scale: the agent encoder's N×T tokens (temporal, per-step map and
     # agent attention). ``small`` encodes the last 2 s at 5 Hz (10 tokens per agent) with narrow
-    # features and caps neighbours, so a step costs a few ms per scene.
+    # features and caps neighbours, so a step costs a few ms per scene. No dropout and 8 neighbours
+    # per destination: each made a step ~10 % faster on 2 cores with val brier-minFDE6 within the
+    # seed spread (benchmarks/accuracy).
     "small": ModelConfig(
         hidden_dim=64,
         num_heads=4,
@@ -33,8 +35,8 @@ PRESETS: dict[str, ModelConfig] = {
         num_map_layers=1,
         num_agent_layers=1,
         num_dec_layers=1,
-        dropout=0.1,
-        max_neighbors=16,
+        dropout=0.0,
+        max_neighbors=8,
         pl2a_radius=30.0,
         a2a_radius=30.0,
         pl2m_radius=60.0,
