@@ -9,12 +9,17 @@ same bytes, and a scenario folder left from an interrupted move is simply replac
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import os
+import pickle
 import shutil
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
+from pctp_sumo import scenarios
+from pctp_sumo.fileio import atomic_write
 from pctp_sumo.generation.recipe import DatasetRecipe
 from pctp_sumo.scenarios.export import write_scenario_files
 from pctp_sumo.scenarios.manifest import write_shard
@@ -22,7 +27,7 @@ from pctp_sumo.scenarios.mapcrop import NetworkMap
 from pctp_sumo.scenarios.record import RunRecord
 from pctp_sumo.scenarios.windows import PreparedRun, cut_scenarios
 from pctp_sumo.sim.demand import write_demand
-from pctp_sumo.sim.networks import NetworkRecipe, build_network
+from pctp_sumo.sim.networks import NetworkRecipe, build_network, cache_dir
 from pctp_sumo.sim.runner import simulate
 
 
@@ -40,9 +45,33 @@ class RunTask:
     out: Path
 
 
+@lru_cache(maxsize=1)
+def _map_code_digest() -> bytes:
+    """The source of the code that builds a NetworkMap, so a cached map never outlives it."""
+    h = hashlib.sha256()
+    for name in ("mapcrop.py", "export.py", "types.py"):
+        h.update((Path(scenarios.__file__).parent / name).read_bytes())
+    return h.digest()
+
+
 @lru_cache(maxsize=32)  # a worker cycles through all networks of a recipe
-def _network_map(net: Path) -> NetworkMap:
-    return NetworkMap.from_net_xml(net)
+def network_map(net: Path) -> NetworkMap:
+    """``NetworkMap.from_net_xml(net)``, pickled in the cache keyed by the network's bytes and the
+    map code: parsing a network takes a third of a second, which every worker process and every
+    ``generate`` call would otherwise pay again for each network."""
+    try:
+        data = net.read_bytes()
+    except OSError:
+        return NetworkMap.from_net_xml(net)  # raises the PctpError that names the file
+    key = hashlib.sha256(_map_code_digest() + data).hexdigest()[:20]
+    cached = cache_dir() / "maps" / f"{net.name.split('.')[0]}-{key}.pkl"
+    with contextlib.suppress(OSError, pickle.UnpicklingError, EOFError, AttributeError):
+        return pickle.loads(cached.read_bytes())
+    netmap = NetworkMap.from_net_xml(net)
+    with contextlib.suppress(OSError):  # a read-only cache only costs the parse
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(cached, pickle.dumps(netmap, protocol=pickle.HIGHEST_PROTOCOL))
+    return netmap
 
 
 def execute(task: RunTask) -> tuple[str, int]:
@@ -53,12 +82,13 @@ def execute(task: RunTask) -> tuple[str, int]:
     (staging / "sumo").mkdir(parents=True)
     try:
         net = build_network(task.network)
-        netmap = _network_map(net)
+        netmap = network_map(net)
+        record_s = recipe.record_s_for(task.quota)
         routes = write_demand(
             net,
             recipe.demand_for(task.network.name),
             task.seed,
-            recipe.warmup_s + recipe.record_s,
+            recipe.warmup_s + record_s,
             staging / "sumo",
         )
         prepared: list[PreparedRun] = []
@@ -68,8 +98,8 @@ def execute(task: RunTask) -> tuple[str, int]:
             return prepared[0].count >= task.quota
 
         rec = simulate(
-            net, routes, task.seed, recipe.warmup_s, recipe.record_s, enough=enough,
-            max_record_s=recipe.record_s * recipe.record_limit / recipe.record_margin,
+            net, routes, task.seed, recipe.warmup_s, record_s, enough=enough,
+            max_record_s=record_s * recipe.record_limit / recipe.record_margin,
         )  # fmt: skip
         assert rec is not None
         prefix = f"{recipe.digest()}/{task.run_id}"

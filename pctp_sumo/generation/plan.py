@@ -27,11 +27,10 @@ from pctp_sumo.config import to_dict
 from pctp_sumo.constants import DATASET_INFO_FILE, SPLITS
 from pctp_sumo.errors import PctpError
 from pctp_sumo.fileio import atomic_write, is_disk_full
-from pctp_sumo.generation.job import RunTask
+from pctp_sumo.generation.job import RunTask, network_map
 from pctp_sumo.generation.pool import check_backend, run_tasks
 from pctp_sumo.generation.recipe import DatasetRecipe, load_recipe, with_overrides
 from pctp_sumo.scenarios.manifest import build_manifest, shard_count
-from pctp_sumo.scenarios.mapcrop import NetworkMap
 from pctp_sumo.sim.networks import NetworkRecipe, build_network, recipe_hash, resolve_network
 from pctp_sumo.sim.toolchain import sumo_version
 
@@ -141,7 +140,7 @@ def generate(
     check_backend(backend)  # before anything is built or written
     nets = [resolve_network(ref, base) for ref in recipe.networks]
     for net in nets:
-        NetworkMap.from_net_xml(build_network(net))  # a broken network fails here, before any output
+        network_map(build_network(net))  # a broken network fails here, before any output
     out = Path(out)
     _check_out(out, recipe.digest())
     with _exclusive(out):

@@ -56,7 +56,7 @@ class DatasetRecipe:
     ``networks`` are names in ``networks/`` or paths to ``.toml``/``.net.xml``/``.osm`` files (relative
     to the recipe); runs cycle through them. ``network_demand`` replaces ``demand`` for the named
     networks. Each run simulates ``warmup_s`` seconds, then records ``record_margin`` × the minimum
-    time that ``scenarios_per_run`` scenarios need (some windows yield fewer focal agents), and goes on
+    time that its quota of scenarios needs (some windows yield fewer focal agents), and goes on
     recording while it cannot yet cut its quota, up to ``record_limit`` × that minimum.
     """
 
@@ -93,7 +93,13 @@ class DatasetRecipe:
 
     @property
     def record_s(self) -> float:
-        windows = math.ceil(self.scenarios_per_run / self.window.focal_per_window)
+        return self.record_s_for(self.scenarios_per_run)
+
+    def record_s_for(self, quota: int) -> float:
+        """Seconds a run with ``quota`` scenarios records first: ``record_margin`` × the minimum its
+        windows need. Sized by the run's own quota, not ``scenarios_per_run``, so the shorter runs
+        that split a count evenly do not simulate time they never cut."""
+        windows = math.ceil(max(quota, 1) / self.window.focal_per_window)
         steps = self.window.steps + (windows - 1) * self.window.stride
         return math.ceil(steps * self.record_margin) / 10.0
 
