@@ -114,3 +114,22 @@ def test_one_lane_segment_per_junction_connection(name: str, tmp_path: Path, mon
     for d in internal:
         assert d["successors"] and all(not lanes[s]["is_intersection"] for s in d["successors"])
         assert d["predecessors"] and all(not lanes[p]["is_intersection"] for p in d["predecessors"])
+
+
+def test_network_map_cache_matches_a_fresh_parse(tmp_path: Path, monkeypatch) -> None:
+    from pctp_sumo.generation.job import network_map
+
+    monkeypatch.setenv("PCTP_SUMO_CACHE", str(tmp_path))
+    net = build_network(resolve_network("roundabout"))
+    network_map.cache_clear()
+    first = network_map(net)
+    (pkl,) = (tmp_path / "maps").glob("*.pkl")
+    network_map.cache_clear()
+    cached = network_map(net)  # now read from the pickle
+    fresh = NetworkMap.from_net_xml(net)
+    assert cached.lane_json == fresh.lane_json == first.lane_json
+    assert (cached.lane_box == fresh.lane_box).all() and cached.sumo_lane_index == fresh.sumo_lane_index
+    pkl.write_bytes(b"not a pickle")  # a damaged cache entry costs a parse, never an error
+    network_map.cache_clear()
+    assert network_map(net).lane_json == fresh.lane_json
+    network_map.cache_clear()

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import math
 import os
 import pickle
 import shutil
@@ -65,13 +66,27 @@ def network_map(net: Path) -> NetworkMap:
         return NetworkMap.from_net_xml(net)  # raises the PctpError that names the file
     key = hashlib.sha256(_map_code_digest() + data).hexdigest()[:20]
     cached = cache_dir() / "maps" / f"{net.name.split('.')[0]}-{key}.pkl"
-    with contextlib.suppress(OSError, pickle.UnpicklingError, EOFError, AttributeError):
+    # any unreadable entry (damaged, or pickled by other code) costs a parse, never an error
+    with contextlib.suppress(Exception):
         return pickle.loads(cached.read_bytes())
     netmap = NetworkMap.from_net_xml(net)
     with contextlib.suppress(OSError):  # a read-only cache only costs the parse
         cached.parent.mkdir(parents=True, exist_ok=True)
         atomic_write(cached, pickle.dumps(netmap, protocol=pickle.HIGHEST_PROTOCOL))
     return netmap
+
+
+def _more_steps(steps: int, count: int, quota: int, recipe: DatasetRecipe) -> int:
+    """Steps to record further so that a run with ``count`` scenarios in ``steps`` reaches ``quota``
+    (0 once it has): the shortfall in windows at the yield per window so far, plus 10 %, so that one
+    extension usually suffices (each costs a full snapshot and window choice) without overshooting."""
+    if count >= quota:
+        return 0
+    w = recipe.window
+    windows = max((steps - w.steps) // w.stride + 1, 1)
+    if count == 0:
+        return max(steps // 2, w.stride)
+    return math.ceil((quota - count) * windows / count * 1.1) * w.stride
 
 
 def execute(task: RunTask) -> tuple[str, int]:
@@ -93,12 +108,12 @@ def execute(task: RunTask) -> tuple[str, int]:
         )
         prepared: list[PreparedRun] = []
 
-        def enough(r: RunRecord) -> bool:
+        def more(r: RunRecord) -> int:
             prepared[:] = [PreparedRun(r, recipe.window, task.seed)]
-            return prepared[0].count >= task.quota
+            return _more_steps(r.num_steps, prepared[0].count, task.quota, recipe)
 
         rec = simulate(
-            net, routes, task.seed, recipe.warmup_s, record_s, enough=enough,
+            net, routes, task.seed, recipe.warmup_s, record_s, more=more,
             max_record_s=record_s * recipe.record_limit / recipe.record_margin,
         )  # fmt: skip
         assert rec is not None

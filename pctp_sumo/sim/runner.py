@@ -77,14 +77,14 @@ def simulate(
     warmup_s: float,
     record_s: float,
     plain: bool = False,
-    enough: Callable[[RunRecord], bool] | None = None,
+    more: Callable[[RunRecord], int] | None = None,
     max_record_s: float | None = None,
 ) -> RunRecord | None:
     """Run SUMO for ``warmup_s`` seconds, then record every object for ``record_s`` seconds.
 
-    With ``enough``, recording goes on in further half-``record_s`` chunks while ``enough(record so
-    far)`` is false, up to ``max_record_s`` in all: a run continues its own simulation until it can
-    yield its quota, instead of leaving a shortfall for another run. With ``plain=True`` nothing is
+    With ``more``, recording goes on for ``more(record so far)`` further steps while that is positive,
+    up to ``max_record_s`` in all: a run continues its own simulation until it can yield its quota,
+    instead of leaving a shortfall for another run. With ``plain=True`` nothing is
     queried or recorded (the baseline for "SUMO's own time") and ``None`` is returned. SUMO failing
     to start raises PctpError quoting SUMO's error text.
     """
@@ -115,8 +115,11 @@ def simulate(
                     return None
                 recorder = _Recorder(libsumo, warm_steps)
                 recorder.record(rec_steps)
-                while enough is not None and recorder.steps < max_steps and not enough(recorder.snapshot()):
-                    recorder.record(min(max(rec_steps // 2, 1), max_steps - recorder.steps))
+                while more is not None and recorder.steps < max_steps:
+                    n = more(recorder.snapshot())
+                    if n <= 0:
+                        break
+                    recorder.record(min(n, max_steps - recorder.steps))
         finally:
             with contextlib.suppress(Exception), _quiet_fds():
                 libsumo.close()
