@@ -19,6 +19,7 @@ horizons_s = [3, 6]
 methods = ["pctp", "qcnet", "cv"]
 schedule = [1, 2, 6]
 schedules = [[1], [1, 2, 6], [1, 3, 6]]
+schedule_scaling = "interval"
 seeds = [0, 1]
 ablation_horizons_s = [6]
 

@@ -47,11 +47,18 @@ def test_shapes(method, batch):
 @pytest.mark.parametrize("horizon,schedule", [(30, (1, 3)), (40, (2, 4, 8)), (60, (6, 6, 6))])
 def test_other_horizons(horizon, schedule):
     b = synthetic_batch(num_scenes=1, horizon=horizon, num_agents=5, num_polygons=6)
-    for decoding in ("one_shot", "recurrent"):
-        cfg = tiny(pivot_schedule=schedule, trajectory_decoding=decoding, num_propose_steps=2)
-        pred = build_model(cfg, 50, horizon)(b)
-        assert pred.loc.shape[2] == horizon
-        assert [p.shape[2] for p, _ in pred.pivots] == list(schedule)
+    chunks = 3 if schedule[-1] % 2 else 2  # recurrent per-pivot passes decode whole segments
+    for query in ("pivot", "reference"):
+        for decoding in ("one_shot", "recurrent"):
+            cfg = tiny(
+                pivot_schedule=schedule,
+                trajectory_decoding=decoding,
+                num_propose_steps=chunks,
+                trajectory_query=query,
+            )
+            pred = build_model(cfg, 50, horizon)(b)
+            assert pred.loc.shape[2] == horizon
+            assert [p.shape[2] for p, _ in pred.pivots] == list(schedule)
 
 
 def test_ablation_switches(batch):
@@ -103,12 +110,14 @@ def test_invalid_agents_contribute_nothing(batch):
 
 @pytest.mark.parametrize("reembed", [False, True])
 @pytest.mark.parametrize("decoding", ["one_shot", "recurrent"])
-def test_stop_gradients(batch, reembed, decoding):
+@pytest.mark.parametrize("query", ["pivot", "reference"])
+def test_stop_gradients(batch, reembed, decoding, query):
     """Trajectory and classification losses leave the pivot heads and pivot block untouched."""
     torch.manual_seed(0)
-    model = build_model(
-        tiny(pivot_reembed=reembed, trajectory_decoding=decoding, num_propose_steps=3), 50, 60
+    cfg = tiny(
+        pivot_reembed=reembed, trajectory_decoding=decoding, num_propose_steps=3, trajectory_query=query
     )
+    model = build_model(cfg, 50, 60)
     pred = model(batch)
     terms = loss_terms(model.cfg, model.layout, batch, pred)
     assert {"pivot_1", "pivot_2", "pivot_3", "traj_propose", "traj", "cls"} <= set(terms)
@@ -281,11 +290,70 @@ def test_seeded_build_is_repeatable_and_state_dict_loads_weights_only(batch, tmp
 
 
 def test_pivot_per_step_scales_each_level_by_its_interval(batch):
+    # without re-embedding, so that each level's query does not depend on the previous level's scale
     torch.manual_seed(5)
-    ref = build_model(tiny(pivot_per_step=False), 50, 60).eval()
+    ref = build_model(tiny(pivot_per_step=False, pivot_reembed=False), 50, 60).eval()
     torch.manual_seed(5)
-    per_step = build_model(tiny(pivot_per_step=True), 50, 60).eval()
+    per_step = build_model(tiny(pivot_per_step=True, pivot_reembed=False), 50, 60).eval()
     with torch.no_grad():
         a, b = ref(batch).pivots, per_step(batch).pivots
     for (loc_a, _), (loc_b, _), delta in zip(a, b, (60, 30, 10)):
         torch.testing.assert_close(loc_b, delta * loc_a)
+
+
+def test_metric_grad_keeps_the_forward_and_divides_the_gradient_by_the_interval(batch):
+    """``pivot_grad = "metric"``: same pivots as the plain gain, but each level's gradient on the
+    pivot head's output is Δ_l times smaller (that of a metre-unit output)."""
+    grads = {}
+    for kind in ("gain", "metric"):
+        torch.manual_seed(5)
+        model = build_model(tiny(pivot_grad=kind, pivot_reembed=False), 50, 60).eval()
+        outs = []
+
+        def keep(_module, _inputs, out, outs=outs):
+            out.retain_grad()
+            outs.append(out)
+
+        hooks = [head.register_forward_hook(keep) for head in model.decoder.to_pivot_loc]
+        pred = model(batch)
+        terms = loss_terms(model.cfg, model.layout, batch, pred)
+        sum(v for k, v in terms.items() if k.startswith("pivot")).backward()
+        for h in hooks:
+            h.remove()
+        grads[kind] = ([o.grad.clone() for o in outs], [p.detach() for p, _ in pred.pivots])
+    for level, delta in enumerate((60, 30, 10)):
+        torch.testing.assert_close(grads["metric"][1][level], grads["gain"][1][level])
+        torch.testing.assert_close(grads["metric"][0][level] * delta, grads["gain"][0][level])
+
+
+def test_segment_zero_query_is_agent_specific():
+    """Two agents at the same pose with different histories get different segment-0 outputs at
+    initialisation: p_0's query attends to the agent's own history (per-pivot queries)."""
+    b = synthetic_batch(num_scenes=1, horizon=60, num_agents=3, num_polygons=4)
+    torch.manual_seed(0)
+    model = build_model(tiny(dropout=0.0), 50, 60).eval()
+    with torch.no_grad():
+        seg0 = model(b).loc[:, :, :10]  # the first 1 s: decoded from p_0's query alone
+    assert (seg0[0] - seg0[2]).abs().max() > 1e-3  # agent 1 is not valid at the last step
+    # the modes differ too (the pivot-stage mode query enters each pivot query)
+    assert (seg0[0, 0] - seg0[0, 1]).abs().max() > 1e-4
+
+
+@pytest.mark.parametrize(
+    "kw,needle",
+    [
+        (dict(trajectory_decoding="recurrent", num_propose_steps=4), "does not divide the 6 segment"),
+        (dict(method="endpoint", trajectory_decoding="recurrent"), "does not divide the 1 segment"),
+    ],
+)
+def test_impossible_per_pivot_options(kw, needle):
+    with pytest.raises(PctpError) as e:
+        build_model(tiny(**kw), 50, 60)
+    assert needle in str(e.value) and "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize("key,value", [("trajectory_query", "segment"), ("pivot_grad", "none")])
+def test_unknown_option_values_are_refused(key, value):
+    with pytest.raises(PctpError) as e:
+        load_dataclass(ModelConfig, {key: value}, "cfg.toml", "model")
+    assert key in str(e.value) and "cfg.toml" in str(e.value)

@@ -46,14 +46,31 @@ def test_impossible_schedules(horizon, schedule, needle):
     assert needle in str(e.value)
 
 
-def test_scale_schedule():
-    assert scale_schedule((1, 2, 6), 60, 30) == (1, 3)  # 1 s pivots kept, the middle level merges
-    assert scale_schedule((1, 2, 6), 60, 90) == (1, 3, 9)
-    assert scale_schedule((1, 2, 6), 60, 50) == (1, 2, 5)
-    assert scale_schedule((1, 2, 6), 60, 30, keep="count") == (1, 2, 6)
-    assert scale_schedule((1, 2, 6), 60, 50, keep="count") == (1, 2, 5)
-    assert scale_schedule((1, 2, 6), 60, 60) == (1, 2, 6)
+def test_scale_schedule_interval():
+    def interval(to):
+        return scale_schedule((1, 2, 6), 60, to, keep="interval")
+
+    assert interval(30) == (1, 3)  # 1 s pivots kept, the middle level merges
+    assert interval(90) == (1, 3, 9)
+    assert interval(50) == (1, 2, 5)
+    assert interval(60) == (1, 2, 6)
     for to in range(10, 91, 10):
-        pivot_layout(to, scale_schedule((1, 2, 6), 60, to))  # always valid at the new horizon
+        pivot_layout(to, interval(to))  # always valid at the new horizon
     with pytest.raises(PctpError):
-        scale_schedule((1, 7), 60, 30)
+        scale_schedule((1, 7), 60, 30, keep="interval")
+
+
+@pytest.mark.parametrize("seconds", [3, 6, 9, 12])
+def test_count_scaling_is_the_default_and_keeps_the_levels(seconds):
+    steps = seconds * 10
+    assert scale_schedule((1, 2, 6), 60, steps) == (1, 2, 6)
+    layout = pivot_layout(steps, scale_schedule((1, 2, 6), 60, steps))
+    assert layout.intervals == (steps, steps // 2, steps // 6)
+
+
+def test_count_scaling_refuses_an_impossible_pair_in_one_line():
+    assert scale_schedule((1, 2, 4, 12), 120, 120) == (1, 2, 4, 12)
+    with pytest.raises(PctpError) as e:
+        scale_schedule((1, 2, 4, 12), 120, 30)  # 3 s: 4 and 12 pivots do not divide 30 steps
+    msg = str(e.value)
+    assert "\n" not in msg and "[1, 2, 4, 12]" in msg and "4 pivots do not divide 30" in msg

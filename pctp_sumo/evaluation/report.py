@@ -217,7 +217,8 @@ def write_report(
     sections += [
         f"Dataset `{spec.data.path}`, split `{spec.split}`, {int(df['rows'].max())} "
         f"{'scored' if spec.all_scored else 'focal'} agents per cell; preset `{spec.preset}`; "
-        f"seeds {list(spec.seeds)}; "
+        f"seeds {list(spec.seeds)}; PCTP pivot schedule {list(spec.schedule)} at {spec.schedule_horizon} "
+        f"steps, scaled to each horizon with keep = {spec.schedule_scaling}; "
         f"{len(results)} of {n_cells} cells finished.",
         "",
         f"**Metric conventions.** {CONVENTIONS} Each model is trained at its own horizon; "

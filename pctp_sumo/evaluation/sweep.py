@@ -73,7 +73,7 @@ class SweepSpec:
     schedule: tuple[int, ...] = (1, 2, 6)
     schedules: tuple[tuple[int, ...], ...] = ()
     schedule_horizon: int = 60
-    schedule_scaling: Literal["interval", "count"] = "interval"
+    schedule_scaling: Literal["interval", "count"] = "count"  # same levels at every horizon
     schedule_horizons_s: tuple[float, ...] | None = None  # default: every horizon
     schedule_seeds: tuple[int, ...] | None = None  # default: seeds
     ablations: tuple[Ablation, ...] = ()

@@ -29,12 +29,25 @@ class ModelConfig:
     - ``mlp``: one-shot MLP decoder on the agent's last encoding plus a mode embedding, no attention.
     - ``cv``: constant velocity from the last observed velocity; no parameters (see ``cv_modes``).
 
-    PCTP departs from the reference code in three defaults. Two keep its cost near QCNet's (issue 3:
-    parameters below the reference's +27 %, step time ≤ 1.3×): the pivot block has
-    ``num_pivot_layers = 1`` cross-attention layer per pass (reference: 2) and the trajectory is decoded
-    ``one_shot`` (the reference's shipped config; its compiled config uses ``recurrent``). The third,
-    ``pivot_per_step``, makes pivot heads learn at the trajectory heads' output scale (see
-    ``decoders/pctp.py``); set it false for the reference's parameterisation.
+    PCTP follows the paper (§3.2–3.3) where the reference code departs from it, and keeps each
+    reference behaviour as an option:
+
+    - ``trajectory_query = "pivot"``: every finest-level pivot and the current position p_0 gets its
+      own query (Fourier of its agent-frame position, of the displacement to the next pivot and of its
+      time, plus the detached pivot-stage mode query), which attends to history, map and agents; segment
+      i is decoded from p_i's query as offsets from p_i. ``"reference"``: one query per mode, the GRU
+      embedding of the detached finest pivots (the reference code).
+    - ``pivot_reembed = true``: between levels the detached pivots are embedded and fused into the
+      query (q^(l) = E_pivot(P^(l−1))); false = the reference's plain carry-over of the query state.
+    - ``pivot_per_step`` with ``pivot_grad = "metric"``: pivot heads output per-step displacements ×
+      Δ_l (so they start at the trajectory heads' scale), but each output's gradient is passed back as
+      if one unit were one metre, so a long interval does not multiply the pivot losses' gradient on
+      the shared encoder by Δ_l (× 120 at 12 s). ``"gain"`` backpropagates through the ×Δ_l gain;
+      ``pivot_per_step = false`` is the reference's per-pivot displacement in metres.
+
+    Two more defaults keep its cost near QCNet's: the pivot block has ``num_pivot_layers = 1``
+    cross-attention layer per pass (reference: 2) and the trajectory is decoded ``one_shot`` (the
+    reference's shipped config; its compiled config uses ``recurrent``).
 
     Table-4 ablation switches (``pctp`` only):
 
@@ -75,7 +88,9 @@ class ModelConfig:
     num_propose_steps: int = 3  # recurrent chunks of QCNet's proposal and of PCTP's recurrent decoding
     pivot_schedule: tuple[int, ...] = (1, 2, 6)  # pivots per level, coarse → fine, at the horizon
     pivot_per_step: bool = True  # pivot heads output per-step displacements × Δ_l (reference: per pivot)
-    pivot_reembed: bool = False  # paper: fuse Fourier-embedded pivots into the query between levels
+    pivot_grad: Literal["metric", "gain"] = "metric"  # backward of the × Δ_l gain (see above)
+    pivot_reembed: bool = True  # paper: fuse embedded pivots into the query between levels
+    trajectory_query: Literal["pivot", "reference"] = "pivot"  # per-pivot queries, or one per mode
     trajectory_decoding: Literal["one_shot", "recurrent"] = "one_shot"
     refine: bool = True  # QCNet-style refinement after the proposal / pivot-guided trajectory
     use_pp: bool = True

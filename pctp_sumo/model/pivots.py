@@ -79,23 +79,34 @@ def scale_schedule(
     schedule: tuple[int, ...] | list[int],
     from_horizon: int,
     to_horizon: int,
-    keep: Literal["interval", "count"] = "interval",
+    keep: Literal["interval", "count"] = "count",
 ) -> tuple[int, ...]:
     """The schedule to use at ``to_horizon`` for one given at ``from_horizon`` (horizon sweeps).
 
-    ``keep="interval"`` keeps each level's interval in steps (counts scale with the horizon, so a
-    pivot every 1 s stays a pivot every 1 s); a level with a single pivot stays the goal pivot.
-    ``keep="count"`` keeps each level's count (intervals scale with the horizon, as the paper's
-    T_f, T_f/2, … definition). Either way each count is snapped to the nearest divisor of
-    ``to_horizon`` (ties to the smaller), kept non-decreasing, and repeated levels are merged.
+    ``keep="count"`` (default) keeps each level's count, so intervals scale with the horizon as in
+    the paper's T_f, T_f/2, … definition and every horizon gets the same levels; a count that does not
+    divide ``to_horizon`` is refused (PctpError), never snapped, so a sweep cannot silently compare
+    different architectures. ``keep="interval"`` keeps each level's interval in steps (counts scale
+    with the horizon, so a pivot every 1 s stays a pivot every 1 s; a level with a single pivot stays
+    the goal pivot); each count is snapped to the nearest divisor of ``to_horizon`` (ties to the
+    smaller), kept non-decreasing, and repeated levels are merged.
     """
     pivot_layout(from_horizon, tuple(schedule))
     if to_horizon < 1:
         raise PctpError(f"horizon must be at least 1 step, got {to_horizon}")
+    if keep == "count":
+        bad = [p for p in schedule if to_horizon % p]
+        if bad:
+            raise PctpError(
+                f"pivot_schedule {list(schedule)} cannot keep its counts at {to_horizon} steps "
+                f"({to_horizon / 10:g} s): {bad[0]} pivots do not divide {to_horizon} steps "
+                "(choose counts that divide every horizon, or schedule_scaling = 'interval')"
+            )
+        return tuple(int(p) for p in schedule)
     divisors = _divisors(to_horizon)
     out: list[int] = []
     for p in schedule:
-        want = p if (keep == "count" or p == 1) else p * to_horizon / from_horizon
+        want = p if p == 1 else p * to_horizon / from_horizon
         best = min(divisors, key=lambda d: (abs(d - want), d))
         if out and best < out[-1]:
             best = out[-1]

@@ -78,4 +78,12 @@ def build_model(cfg: ModelConfig, num_history: int, horizon: int) -> Predictor:
         raise PctpError(
             f"num_propose_steps = {cfg.num_propose_steps} does not divide the horizon of {horizon} steps"
         )
+    if cfg.method in ("pctp", "endpoint") and cfg.use_pp and cfg.trajectory_query == "pivot":
+        finest = 1 if cfg.method == "endpoint" else cfg.pivot_schedule[-1]
+        if cfg.trajectory_decoding == "recurrent" and finest % cfg.num_propose_steps:
+            raise PctpError(
+                f"trajectory_query = 'pivot' with recurrent decoding: num_propose_steps = "
+                f"{cfg.num_propose_steps} does not divide the {finest} segment(s) of the finest level "
+                "(each pass decodes whole segments); use one_shot or trajectory_query = 'reference'"
+            )
     return Predictor(cfg, num_history, horizon)

@@ -163,15 +163,30 @@ class PointSequenceEmbedder(nn.Module):
         return last.view(n, k, -1)
 
 
+def _gain(x: torch.Tensor, gain: float, metric_grad: bool) -> torch.Tensor:
+    """``x · gain``; with ``metric_grad`` the backward passes the gradient through unscaled."""
+    if gain == 1.0:
+        return x
+    if metric_grad:
+        return x + (x * (gain - 1.0)).detach()
+    return x * gain
+
+
 def cumulative_laplace(
-    raw_loc: torch.Tensor, raw_scale: torch.Tensor, segment: int | None = None, gain: float = 1.0
+    raw_loc: torch.Tensor,
+    raw_scale: torch.Tensor,
+    segment: int | None = None,
+    gain: float = 1.0,
+    metric_grad: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """(N, K, T, 2) raw outputs → locations as running sums of displacements and scales as running
     sums of ``ELU+1`` plus ``MIN_SCALE``; with ``segment``, both sums restart every ``segment`` steps.
-    ``gain`` multiplies every displacement and scale increment (pivots ``Δ`` steps apart)."""
+    ``gain`` multiplies every displacement and scale increment (pivots ``Δ`` steps apart); with
+    ``metric_grad`` only in the forward pass, so the gradient reaching the raw outputs (and whatever
+    computed them) is that of outputs in metres, whatever the gain."""
     n, k, t, _ = raw_loc.shape
-    step_loc = raw_loc * gain if gain != 1.0 else raw_loc
-    step_scale = (F.elu(raw_scale, alpha=1.0) + 1.0) * gain
+    step_loc = _gain(raw_loc, gain, metric_grad)
+    step_scale = _gain(F.elu(raw_scale, alpha=1.0) + 1.0, gain, metric_grad)
     if segment is None:
         return step_loc.cumsum(-2), step_scale.cumsum(-2) + MIN_SCALE
     shape = (n, k, t // segment, segment, 2)
