@@ -106,3 +106,27 @@ def test_run_without_checkpoint_is_a_clear_error(tmp_path: Path, capsys: pytest.
     assert main(["eval", "--run", str(tmp_path / "run")]) == 2
     err = capsys.readouterr().err
     assert "no checkpoint" in err and len(err.strip().splitlines()) == 1
+
+
+def test_step_diagnostics_in_json_and_by_hand(tmp_path: Path) -> None:
+    p = _preds(s=5, f=20)
+    p.target_valid[3, 15:] = False  # a row that ends early: its best mode is chosen at step 15
+    p.target_valid[:, 7] = False  # a step nobody is valid at: NaN in the table, null in the JSON
+    res = evaluate_predictions(p, tmp_path / "m.csv", None)
+    diag = json.loads(res.json_path.read_text())["step_diagnostics"]
+    dist = np.linalg.norm(p.loc - p.target[:, None], axis=-1)
+    assert diag["t_s"][:3] == [0.1, 0.2, 0.3] and len(diag["t_s"]) == 20
+    ok = p.target_valid[:, 4]
+    assert diag["min_over_modes_m"][4] == pytest.approx(dist[ok, :, 4].min(1).mean())
+    last = np.array([19, 19, 19, 14, 19])
+    best = dist[np.arange(5), :, last].argmin(1)
+    assert diag["best_mode_m"][16] == pytest.approx(dist[[0, 1, 2, 4], best[[0, 1, 2, 4]], 16].mean())
+    assert diag["min_over_modes_m"][7] is None and diag["rows"][7] == 0
+    centre = p.loc[:, :, 9].mean(1, keepdims=True)
+    spread = np.linalg.norm(p.loc[:, :, 9] - centre, axis=-1).mean()
+    assert set(diag["mode_spread_m"]) == {"1", "2"}
+    assert diag["mode_spread_m"]["1"] == pytest.approx(spread)
+    # identical modes have no spread
+    p.loc[:] = p.loc[:, :1]
+    res = evaluate_predictions(p, tmp_path / "m2.csv", None)
+    assert json.loads(res.json_path.read_text())["step_diagnostics"]["mode_spread_m"]["2"] < 1e-9

@@ -4,10 +4,16 @@ Outputs (default folder ``RUN/eval/<split>/``; ``--out FILE`` puts the table at 
 it with the same stem):
 - ``metrics.csv`` (or ``.parquet``): the long table of ``horizons.breakdown_table``;
 - ``metrics.json``: the same numbers nested (overall at the full horizon, by cut, by behaviour, by
-  object type), plus the metric conventions and what was scored;
+  object type), plus the metric conventions and what was scored, and ``step_diagnostics`` (below);
 - ``submission.parquet`` (``<stem>.submission.parquet`` with ``--out``): the focal predictions in
   the map frame, ``av2`` ``ChallengeSubmission`` format (not with ``--all-scored``: a single-agent
   submission holds one track per scenario).
+
+**Step diagnostics** (``step_diagnostics``, also printed): at every 0.1 s step, the mean over the rows
+valid there of the min-over-modes displacement error and of the error of the best mode (lowest
+final-step error, the mode the AV2 metrics score), and at every whole second the mode spread: the
+mean over rows of the K modes' mean distance to their centroid. A decoder whose modes collapse
+(spread near 0) or whose first second is poorly anchored shows here, not in the horizon metrics.
 
 Metrics are computed in each agent's own frame (they are invariant to the rigid transform back to the
 map frame). A split without ground truth (AV2-style test) gets the submission only.
@@ -29,6 +35,7 @@ import pandas as pd
 from pctp_sumo.errors import PctpError
 from pctp_sumo.evaluation.horizons import breakdown_table, terminal_summary
 from pctp_sumo.evaluation.metrics import DEFAULT_KS, MISS_THRESHOLD_M
+from pctp_sumo.evaluation.metrics import STEP_HZ as STEP_HZ_EVAL
 from pctp_sumo.evaluation.submission import write_submission
 from pctp_sumo.scenarios.types import OBJECT_TYPES
 
@@ -100,6 +107,8 @@ def focal_behaviours(data_root: Path | None, scenario_ids: Sequence[str]) -> lis
 def json_ready(x: Any) -> Any:
     if isinstance(x, dict):
         return {str(k): json_ready(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [json_ready(v) for v in x]
     if isinstance(x, float | np.floating):
         return None if math.isnan(x) else float(x)
     if isinstance(x, np.integer):
@@ -181,8 +190,51 @@ def evaluate_predictions(
     table = breakdown_table(loc, prob, target, valid, groups, ks)
     write_table(table, metrics_path)
     payload = {**info, "ground_truth": True, "conventions": CONVENTIONS, **nested_metrics(table)}
+    payload["step_diagnostics"] = step_diagnostics(loc, target, valid)
     _atomic_write_text(json_path, json.dumps(json_ready(payload), indent=2))
     return EvalResult(table, metrics_path, json_path, sub_path)
+
+
+def step_diagnostics(loc: np.ndarray, target: np.ndarray, valid: np.ndarray) -> dict[str, Any]:
+    """Per-step errors and per-second mode spread (see the module docstring); loc (S, K, F, 2),
+    target (S, F, 2), valid (S, F). Steps without any valid row give NaN (None in JSON)."""
+    dist = np.linalg.norm(loc - target[:, None], axis=-1)  # (S, K, F)
+    last = valid.shape[1] - 1 - np.argmax(valid[:, ::-1], axis=1)  # each row's last valid step
+    best = np.argmin(dist[np.arange(len(dist)), :, last], axis=1)  # (S,) lowest final-step error
+    count = valid.sum(0)
+
+    def mean_over_rows(x: np.ndarray) -> list[float]:  # (S, F) → (F,) mean over valid rows
+        with np.errstate(invalid="ignore"):
+            return (np.where(valid, x, 0.0).sum(0) / np.where(count > 0, count, np.nan)).tolist()
+
+    spread = np.linalg.norm(loc - loc.mean(1, keepdims=True), axis=-1).mean(1)  # (S, F)
+    spread_all = np.nanmean(np.where(valid.any(1, keepdims=True), spread, np.nan), axis=0)
+    seconds = range(STEP_HZ_EVAL, loc.shape[2] + 1, STEP_HZ_EVAL)
+    return {
+        "t_s": [round((i + 1) / STEP_HZ_EVAL, 1) for i in range(loc.shape[2])],
+        "min_over_modes_m": mean_over_rows(dist.min(1)),
+        "best_mode_m": mean_over_rows(dist[np.arange(len(dist)), best]),
+        "rows": count.tolist(),
+        "mode_spread_m": {f"{s // STEP_HZ_EVAL}": float(spread_all[s - 1]) for s in seconds},
+    }
+
+
+def format_step_diagnostics(diag: dict[str, Any]) -> str:
+    """Two per-step tables (one row per second, one column per 0.1 s) and the spread per second."""
+    steps = len(diag["t_s"])
+    tables = (("min_over_modes_m", "min-over-modes error (m)"), ("best_mode_m", "best-mode error (m)"))
+    header = "  s   " + " ".join(f"+{(j + 1) / STEP_HZ_EVAL:>5.1f}" for j in range(STEP_HZ_EVAL))
+    lines = []
+    for key, title in tables:
+        lines += [f"{title} at each 0.1 s step (row: whole seconds before the step)", header]
+        for s0 in range(0, steps, STEP_HZ_EVAL):
+            vals = [math.nan if v is None else v for v in diag[key][s0 : s0 + STEP_HZ_EVAL]]
+            lines.append(f"{s0 // STEP_HZ_EVAL:3d}   " + " ".join(f"{v:6.2f}" for v in vals))
+    lines.append(
+        "mode spread (m, mean distance of the modes to their centroid): "
+        + ", ".join(f"{s} s {math.nan if v is None else v:.2f}" for s, v in diag["mode_spread_m"].items())
+    )
+    return "\n".join(lines)
 
 
 def read_run_info(run_dir: Path) -> dict[str, Any]:
@@ -239,6 +291,8 @@ def evaluate_run(
             print(f"{split} has no ground-truth futures: metrics skipped")
         else:
             print(terminal_summary(result.table))
+            diag = json.loads(result.json_path.read_text())["step_diagnostics"]
+            print(format_step_diagnostics(diag))
         for p in (result.metrics_path, result.json_path, result.submission_path):
             if p is not None:
                 print(f"wrote {p}")

@@ -1,0 +1,153 @@
+"""Loss balance: each loss term's gradient norm on the shared encoder, after a warm-up of real training.
+
+    python benchmarks/bench_grad_balance.py --data DIR [--preset small] [--horizon 60] [--warmup 150]
+        [--measure 8] [--set trajectory_query=reference --set pivot_grad=gain ...] [--seed 0]
+
+Trains ``--warmup`` optimizer steps exactly as ``pctp-sumo train`` does (AdamW, the preset's lr,
+linear warm-up then cosine over the warm-up steps, gradient clipping), counting the steps on which
+clipping was active (total gradient norm above ``grad_clip``). Then, on ``--measure`` further train
+batches, each term of ``model.loss`` is backpropagated alone and the L2 norm of its gradient over the
+encoder's parameters is recorded. Prints the mean norm per term, the largest/smallest ratio (aim: at
+most 5x) and, on the first ``--val`` val scenes, the min-over-modes error at 1 s and minFDE_6 at the
+horizon, so that settings (e.g. level weights) can be compared on the same runs. ``--set`` overrides
+``ModelConfig`` fields (``key=value``, values parsed as TOML, e.g. ``--set 'pivot_schedule=[1,3,6]'``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Subset
+
+from pctp_sumo.config import load_dataclass, to_dict
+from pctp_sumo.data.batch import Batch
+from pctp_sumo.data.cache import open_split
+from pctp_sumo.model import ModelConfig, build_model
+from pctp_sumo.training.config import preset
+from pctp_sumo.training.loop import cosine_lambda, param_groups
+
+
+def _overrides(items: list[str]) -> dict:
+    out = {}
+    for item in items:
+        key, _, value = item.partition("=")
+        out[key.strip()] = tomllib.loads(f"v = {value}")["v"]
+    return out
+
+
+def encoder_grad_norms(model, batch: Batch) -> dict[str, float]:
+    """L2 norm over the encoder's parameters of each loss term's gradient (one batch)."""
+    params = [p for p in model.encoder.parameters() if p.requires_grad]
+    from pctp_sumo.model.losses import loss_terms
+
+    terms = loss_terms(model.cfg, model.layout, batch, model(batch))
+    out = {}
+    for name, value in terms.items():
+        grads = torch.autograd.grad(value, params, retain_graph=True, allow_unused=True)
+        out[name] = math.sqrt(sum(float(g.pow(2).sum()) for g in grads if g is not None))
+    return out
+
+
+@torch.no_grad()
+def first_second_errors(model, scenes, horizon: int, batch_size: int = 32) -> tuple[float, float]:
+    """(min-over-modes error at 1 s, minFDE_6 at the horizon) on the focal agents of ``scenes``."""
+    model.eval()
+    at_1s, fde = [], []
+    loader = DataLoader(
+        scenes, batch_size=batch_size, collate_fn=functools.partial(Batch.collate, horizon=horizon)
+    )
+    for b in loader:
+        pred = model(b)
+        rows = b.focal_index
+        err = torch.linalg.vector_norm(pred.loc[rows] - b.target[rows].unsqueeze(1), dim=-1)  # (S, K, F)
+        ok1, okf = b.target_valid[rows, 9], b.target_valid[rows, -1]
+        at_1s += err[:, :, 9].min(-1).values[ok1].tolist()
+        fde += err[:, :, -1].min(-1).values[okf].tolist()
+    model.train()
+    return float(np.mean(at_1s)), float(np.mean(fde))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, required=True)
+    ap.add_argument("--preset", default="small")
+    ap.add_argument("--horizon", type=int, default=60)
+    ap.add_argument("--warmup", type=int, default=150, help="optimizer steps before measuring")
+    ap.add_argument("--measure", type=int, default=8, help="batches whose per-term gradients are measured")
+    ap.add_argument("--val", type=int, default=200, help="val scenes for the error check (0 = skip)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=1)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    run = preset(args.preset)
+    t = run.train
+    cfg = load_dataclass(ModelConfig, {**to_dict(run.model), **_overrides(args.set)}, "--set", "model")
+    scenes = open_split(args.data, "train")
+    torch.manual_seed(args.seed)
+    model = build_model(cfg, num_history=scenes.num_history, horizon=args.horizon)
+    opt = torch.optim.AdamW(param_groups(model, t.weight_decay), lr=t.lr)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, cosine_lambda(args.warmup, t.warmup_steps))
+    loader = DataLoader(
+        scenes,
+        batch_size=t.batch_size,
+        shuffle=True,
+        generator=torch.Generator().manual_seed(args.seed),
+        collate_fn=functools.partial(Batch.collate, horizon=args.horizon),
+    )
+    batches = iter(())
+    clipped = steps = 0
+    norms: list[float] = []
+    model.train()
+    while steps < args.warmup:
+        batch = next(batches, None)
+        if batch is None:
+            batches = iter(loader)
+            continue
+        loss, _ = model.loss(batch, model(batch))
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), t.grad_clip or math.inf))
+        clipped += bool(t.grad_clip > 0 and norm > t.grad_clip)
+        norms.append(norm)
+        opt.step()
+        sched.step()
+        steps += 1
+    per_term: dict[str, list[float]] = {}
+    for _ in range(args.measure):
+        batch = next(batches, None)
+        if batch is None:
+            batches = iter(loader)
+            batch = next(batches)
+        for k, v in encoder_grad_norms(model, batch).items():
+            per_term.setdefault(k, []).append(v)
+    changed = {k: v for k, v in _overrides(args.set).items()}
+    print(
+        f"{cfg.method} {args.preset} horizon {args.horizon} seed {args.seed} {changed or ''}: "
+        f"{args.warmup} warm-up steps, clipping (grad_clip = {t.grad_clip}) active on {clipped} of them "
+        f"({100 * clipped / max(1, steps):.0f} %; last 50: "
+        f"{100 * np.mean(np.array(norms[-50:]) > (t.grad_clip or math.inf)):.0f} %); median total norm "
+        f"{np.median(norms[-50:]):.2f}"
+    )
+    means = {k: float(np.mean(v)) for k, v in per_term.items()}
+    for k, v in means.items():
+        print(f"  {k:14s} encoder grad norm {v:9.4f}")
+    nonzero = [v for v in means.values() if v > 0]
+    print(f"  largest / smallest term: {max(nonzero) / min(nonzero):.2f}x (aim <= 5x)")
+    if args.val:
+        val = open_split(args.data, "val")
+        err1, fde = first_second_errors(model, Subset(val, range(min(args.val, len(val)))), args.horizon)
+        print(
+            f"  val ({min(args.val, len(val))} scenes, focal): min-over-modes error at 1 s {err1:.3f} m, "
+            f"minFDE_6 {fde:.3f} m"
+        )
+
+
+if __name__ == "__main__":
+    main()
