@@ -50,7 +50,7 @@ def test_sweep_writes_a_report_with_every_cell(swept: dict[str, Path]) -> None:
     cells = sorted(p.name for p in swept["cells"].iterdir())
     assert cells == [
         "h030-cv-seed0",
-        "h030-pctp-s1_3-seed0",
+        "h030-pctp-s1_2_6-seed0",
         "h060-cv-seed0",
         "h060-pctp-s1-seed0",
         "h060-pctp-s1_2_6-seed0",
@@ -59,7 +59,7 @@ def test_sweep_writes_a_report_with_every_cell(swept: dict[str, Path]) -> None:
     assert "5 of 5 cells finished" in md and "Pivot schedule ablation" in md
     for png in ("metric_vs_horizon.png", "gain_vs_horizon.png", "schedules.png", "metric_vs_cut.png"):
         assert (report / png).read_bytes()[:4] == b"\x89PNG"
-    res = json.loads((swept["cells"] / "h030-pctp-s1_3-seed0" / "metrics.json").read_text())
+    res = json.loads((swept["cells"] / "h030-pctp-s1_2_6-seed0" / "metrics.json").read_text())
     assert list(res["by_cut"]) == ["10", "20", "30"] and res["rows"] == 4
 
 

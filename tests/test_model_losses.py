@@ -2,8 +2,12 @@
 
 import math
 
+import pytest
 import torch
 
+from pctp_sumo.config import load_dataclass
+from pctp_sumo.errors import PctpError
+from pctp_sumo.model import ModelConfig
 from pctp_sumo.model.losses import index_mean, laplace_nll, mixture_nll, pivot_level_weights, wta_mode
 from pctp_sumo.model.pivots import pivot_layout
 
@@ -71,3 +75,11 @@ def test_pivot_weights():
     lay = pivot_layout(60, (1, 2, 6))
     assert pivot_level_weights(lay, "paper") == (1.0, 0.5, 10 / 60)
     assert pivot_level_weights(lay, "reference") == (0.125, 0.25, 0.75)
+    assert pivot_level_weights(lay, "paper", 3.0) == (3.0, 1.5, 0.5)
+
+
+@pytest.mark.parametrize("scale", [0.0, -1.0, float("nan")])
+def test_pivot_loss_scale_must_be_positive(scale):
+    with pytest.raises(PctpError) as e:
+        load_dataclass(ModelConfig, {"pivot_loss_scale": scale}, "cfg.toml", "model")
+    assert "pivot_loss_scale" in str(e.value) and "cfg.toml" in str(e.value)

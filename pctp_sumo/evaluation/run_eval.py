@@ -223,7 +223,9 @@ def format_step_diagnostics(diag: dict[str, Any]) -> str:
     """Two per-step tables (one row per second, one column per 0.1 s) and the spread per second."""
     steps = len(diag["t_s"])
     tables = (("min_over_modes_m", "min-over-modes error (m)"), ("best_mode_m", "best-mode error (m)"))
-    header = "  s   " + " ".join(f"+{(j + 1) / STEP_HZ_EVAL:>5.1f}" for j in range(STEP_HZ_EVAL))
+    header = "  s   " + " ".join(
+        f"{'+' + format((j + 1) / STEP_HZ_EVAL, '.1f'):>6s}" for j in range(STEP_HZ_EVAL)
+    )
     lines = []
     for key, title in tables:
         lines += [f"{title} at each 0.1 s step (row: whole seconds before the step)", header]

@@ -98,6 +98,7 @@ class ModelConfig:
     use_ptp: bool = True
     # loss
     pivot_loss_weights: Literal["paper", "reference"] = "paper"  # Δ_l/T_f, or 0.75·P_l/P_max
+    pivot_loss_scale: float = 3.0  # multiplies every level's weight (see "Loss balance" above)
     beta: float = 1.0  # weight of the mode-classification (mixture NLL) loss
     # constant velocity: K identical copies, or K speed factors spread over [0.5, 1.5]
     cv_modes: Literal["copies", "speed_scaled"] = "copies"
@@ -130,6 +131,11 @@ class ModelConfig:
             raise ValueError(f"model.dropout must be in [0, 1), got {self.dropout}")
         if self.beta < 0:
             raise ValueError(f"model.beta must not be negative, got {self.beta}")
+        if not self.pivot_loss_scale > 0:
+            raise ValueError(
+                f"model.pivot_loss_scale must be positive, got {self.pivot_loss_scale} "
+                "(without pivot losses the pivot heads never learn)"
+            )
         for name in ("pl2pl_radius", "pl2a_radius", "a2a_radius", "pl2m_radius", "a2m_radius"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"model.{name} must be positive, got {getattr(self, name)}")

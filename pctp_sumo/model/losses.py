@@ -1,4 +1,4 @@
-"""Losses (paper §3.4, pcnet.md §2), all in the agent frame, masked by ``batch.target_valid``
+"""Losses (paper §3.4; the reference code's terms), all in the agent frame, masked by ``batch.target_valid``
 (QCNet's predict mask: agents valid at the last observed step, per future step).
 
 - **WTA.** With pivots: k* = argmin_k Σ_levels Σ_j valid·‖μ^l_{k,j} − y‖₂ (reference: all levels);
@@ -7,7 +7,7 @@
 - **Regression.** Laplace NLL ``log 2b + |y − μ|/b`` summed over x, y; reduced per index (time step or
   pivot) as a mean over the agents valid there, then a mean over indices (QCNet).
 - **Pivot weights.** ``paper``: level l weighted Δ_l/T_f (1, ½, ⅙ for (1, 2, 6)); ``reference``:
-  0.75·P_l/P_max (pcnet.md §2.4).
+  0.75·P_l/P_max (the reference code); either times ``pivot_loss_scale``.
 - **Classification.** Mixture NLL of the endpoint under the detached final locations/scales,
   −logsumexp_k(log softmax π_k − NLL_k), mean over agents whose last future step is valid; weight β.
 """
@@ -63,11 +63,12 @@ def mixture_nll(
     return (per_agent * m).sum() / m.sum().clamp(min=1.0)
 
 
-def pivot_level_weights(layout: PivotLayout, kind: str) -> tuple[float, ...]:
+def pivot_level_weights(layout: PivotLayout, kind: str, scale: float = 1.0) -> tuple[float, ...]:
+    """Each level's loss weight: ``scale`` × (Δ_l/T_f for ``paper``, 0.75·P_l/P_max for ``reference``)."""
     if kind == "paper":
-        return tuple(d / layout.horizon for d in layout.intervals)
+        return tuple(scale * d / layout.horizon for d in layout.intervals)
     p_max = max(layout.schedule)
-    return tuple(0.75 * p / p_max for p in layout.schedule)
+    return tuple(scale * 0.75 * p / p_max for p in layout.schedule)
 
 
 def loss_terms(
@@ -82,7 +83,7 @@ def loss_terms(
         ys = [y[:, i] for i in idx]
         ms = [valid[:, i] for i in idx]
         best = wta_mode([loc for loc, _ in pred.pivots], ys, ms)
-        weights = pivot_level_weights(layout, cfg.pivot_loss_weights)
+        weights = pivot_level_weights(layout, cfg.pivot_loss_weights, cfg.pivot_loss_scale)
         for level, ((loc, scale), yl, ml, w) in enumerate(zip(pred.pivots, ys, ms, weights)):
             nll = laplace_nll(take_mode(loc, best), take_mode(scale, best), yl)
             terms[f"pivot_{level + 1}"] = w * index_mean(nll, ml)

@@ -2,7 +2,7 @@
 
 A schedule lists the pivot count of each level, coarse to fine, e.g. ``(1, 2, 6)`` for a 60-step
 future. Level ``l`` has interval ``Δ_l = F / P_l`` steps and its pivots sit at the 0-indexed future
-indices ``Δ_l − 1, 2Δ_l − 1, …, F − 1`` (paper eq. 4, pcnet.md §1.2).
+indices ``Δ_l − 1, 2Δ_l − 1, …, F − 1`` (paper eq. 4; the reference code's slicing).
 
 Pivot-guided decoding splits the future into the finest level's ``P_L`` segments of ``Δ_L`` steps;
 segment ``j`` (future indices ``jΔ_L … (j+1)Δ_L − 1``) is governed by pivot ``j − 1`` of the finest

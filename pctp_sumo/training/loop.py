@@ -302,8 +302,9 @@ def _train(
                 raise PctpError(msg)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
-            if t.grad_clip > 0:
-                torch.nn.utils.clip_grad_norm_(model.parameters(), t.grad_clip)
+            if t.grad_clip > 0:  # train_clipped in log.csv: the share of steps clipping was active on
+                norm = torch.nn.utils.clip_grad_norm_(model.parameters(), t.grad_clip)
+                sums["clipped"] = sums.get("clipped", 0.0) + float(norm > t.grad_clip)
             optimizer.step()
             scheduler.step()
             step += 1

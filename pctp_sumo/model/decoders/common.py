@@ -5,7 +5,7 @@ Each query belongs to agent n at its pose at the last observed step (map frame).
 - t2m: the agent's own encoded history tokens within the last ``num_t2m_steps`` steps;
 - pl2m: polygons within ``pl2m_radius``; a2m: other agents (valid at the last encoded step) within
   ``a2m_radius``, both around the agent's current position — never around predicted pivots
-  (pcnet.md §1.3). Graphs and edge embeddings are built once per forward and shared by all blocks;
+  (as in the reference code). Graphs and edge embeddings are built once per forward and shared by all blocks;
   edges are per agent and serve all K mode queries of that agent.
 """
 
