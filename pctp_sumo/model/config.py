@@ -45,6 +45,34 @@ class ModelConfig:
       the shared encoder by Δ_l (× 120 at 12 s). ``"gain"`` backpropagates through the ×Δ_l gain;
       ``pivot_per_step = false`` is the reference's per-pivot displacement in metres.
 
+    **Loss balance** (``python benchmarks/bench_grad_balance.py --data D --horizon H --warmup 100
+    --measure 6 [--set ...]``, D = 4,000 train / 500 val scenes of ``datasets/long12s.toml``,
+    ``small``, seed 0): each term's gradient norm on the encoder after 100 training steps, the share of
+    the last 50 steps on which ``grad_clip = 5`` was active, and the val (200 scenes) min-over-modes
+    error at 1 s / minFDE₆.
+
+    ======================================  ====  =============  ========  ===============
+    pivot gradient, level weights           H     largest/least  clipped   val 1 s / FDE₆
+    ======================================  ====  =============  ========  ===============
+    gain (× Δ_l), paper × 1                 120   435× (pivot_1) 100 %     2.58 / 38.9 m
+    metric, paper × 1                       120   14×  (traj)    0 %       1.11 / 32.9 m
+    metric, reference × 1                   120   67×            4 %       0.90 / 31.0 m
+    metric, paper × 3 (**default**)         120   1.6×           0 %       0.98 / 29.0 m
+    metric, reference × 3                   120   19×            18 %      0.83 / 29.6 m
+    metric, paper × 1                       60    8.1×           46 %      1.08 / 11.8 m
+    metric, paper × 3 (**default**)         60    2.7×           46 %      1.25 / 12.0 m
+    metric, reference × 3                   60    21× (pivot_3)  86 %      0.98 / 10.3 m
+    ======================================  ====  =============  ========  ===============
+
+    The × Δ_l gain let the endpoint term set the clip on every step; the metric gradient removes
+    that, after which the trajectory term dominates unless the pivot terms are scaled up. With the
+    paper's Δ_l/T_f the three levels' encoder gradients come out within 1.5× of each other (the finer
+    levels' larger gradients are offset by their smaller weights), so ``pivot_loss_scale = 3`` with
+    ``paper`` weights is the default: every term within 5× of every other at 6 and 12 s. The
+    reference's finest-heaviest order gave the better val errors in these short single-seed runs
+    (10.3 vs 12.0 m minFDE₆ at 6 s) but lets the finest level drive the encoder (21×) and keeps
+    clipping active on most steps; which order wins after longer training is not settled here.
+
     Two more defaults keep its cost near QCNet's: the pivot block has ``num_pivot_layers = 1``
     cross-attention layer per pass (reference: 2) and the trajectory is decoded ``one_shot`` (the
     reference's shipped config; its compiled config uses ``recurrent``).
