@@ -207,8 +207,8 @@ def _summary(cells: pd.DataFrame, diffs: pd.DataFrame) -> str:
     """The numeric tables of report.md (the prose is written by hand around them)."""
     lines = [
         "| horizon | method | cells | brier-minFDE6 | minFDE6 | minADE6 | 1 s min-over-modes | "
-        "1 s mode spread | train CPU s / cell |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "1 s mode spread | clipped steps | train CPU s / cell |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for (h, method), c in cells.groupby(["horizon", "method"]):
 
@@ -218,7 +218,7 @@ def _summary(cells: pd.DataFrame, diffs: pd.DataFrame) -> str:
         lines.append(
             f"| {h / 10:g} s | {LABELS[method]} | {len(c)} | {ms('brier_minFDE_6')} | {ms('minFDE_6')} | "
             f"{ms('minADE_6')} | {ms('eval_err_1s_min')} | {ms('eval_spread_1s')} | "
-            f"{c['train_cpu_s'].mean():.0f} |"
+            f"{100 * c['train_clipped'].mean():.0f} % | {c['train_cpu_s'].mean():.0f} |"
         )
     lines += [
         "",
