@@ -303,7 +303,8 @@ def _header_section(r: _Report) -> list[str]:
         "",
         f"Dataset `{spec.data.path}`, split `{spec.split}`, {rows}"
         f"{'scored' if spec.all_scored else 'focal'} agents per cell; preset `{spec.preset}`; "
-        f"seeds {list(spec.seeds)}; "
+        f"seeds {list(spec.seeds)}; PCTP pivot schedule {list(spec.schedule)} at {spec.schedule_horizon} "
+        f"steps, scaled to each horizon with keep = {spec.schedule_scaling}; "
         f"{len(r.results)} of {n_cells} cells finished.",
         "",
         f"**Metric conventions.** {CONVENTIONS} Each model is trained at its own horizon; "

@@ -29,12 +29,53 @@ class ModelConfig:
     - ``mlp``: one-shot MLP decoder on the agent's last encoding plus a mode embedding, no attention.
     - ``cv``: constant velocity from the last observed velocity; no parameters (see ``cv_modes``).
 
-    PCTP departs from the reference code in three defaults. Two keep its cost near QCNet's (the aims:
-    parameters below the reference code's +27 % over QCNet, step time ≤ 1.3× QCNet's): the pivot block has
-    ``num_pivot_layers = 1`` cross-attention layer per pass (reference: 2) and the trajectory is decoded
-    ``one_shot`` (the reference's shipped config; its compiled config uses ``recurrent``). The third,
-    ``pivot_per_step``, makes pivot heads learn at the trajectory heads' output scale (see
-    ``decoders/pctp.py``); set it false for the reference's parameterisation.
+    PCTP follows the paper (§3.2–3.3) where the reference code departs from it, and keeps each
+    reference behaviour as an option:
+
+    - ``trajectory_query = "pivot"``: every finest-level pivot and the current position p_0 gets its
+      own query (Fourier of its agent-frame position, of the displacement to the next pivot and of its
+      time, plus the detached pivot-stage mode query), which attends to history, map and agents; segment
+      i is decoded from p_i's query as offsets from p_i. ``"reference"``: one query per mode, the GRU
+      embedding of the detached finest pivots (the reference code).
+    - ``pivot_reembed = true``: between levels the detached pivots are embedded and fused into the
+      query (q^(l) = E_pivot(P^(l−1))); false = the reference's plain carry-over of the query state.
+    - ``pivot_per_step`` with ``pivot_grad = "metric"``: pivot heads output per-step displacements ×
+      Δ_l (so they start at the trajectory heads' scale), but each output's gradient is passed back as
+      if one unit were one metre, so a long interval does not multiply the pivot losses' gradient on
+      the shared encoder by Δ_l (× 120 at 12 s). ``"gain"`` backpropagates through the ×Δ_l gain;
+      ``pivot_per_step = false`` is the reference's per-pivot displacement in metres.
+
+    **Loss balance** (``python benchmarks/bench_grad_balance.py --data D --horizon H --warmup 100
+    --measure 6 [--set ...]``, D = 4,000 train / 500 val scenes of ``datasets/long12s.toml``,
+    ``small``, seed 0): each term's gradient norm on the encoder after 100 training steps, the share of
+    the last 50 steps on which ``grad_clip = 5`` was active, and the val (200 scenes) min-over-modes
+    error at 1 s / minFDE₆.
+
+    ======================================  ====  =============  ========  ===============
+    pivot gradient, level weights           H     largest/least  clipped   val 1 s / FDE₆
+    ======================================  ====  =============  ========  ===============
+    gain (× Δ_l), paper × 1                 120   435× (pivot_1) 100 %     2.58 / 38.9 m
+    metric, paper × 1                       120   14×  (traj)    0 %       1.11 / 32.9 m
+    metric, reference × 1                   120   67×            4 %       0.90 / 31.0 m
+    metric, paper × 3 (**default**)         120   1.6×           0 %       0.98 / 29.0 m
+    metric, reference × 3                   120   19×            18 %      0.83 / 29.6 m
+    metric, paper × 1                       60    8.1×           46 %      1.08 / 11.8 m
+    metric, paper × 3 (**default**)         60    2.7×           46 %      1.25 / 12.0 m
+    metric, reference × 3                   60    21× (pivot_3)  86 %      0.98 / 10.3 m
+    ======================================  ====  =============  ========  ===============
+
+    The × Δ_l gain let the endpoint term set the clip on every step; the metric gradient removes
+    that, after which the trajectory term dominates unless the pivot terms are scaled up. With the
+    paper's Δ_l/T_f the three levels' encoder gradients come out within 1.5× of each other (the finer
+    levels' larger gradients are offset by their smaller weights), so ``pivot_loss_scale = 3`` with
+    ``paper`` weights is the default: every term within 5× of every other at 6 and 12 s. The
+    reference's finest-heaviest order gave the better val errors in these short single-seed runs
+    (10.3 vs 12.0 m minFDE₆ at 6 s) but lets the finest level drive the encoder (21×) and keeps
+    clipping active on most steps; which order wins after longer training is not settled here.
+
+    Two more defaults keep its cost near QCNet's: the pivot block has ``num_pivot_layers = 1``
+    cross-attention layer per pass (reference: 2) and the trajectory is decoded ``one_shot`` (the
+    reference's shipped config; its compiled config uses ``recurrent``).
 
     Table-4 ablation switches (``pctp`` only):
 
@@ -75,7 +116,9 @@ class ModelConfig:
     num_propose_steps: int = 3  # recurrent chunks of QCNet's proposal and of PCTP's recurrent decoding
     pivot_schedule: tuple[int, ...] = (1, 2, 6)  # pivots per level, coarse → fine, at the horizon
     pivot_per_step: bool = True  # pivot heads output per-step displacements × Δ_l (reference: per pivot)
-    pivot_reembed: bool = False  # paper: fuse Fourier-embedded pivots into the query between levels
+    pivot_grad: Literal["metric", "gain"] = "metric"  # backward of the × Δ_l gain (see above)
+    pivot_reembed: bool = True  # paper: fuse embedded pivots into the query between levels
+    trajectory_query: Literal["pivot", "reference"] = "pivot"  # per-pivot queries, or one per mode
     trajectory_decoding: Literal["one_shot", "recurrent"] = "one_shot"
     refine: bool = True  # QCNet-style refinement after the proposal / pivot-guided trajectory
     use_pp: bool = True
@@ -83,6 +126,7 @@ class ModelConfig:
     use_ptp: bool = True
     # loss
     pivot_loss_weights: Literal["paper", "reference"] = "paper"  # Δ_l/T_f, or 0.75·P_l/P_max
+    pivot_loss_scale: float = 3.0  # multiplies every level's weight (see "Loss balance" above)
     beta: float = 1.0  # weight of the mode-classification (mixture NLL) loss
     # constant velocity: K identical copies, or K speed factors spread over [0.5, 1.5]
     cv_modes: Literal["copies", "speed_scaled"] = "copies"
@@ -115,6 +159,11 @@ class ModelConfig:
             raise ValueError(f"model.dropout must be in [0, 1), got {self.dropout}")
         if self.beta < 0:
             raise ValueError(f"model.beta must not be negative, got {self.beta}")
+        if not self.pivot_loss_scale > 0:
+            raise ValueError(
+                f"model.pivot_loss_scale must be positive, got {self.pivot_loss_scale} "
+                "(without pivot losses the pivot heads never learn)"
+            )
         for name in ("pl2pl_radius", "pl2a_radius", "a2a_radius", "pl2m_radius", "a2m_radius"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"model.{name} must be positive, got {getattr(self, name)}")

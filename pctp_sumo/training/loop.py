@@ -446,9 +446,10 @@ def _train_epoch(
             raise PctpError(msg)
         fit.optimizer.zero_grad(set_to_none=True)
         fit.scaler.scale(loss).backward()
-        if t.grad_clip > 0:
+        if t.grad_clip > 0:  # train_clipped in log.csv: the share of steps clipping was active on
             fit.scaler.unscale_(fit.optimizer)
-            torch.nn.utils.clip_grad_norm_(fit.model.parameters(), t.grad_clip)
+            norm = torch.nn.utils.clip_grad_norm_(fit.model.parameters(), t.grad_clip)
+            sums["clipped"] = sums.get("clipped", 0.0) + float(norm > t.grad_clip)
         fit.scaler.step(fit.optimizer)
         fit.scaler.update()
         fit.scheduler.step()
