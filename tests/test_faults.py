@@ -869,7 +869,7 @@ FAULTS: list[Fault] = [
             "--out",
             str(c.tmp / "report"),
         ],
-        r"spec\.toml: 1 of 2 cells failed \(first: h030-pctp-s1_3-seed0: "
+        r"spec\.toml: 1 of 2 cells failed \(first: h030-pctp-s1_2_6-seed0: "
         r".*(loss is not finite|training diverged)",
         report_written,
         case=1,
