@@ -53,16 +53,8 @@ _COLUMNS = (
     "city",
 )
 # Columns converted to numbers; a string column here is not AV2 (and numpy would fail on it deep inside).
-_NUMERIC_COLUMNS = (
-    "object_category",
-    "timestep",
-    "position_x",
-    "position_y",
-    "heading",
-    "velocity_x",
-    "velocity_y",
-    "start_timestamp",
-    "num_timestamps",
+_NUMERIC_COLUMNS = tuple(
+    c for c in _COLUMNS if c not in ("track_id", "object_type", "scenario_id", "focal_track_id", "city")
 )
 _OBJECT_TYPES = {t.value: t for t in ObjectType}
 _LANE_TYPES = {t.value: t for t in LaneType}
