@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from pctp_sumo.errors import PctpError
+from pctp_sumo.fileio import read_text
 
 T = TypeVar("T")
 
@@ -22,16 +23,7 @@ T = TypeVar("T")
 def read_toml(path: str | Path) -> dict[str, Any]:
     """Read a TOML file; a missing or malformed file raises PctpError naming it."""
     path = Path(path)
-    if path.is_dir():
-        raise PctpError(f"{path}: is a folder, not a TOML file")
-    try:
-        text = path.read_bytes().decode("utf-8")
-    except FileNotFoundError:
-        raise PctpError(f"{path}: file not found") from None
-    except OSError as e:
-        raise PctpError(f"{path}: cannot read: {e.strerror or e}") from None
-    except UnicodeDecodeError:
-        raise PctpError(f"{path}: not a text file (not UTF-8); expected TOML") from None
+    text = read_text(path, "a TOML file")
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:

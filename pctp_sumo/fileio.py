@@ -90,3 +90,19 @@ def writable_file(path: str | Path, what: str = "output file") -> Path:
         raise PctpError(f"{what} {path} is a folder; give a file path")
     writable_dir(path.parent, f"folder of {what} {path.name!r},", create=False)
     return path
+
+
+def read_text(path: str | Path, what: str, missing: str = "file not found") -> str:
+    """A whole UTF-8 text file; a folder, a missing, unreadable or binary file raises PctpError naming
+    it, with ``what`` saying what the file should have been (e.g. "a TOML file", "a run's config.json")."""
+    path = Path(path)
+    if path.is_dir():
+        raise PctpError(f"{path}: is a folder, not {what}")
+    try:
+        return path.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise PctpError(f"{path}: {missing}") from None
+    except OSError as e:
+        raise PctpError(f"{path}: cannot read: {e.strerror or e}") from None
+    except UnicodeDecodeError:
+        raise PctpError(f"{path}: not a text file (not UTF-8); not {what}") from None

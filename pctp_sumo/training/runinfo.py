@@ -16,6 +16,7 @@ from pathlib import Path
 from pctp_sumo.config import load_dataclass
 from pctp_sumo.constants import BEST_CHECKPOINT, CHECKPOINT_DIR, LAST_CHECKPOINT, RUN_CONFIG_FILE
 from pctp_sumo.errors import PctpError
+from pctp_sumo.fileio import read_text
 from pctp_sumo.training.config import RunConfig, run_config_from_dict
 
 
@@ -96,16 +97,10 @@ def read_run_info(run_dir: str | Path) -> RunInfo:
     path = run_config_path(run_dir)
     if not run_dir.is_dir():
         raise PctpError(f"{run_dir}: no such run folder")
-    if path.is_dir():
-        raise PctpError(f"{path}: is a folder, not a run's config.json")
+    missing = f"missing; is {run_dir} a run folder written by `pctp-sumo train`?"
+    text = read_text(path, "a run's config.json", missing)
     try:
-        data = json.loads(path.read_bytes().decode("utf-8"))
-    except FileNotFoundError:
-        raise PctpError(f"{path}: missing; is {run_dir} a run folder written by `pctp-sumo train`?") from None
-    except OSError as e:
-        raise PctpError(f"{path}: cannot read: {e.strerror or e}") from None
-    except UnicodeDecodeError:
-        raise PctpError(f"{path}: not a text file (not UTF-8); not a run's config.json") from None
+        data = json.loads(text)
     except json.JSONDecodeError as e:
         raise PctpError(f"{path}: not valid JSON: {e}") from None
     if not isinstance(data, dict):
