@@ -19,6 +19,12 @@ from pctp_sumo.errors import PctpError
 _DISK_FULL = {errno.ENOSPC, errno.EDQUOT}
 
 
+def cache_dir() -> Path:
+    """The per-user cache outside any checkout: ``$PCTP_SUMO_CACHE``, default ``~/.cache/pctp-sumo``
+    (built networks, map archives, sweep runs)."""
+    return Path(os.environ.get("PCTP_SUMO_CACHE", Path.home() / ".cache" / "pctp-sumo"))
+
+
 def is_disk_full(e: BaseException) -> bool:
     """True for 'no space left' / 'quota exceeded', also when a library (pyarrow) lost the errno."""
     if not isinstance(e, OSError):

@@ -6,14 +6,14 @@ other. Horizons are given in seconds and turned into steps at the AV2 rate of 10
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Literal
 
 from pctp_sumo.config import load_dataclass, read_toml
 from pctp_sumo.constants import STEP_HZ
 from pctp_sumo.errors import PctpError
-from pctp_sumo.model.config import Method
+from pctp_sumo.model.config import Method, ModelConfig
 from pctp_sumo.model.pivots import pivot_layout, scale_schedule
 
 Family = Literal["methods", "schedules", "ablations"]
@@ -22,12 +22,14 @@ Family = Literal["methods", "schedules", "ablations"]
 @dataclass(frozen=True)
 class Ablation:
     """A named set of PCTP's Table-4 switches (PP: pivot prediction, MSP: multi-scale pivots, PTP:
-    pivot-guided trajectory)."""
+    pivot-guided trajectory), and optionally other ``[model]`` settings that make a PCTP variant
+    (e.g. the reference code's decoder: ``model = {trajectory_query = "reference", ...}``)."""
 
     name: str
     use_pp: bool = True
     use_msp: bool = True
     use_ptp: bool = True
+    model: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -65,6 +67,7 @@ class SweepSpec:
     split: Literal["val", "test"] = "val"
     all_scored: bool = False  # score every scored agent, not only the focal one
     device: str = "cpu"
+    workers: int = 1  # cells trained side by side (processes); give each train.threads = 1
     model: dict[str, Any] = field(default_factory=dict)  # [model] overrides on top of the preset
     train: dict[str, Any] = field(default_factory=dict)  # [train] overrides on top of the preset
 
@@ -79,6 +82,12 @@ class SweepSpec:
         for key in ("horizon", "seed"):
             if key in self.train:
                 raise ValueError(f"train.{key} is set by the grid, not in [train]")
+        if self.workers < 1:
+            raise ValueError(f"workers must be at least 1, got {self.workers}")
+        for a in self.ablations:
+            for key in ("method", "pivot_schedule", "use_pp", "use_msp", "use_ptp"):
+                if key in a.model:
+                    raise ValueError(f"ablation {a.name!r}: model.{key} is set by the grid or the switches")
         names = [a.name for a in self.ablations]
         if len(set(names)) != len(names) or "full" in names:
             raise ValueError("ablation names must be unique and not 'full'")
@@ -95,6 +104,8 @@ class Cell:
     use_msp: bool
     use_ptp: bool
     seed: int
+    variant: str = ""  # an ablation's name when it sets other [model] settings (part of the key)
+    model: tuple[tuple[str, Any], ...] = ()  # those settings, sorted by name
 
     @property
     def key(self) -> str:
@@ -106,6 +117,8 @@ class Cell:
                 for s, on in (("pp", self.use_pp), ("msp", self.use_msp), ("ptp", self.use_ptp))
                 if not on
             )
+            if self.variant:
+                name += f"-{self.variant}"
         return f"{name}-seed{self.seed}"
 
 
@@ -127,6 +140,11 @@ def load_spec(path: str | Path) -> SweepSpec:
             pivot_layout(spec.schedule_horizon, schedule)
         except PctpError as e:
             raise PctpError(f"{path}: schedule_horizon = {spec.schedule_horizon}: {e}") from None
+    known = {f.name for f in fields(ModelConfig)}
+    for a in spec.ablations:
+        unknown = sorted(set(a.model) - known)
+        if unknown:
+            raise PctpError(f"{path}: ablation {a.name!r}: unknown [model] setting(s) {', '.join(unknown)}")
     for name in ("horizons_s", "schedule_horizons_s", "ablation_horizons_s"):
         for s in getattr(spec, name) or ():
             if s <= 0 or abs(s * STEP_HZ - round(s * STEP_HZ)) > 1e-9:
@@ -152,7 +170,9 @@ def plan(spec: SweepSpec) -> list[PlanItem]:
 
     def cell(h: int, method: str, schedule: tuple[int, ...], seed: int, abl: Ablation | None = None) -> Cell:
         a = abl or Ablation("full")
-        return Cell(h, method, scaled(schedule, h), a.use_pp, a.use_msp, a.use_ptp, seed)
+        model = tuple(sorted(a.model.items()))
+        variant = a.name if model else ""
+        return Cell(h, method, scaled(schedule, h), a.use_pp, a.use_msp, a.use_ptp, seed, variant, model)
 
     items = []
     for s in spec.horizons_s:

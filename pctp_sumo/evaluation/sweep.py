@@ -21,15 +21,20 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import multiprocessing
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
+
+import numpy as np
+import pandas as pd
 
 from pctp_sumo.constants import MANIFEST_FILE
 from pctp_sumo.errors import PctpError
 from pctp_sumo.evaluation.run_eval import focal_behaviours, json_ready
 from pctp_sumo.evaluation.spec import Cell, SweepSpec, load_spec, plan, steps
-from pctp_sumo.fileio import atomic_write
+from pctp_sumo.fileio import atomic_path, atomic_write, cache_dir
 from pctp_sumo.metrics import metric_columns, nested_metrics, score_predictions
 
 
@@ -38,6 +43,7 @@ def cell_config(spec: SweepSpec, cell: Cell) -> dict[str, Any]:
     content: preset plus [model] and [train] overrides)."""
     model = {
         **spec.model,
+        **dict(cell.model),
         "method": cell.method,
         "pivot_schedule": list(cell.schedule),
         "use_pp": cell.use_pp,
@@ -132,8 +138,49 @@ def _check_settings(cell_dir: Path, settings: dict[str, Any]) -> None:
     _write_json(path, settings)
 
 
+ROWS_FILE = "rows.parquet"
+
+
+def cell_rows(preds: Any, data: Path) -> pd.DataFrame:
+    """One row per scored agent of a cell's predictions: its K = 6 metrics, whether it is the scene's
+    focal agent, and the scene's focal behaviour (over the recorded future) from the manifest. The
+    paired analysis joins these on (scenario_id, track_id) across cells of the same seed."""
+    from pctp_sumo.metrics.av2 import row_metrics
+
+    manifest = pd.read_parquet(data / MANIFEST_FILE, columns=["scenario_id", "focal_track_id"])
+    focal = dict(zip(manifest["scenario_id"].astype(str), manifest["focal_track_id"].astype(str)))
+    behaviour = focal_behaviours(data, preds.scenario_ids) or ["unknown"] * len(preds)
+    r6 = row_metrics(preds.loc, preds.prob, preds.target, preds.target_valid, ks=(6,))[6]
+    return pd.DataFrame(
+        {
+            "scenario_id": [str(s) for s in preds.scenario_ids],
+            "track_id": [str(s) for s in preds.track_ids],
+            "object_type": [str(s) for s in preds.object_types],
+            "is_focal": [focal.get(str(s)) == str(k) for s, k in zip(preds.scenario_ids, preds.track_ids)],
+            "focal_behaviour": behaviour,
+            "brier_minFDE_6": r6.brier_fde,
+            "minFDE_6": r6.fde,
+            "minADE_6": r6.ade,
+            "MR_6": np.where(r6.scored, r6.miss.astype(float), np.nan),
+        }
+    )
+
+
+def _val_curve(run_dir: Path) -> list[dict[str, float]]:
+    """(step, val metrics) of every evaluated epoch in ``log.csv``: the learning curve."""
+    from pctp_sumo.training.checkpoint import read_log_csv
+
+    curve = []
+    for r in read_log_csv(run_dir / "log.csv"):
+        vals = {k: float(v) for k, v in r.items() if k.startswith("val_") and v not in ("", None)}
+        if vals:
+            curve.append({"step": int(float(r["step"])), **vals})
+    return curve
+
+
 def run_cell(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path, progress: bool) -> dict[str, Any]:
-    """Train (or resume) and evaluate one cell; writes and returns ``metrics.json``'s content."""
+    """Train (or resume) and evaluate one cell; writes ``rows.parquet`` (every scored agent) and
+    ``metrics.json`` (focal agents, or all scored with ``all_scored``) and returns the latter."""
     from pctp_sumo.training import predict, train
 
     done = cell_dir / "metrics.json"
@@ -153,15 +200,24 @@ def run_cell(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path, progress: 
         progress=progress,
     )
     train_s = time.perf_counter() - t0
-    preds = predict(run_dir, split=spec.split, data=data, all_scored=spec.all_scored)
+    scored = predict(run_dir, split=spec.split, data=data, all_scored=True)
+    rows = cell_rows(scored, data)
+    preds = scored if spec.all_scored else scored.subset(rows["is_focal"].to_numpy())
     table = score_predictions(preds, focal_behaviours(data, preds.scenario_ids))
+    eval_s = time.perf_counter() - t0 - train_s
+    with atomic_path(cell_dir / ROWS_FILE) as tmp:
+        rows.to_parquet(tmp, index=False)
     overall = table[table["breakdown"] == "all"]
     nested = nested_metrics(table)
     result = {
         "cell": dataclasses.asdict(cell),
         "key": cell.key,
         "rows": len(preds.scenario_ids),
+        "scored_rows": len(rows),
         "train_seconds": round(_train_seconds(run_dir, train_s), 1),
+        "eval_seconds": round(eval_s, 1),
+        "steps": _steps(run_dir),
+        "val_curve": _val_curve(run_dir),
         "by_cut": {
             str(r["horizon_steps"]): {c: r[c] for c in metric_columns()} for _, r in overall.iterrows()
         },
@@ -169,6 +225,65 @@ def run_cell(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path, progress: 
     }
     _write_json(done, json_ready(result))
     return result
+
+
+def _steps(run_dir: Path) -> int:
+    from pctp_sumo.training.checkpoint import read_log_csv
+
+    log = read_log_csv(run_dir / "log.csv")
+    return int(float(log[-1]["step"])) if log else 0
+
+
+def _run_cell_quietly(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path) -> dict[str, Any]:
+    """``run_cell`` in a pool worker (no progress bars: several cells share the terminal)."""
+    return run_cell(spec, cell, cell_dir, data, progress=False)
+
+
+def default_runs(spec: SweepSpec, spec_path: Path) -> Path:
+    """Where a sweep's cells live: the spec's ``runs``, else ``<cache>/sweeps/<spec name>`` outside
+    the checkout, so a fresh clone resumes the same cells."""
+    if spec.runs is not None:
+        return Path(spec.runs).expanduser()
+    return cache_dir() / "sweeps" / spec_path.stem
+
+
+def _run_pool(
+    spec: SweepSpec,
+    cells: dict[str, Cell],
+    runs: Path,
+    data: Path,
+    results: dict[str, dict[str, Any]],
+    failed: dict[str, str],
+    progress: bool,
+) -> None:
+    """The unfinished cells on ``spec.workers`` processes, in plan order; results land as cells end.
+    The feature caches are built first, here, so that no two workers build the same one."""
+    from pctp_sumo.data.cache import open_split
+    from pctp_sumo.training.config import TrainConfig
+
+    history = int(spec.train.get("num_history", TrainConfig.num_history))
+    for split in ("train", str(spec.train.get("val_split", "val")), spec.split):
+        open_split(data, split, history, progress=progress)
+    todo = {}
+    for key, cell in cells.items():
+        if (runs / key / "metrics.json").is_file():
+            results[key] = run_cell(spec, cell, runs / key, data, progress=False)
+        else:
+            todo[key] = cell
+    if progress:
+        print(f"{len(results)} of {len(cells)} cells done; {len(todo)} to run on {spec.workers} processes")
+    # spawn: a forked child would inherit this process's torch thread pool and could deadlock in it
+    with ProcessPoolExecutor(spec.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {pool.submit(_run_cell_quietly, spec, c, runs / k, data): k for k, c in todo.items()}
+        for n, fut in enumerate(as_completed(futures), 1):
+            key = futures[fut]
+            try:
+                results[key] = fut.result()
+                msg = f"done ({results[key]['train_seconds']:.0f} s training)"
+            except Exception as e:  # noqa: BLE001 - a crashed cell is listed; the others go on
+                failed[key] = str(e) if isinstance(e, PctpError) else f"{type(e).__name__}: {e}"
+                msg = f"failed: {failed[key]}"
+            print(f"[{n}/{len(todo)}] {key}: {msg}", flush=True)
 
 
 def run_sweep(
@@ -182,7 +297,7 @@ def run_sweep(
     out = Path(out) if out is not None else spec_path.parent / "reports" / spec_path.stem
     items = plan(spec)
     cells = {it.cell.key: it.cell for it in items}
-    runs = Path(spec.runs) if spec.runs is not None else Path("runs") / "sweeps" / spec_path.stem
+    runs = default_runs(spec, spec_path)
     results: dict[str, dict[str, Any]] = {}
     failed: dict[str, str] = {}
     if only_report:
@@ -194,15 +309,18 @@ def run_sweep(
             raise PctpError(f"{runs}: no finished cells to report on; run the sweep first")
     else:
         data = ensure_data(spec, spec_path, progress)
-        for i, (key, cell) in enumerate(cells.items(), 1):
-            state = "done" if (runs / key / "metrics.json").is_file() else "running"
-            if progress:
-                print(f"[{i}/{len(cells)}] {key}: {state}", flush=True)
-            try:
-                results[key] = run_cell(spec, cell, runs / key, data, progress)
-            except PctpError as e:  # e.g. a loss that turned NaN: keep going, report it, retry on rerun
-                failed[key] = str(e)
-                print(f"[{i}/{len(cells)}] {key}: failed: {e}", flush=True)
+        if spec.workers == 1:
+            for i, (key, cell) in enumerate(cells.items(), 1):
+                state = "done" if (runs / key / "metrics.json").is_file() else "running"
+                if progress:
+                    print(f"[{i}/{len(cells)}] {key}: {state}", flush=True)
+                try:
+                    results[key] = run_cell(spec, cell, runs / key, data, progress)
+                except PctpError as e:  # e.g. a loss that turned NaN: keep going, report it, retry on rerun
+                    failed[key] = str(e)
+                    print(f"[{i}/{len(cells)}] {key}: failed: {e}", flush=True)
+        else:
+            _run_pool(spec, cells, runs, data, results, failed, progress)
     # The report is written whatever failed: it lists the failed cells and what they left uncomputed.
     write_report(spec, spec_path, items, results, out, failed)
     if progress:

@@ -20,7 +20,7 @@ from functools import lru_cache
 from pathlib import Path
 
 from pctp_sumo import scenarios
-from pctp_sumo.fileio import atomic_write
+from pctp_sumo.fileio import atomic_write, cache_dir
 from pctp_sumo.generation.recipe import DatasetRecipe
 from pctp_sumo.scenarios.export import write_scenario_files
 from pctp_sumo.scenarios.manifest import write_shard
@@ -28,7 +28,7 @@ from pctp_sumo.scenarios.mapcrop import NetworkMap
 from pctp_sumo.scenarios.record import RunRecord
 from pctp_sumo.scenarios.windows import PreparedRun, cut_scenarios
 from pctp_sumo.sim.demand import write_demand
-from pctp_sumo.sim.networks import NetworkRecipe, build_network, cache_dir
+from pctp_sumo.sim.networks import NetworkRecipe, build_network
 from pctp_sumo.sim.runner import simulate
 
 

@@ -25,6 +25,7 @@ import orjson
 
 from pctp_sumo.config import load_dataclass, read_toml, to_dict
 from pctp_sumo.errors import PctpError
+from pctp_sumo.fileio import cache_dir
 from pctp_sumo.sim.toolchain import sumo_home, sumo_version
 
 NETWORKS_DIR = Path(__file__).resolve().parents[1] / "networks"  # a link in a checkout, files in a wheel
@@ -71,10 +72,6 @@ class NetworkRecipe:
             raise ValueError(f"network {self.name!r}: lanes >= 1, grid_number >= 2, arms >= 3 required")
         if self.kind == "file" and not self.path:
             raise ValueError(f"network {self.name!r}: kind 'file' needs a path")
-
-
-def cache_dir() -> Path:
-    return Path(os.environ.get("PCTP_SUMO_CACHE", Path.home() / ".cache" / "pctp-sumo"))
 
 
 def load_network_recipe(path: str | Path) -> NetworkRecipe:

@@ -43,6 +43,10 @@ class TrainConfig:
     val_split: str = "val"
     val_batch_size: int = 32
     val_every: int = 1  # epochs between val evaluations (the last epoch is always evaluated)
+    # 0: an epoch is one pass over the train split. N > 0: an epoch is N optimizer steps on the
+    # first N batches of that epoch's shuffle, so val (and the resumable checkpoint) come every N
+    # steps whatever the split's size -- learning curves with a point every N steps.
+    steps_per_epoch: int = 0
     num_workers: int = 0  # DataLoader worker processes per training process
     cache_workers: int = 0  # feature-building processes (0 = CPU count)
     threads: int = 0  # torch intra-op threads per process (0 = CPU count // processes)
@@ -55,7 +59,7 @@ class TrainConfig:
         for name in ("epochs", "batch_size", "val_batch_size", "val_every", "num_history"):
             if getattr(self, name) < 1:
                 raise ValueError(f"train.{name} must be at least 1, got {getattr(self, name)}")
-        for name in ("num_workers", "cache_workers", "threads", "warmup_steps"):
+        for name in ("num_workers", "cache_workers", "threads", "warmup_steps", "steps_per_epoch"):
             if getattr(self, name) < 0:
                 raise ValueError(f"train.{name} must not be negative, got {getattr(self, name)}")
         if self.lr <= 0 or self.weight_decay < 0 or self.grad_clip < 0:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
+import itertools
 import logging
 import math
 import os
@@ -23,6 +24,7 @@ import platform
 import shutil
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -236,6 +238,7 @@ class _Fit:
     scaler: torch.amp.GradScaler
     loader: DataLoader
     sampler: DistributedSampler
+    steps_per_epoch: int  # optimizer steps in one epoch (train.steps_per_epoch, or a full pass)
 
 
 def _train(
@@ -270,7 +273,7 @@ def _train(
     fit = _setup_fit(model, train_set, horizon, t, info, log)
     state = _restore(ckpt_dir / LAST, fit, info) if resume else _fresh(t, info)
     tb = _tensorboard(out, info.is_main)
-    bar = _progress_bar(run, len(fit.loader), state, progress and info.is_main)
+    bar = _progress_bar(run, fit.steps_per_epoch, state, progress and info.is_main)
     for epoch in range(state.epoch, t.epochs):
         t0 = time.perf_counter()
         train_means = _train_epoch(fit, epoch, state, t, info, bar, log, ckpt_dir)
@@ -377,7 +380,7 @@ def _setup_fit(
     # fused: one kernel per step for all parameters instead of ~10 ops per parameter tensor
     optimizer = torch.optim.AdamW(param_groups(model, t.weight_decay), lr=t.lr, fused=True)
     scheduler = torch.optim.lr_scheduler.LambdaLR(
-        optimizer, cosine_lambda(t.epochs * len(loader), t.warmup_steps)
+        optimizer, cosine_lambda(t.epochs * epoch_steps(t, len(loader)), t.warmup_steps)
     )
     # fp16 needs loss scaling (its range is narrow); bf16 has float32's range and does not.
     scaler = torch.amp.GradScaler(info.device.type, enabled=t.precision == "fp16")
@@ -385,7 +388,12 @@ def _setup_fit(
     net: Any = DistributedDataParallel(model) if info.enabled else model
     if t.compile:
         net = compiled(net, log.info)
-    return _Fit(model, net, optimizer, scheduler, scaler, loader, sampler)
+    return _Fit(model, net, optimizer, scheduler, scaler, loader, sampler, epoch_steps(t, len(loader)))
+
+
+def epoch_steps(t: TrainConfig, batches_per_pass: int) -> int:
+    """Optimizer steps per epoch: ``train.steps_per_epoch`` if set, else one pass over the split."""
+    return t.steps_per_epoch or batches_per_pass
 
 
 def _fresh(t: TrainConfig, info: D.DistInfo) -> _Progress:
@@ -405,6 +413,18 @@ def _restore(path: Path, fit: _Fit, info: D.DistInfo) -> _Progress:
     return _Progress(ckpt["epoch"], ckpt["step"], ckpt["best"], list(ckpt["log"]))
 
 
+def _epoch_batches(fit: _Fit, epoch: int) -> Iterator[Batch]:
+    """The epoch's ``steps_per_epoch`` batches: the start of this epoch's shuffle, continued by
+    further shuffles (seeded by epoch and pass) when an epoch is longer than one pass."""
+
+    def passes() -> Iterator[Batch]:
+        for k in itertools.count():
+            fit.sampler.set_epoch(epoch if k == 0 else epoch * 1_000_003 + k)
+            yield from fit.loader
+
+    return itertools.islice(passes(), fit.steps_per_epoch)
+
+
 def _progress_bar(run: RunConfig, steps_per_epoch: int, state: _Progress, enabled: bool):
     from tqdm import tqdm
 
@@ -422,11 +442,10 @@ def _train_epoch(
     fit: _Fit, epoch: int, state: _Progress, t: TrainConfig, info: D.DistInfo, bar, log, ckpt_dir: Path
 ) -> dict[str, float]:
     """One pass over this rank's share of the train split; the per-term loss means over all ranks."""
-    fit.sampler.set_epoch(epoch)
     fit.net.train()
     sums: dict[str, float] = {}
     n_batches = 0
-    for i, batch in enumerate(fit.loader):
+    for i, batch in enumerate(_epoch_batches(fit, epoch)):
         batch = batch.to(info.device)
         with autocast(info.device, t.precision):
             pred = fit.net(batch)
@@ -440,7 +459,7 @@ def _train_epoch(
             )
             msg = (
                 f"{ckpt_dir.parent}: loss is not finite at epoch {epoch + 1}, step {state.step + 1} "
-                f"(batch {i + 1} of {len(fit.loader)}; parts {parts}); stopped, {kept}"
+                f"(batch {i + 1} of {fit.steps_per_epoch}; parts {parts}); stopped, {kept}"
             )
             log.info(msg)
             raise PctpError(msg)

@@ -48,6 +48,20 @@ class Predictions:
     def __len__(self) -> int:
         return len(self.scenario_ids)
 
+    def subset(self, rows: np.ndarray) -> Predictions:
+        """The rows ``rows`` (indices or a boolean mask), in that order."""
+        idx = np.arange(len(self))[rows]
+        pick = [self.scenario_ids, self.track_ids, self.object_types]
+        arrays = ("loc", "prob", "target", "target_valid", "origin", "theta")
+        return replace(
+            self,
+            scenario_ids=[pick[0][i] for i in idx],
+            track_ids=[pick[1][i] for i in idx],
+            object_types=[pick[2][i] for i in idx],
+            **{k: getattr(self, k)[idx] for k in arrays},
+            pivots=[p[idx] for p in self.pivots] if self.pivots is not None else None,
+        )
+
     def to_map_frame(self) -> Predictions:
         """The same rows with ``loc``, ``target`` and ``pivots`` in the map frame (origin 0, theta 0)."""
 
