@@ -102,3 +102,71 @@ def metric_vs_cut(cuts: pd.DataFrame, path: Path, metric: str = "minFDE_6") -> P
     ax.legend(fontsize=8)
     ax.set_title(f"{LABELS.get(metric, metric)} at each cut of the {cuts['horizon_s'].max():g} s models")
     return _save(fig, path)
+
+
+def paired_gain_vs_horizon(table: pd.DataFrame, path: Path, metrics: Sequence[str] = MAIN_METRICS) -> Path:
+    """PCTP's paired gain over each baseline (−(A − B) in % of B; positive = PCTP lower error) against
+    the horizon, with the bootstrap 95 % CI as error bars; solid: focal agents, dashed: all scored."""
+    fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.6))
+    for ax, m in zip(np.atleast_1d(axes), metrics):
+        sub = table[table["metric"] == m]
+        for (base, subset), g in sub.groupby(["b", "subset"], sort=False):
+            g = g.sort_values("horizon_s")
+            gain, lo, hi = -g["pct"], -g["pct_high"], -g["pct_low"]
+            shift = 0.08 if subset == "focal" else -0.08  # side by side, not on top of each other
+            ax.errorbar(
+                g["horizon_s"] + shift,
+                gain,
+                yerr=[gain - lo, hi - gain],
+                marker="o",
+                capsize=3,
+                ls="-" if subset == "focal" else "--",
+                label=f"vs {base} ({subset})",
+            )
+        ax.axhline(0.0, color="black", lw=0.8)
+        ax.set_xlabel("horizon (s)")
+        ax.set_ylabel(f"PCTP gain in {LABELS.get(m, m).replace(' (m)', '')} (%)")
+        ax.grid(alpha=0.3)
+    np.atleast_1d(axes)[0].legend(fontsize=7)
+    fig.suptitle(
+        "PCTP's paired gain over each baseline, bootstrap 95 % CI over scenes and seeds "
+        "(positive = PCTP better)"
+    )
+    return _save(fig, path)
+
+
+def learning_curves(items: Sequence, results: dict, path: Path, metric: str) -> Path:
+    """Val ``metric`` against optimizer steps: a panel per horizon for the methods family (colour per
+    method, a line per seed) and one panel per horizon of the schedule and ablation cells."""
+    panels: dict[str, dict[str, list]] = {}
+    for it in items:
+        res = results.get(it.cell.key)
+        if res is None or not res.get("val_curve"):
+            continue
+        family = "methods" if it.family == "methods" else "schedules / ablations"
+        title = f"{family}, {it.cell.horizon / 10:g} s"
+        curve = [(p["step"], p[metric]) for p in res["val_curve"] if p.get(metric) is not None]
+        panels.setdefault(title, {}).setdefault(it.label, [])
+        if it.cell.key not in {k for k, _ in panels[title][it.label]}:
+            panels[title][it.label].append((it.cell.key, curve))
+    n = max(len(panels), 1)
+    cols = min(n, 4)
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.4 * rows), squeeze=False)
+    for ax, (title, by_label) in zip(axes.flat, panels.items()):
+        for i, (label, curves) in enumerate(by_label.items()):
+            colour = f"C{i % 10}"
+            for j, (_, curve) in enumerate(curves):
+                if curve:
+                    x, y = zip(*curve)
+                    ax.plot(x, y, color=colour, marker=".", lw=1, label=label if j == 0 else None)
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("optimizer step")
+        ax.set_ylabel("val brier-minFDE$_6$ (m)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=6)
+    for ax in list(axes.flat)[len(panels) :]:
+        ax.set_visible(False)
+    fig.suptitle("Learning curves: val brier-minFDE$_6$, one line per seed")
+    fig.tight_layout()
+    return _save(fig, path)

@@ -15,6 +15,8 @@ computed per seed on the same data, then averaged; positive means PCTP has the l
 
 from __future__ import annotations
 
+import json
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +27,7 @@ import pandas as pd
 
 from pctp_sumo.constants import STEP_HZ
 from pctp_sumo.evaluation import plots
+from pctp_sumo.evaluation.paired_report import convergence_sections, paired_sections, reading
 from pctp_sumo.evaluation.run_eval import CONVENTIONS
 from pctp_sumo.evaluation.spec import PlanItem, SweepSpec, schedule_label
 from pctp_sumo.fileio import atomic_path, atomic_write
@@ -244,6 +247,7 @@ class _Report:
     full: pd.DataFrame  # the rows at each cell's own horizon
     summary: pd.DataFrame
     gain: pd.DataFrame
+    runs: Path | None = None  # the cells' folders (their rows.parquet feed the paired sections)
 
     @property
     def horizons(self) -> list[float]:
@@ -261,6 +265,7 @@ def write_report(
     results: dict[str, dict[str, Any]],
     out: Path,
     failed: dict[str, str] | None = None,
+    runs: Path | None = None,
 ) -> Path:
     """Write every report file into ``out``; returns the path of ``report.md``. ``failed`` maps the
     keys of cells that raised to their error, listed in the report. With no finished cell the report
@@ -270,16 +275,22 @@ def write_report(
     full = df[df["cut_s"] == df["horizon_s"]] if not df.empty else df
     r = _Report(
         spec, spec_path, items, results, dict(failed or {}), out, df, full,
-        summarise(full) if not full.empty else pd.DataFrame(), gains(full),
+        summarise(full) if not full.empty else pd.DataFrame(), gains(full), runs,
     )  # fmt: skip
     if not df.empty:
         for name, frame in (("results.csv", df), ("summary.csv", r.summary), ("gains.csv", r.gain)):
             with atomic_path(out / name) as tmp:
                 frame.to_csv(tmp, index=False, float_format="%.6f")
     sections: list[str] = []
+    paired_lines, paired = (
+        paired_sections(items, results, runs, out, _reference_label(spec)) if runs is not None else ([], None)
+    )
     for build in (
         _header_section,
         _failed_section,
+        lambda r: _reading_section(paired),
+        lambda r: paired_lines,
+        _convergence_section,
         _methods_section,
         _gain_section,
         _schedules_section,
@@ -287,11 +298,50 @@ def write_report(
         _cuts_section,
         _behaviour_section,
         _findings_section,
+        _datasheet_section,
         _compute_section,
         _provenance_section,
     ):
         sections += build(r)
     return atomic_write(out / "report.md", "\n".join(sections))
+
+
+def _reference_label(spec: SweepSpec) -> str:
+    return "[" + ", ".join(map(str, spec.schedule)) + "]"
+
+
+def _reading_section(paired: pd.DataFrame | None) -> list[str]:
+    lines = reading(paired) if paired is not None else []
+    if not lines:
+        return []
+    return ["## Reading (only what the 95 % CIs support)", "", *[f"- {x}" for x in lines], ""]
+
+
+def _convergence_section(r: _Report) -> list[str]:
+    return convergence_sections(r.items, r.results, r.out)
+
+
+def _datasheet_section(r: _Report) -> list[str]:
+    """The datasheet of the data the cells used (``pctp-sumo stats``), made once into the report."""
+    from pctp_sumo.constants import MANIFEST_FILE
+    from pctp_sumo.datasheet import run_stats
+
+    data = Path(r.spec.data.path)
+    sheet = r.out / "datasheet"
+    if not (sheet / "datasheet.md").is_file():
+        if not (data / MANIFEST_FILE).is_file():
+            return []
+        run_stats(data, sheet, progress=False)
+    figs = sorted(p.name for p in sheet.glob("*.png"))
+    return [
+        "## The data",
+        "",
+        f"Datasheet of `{r.spec.data.path}` (`pctp-sumo stats {r.spec.data.path}`): "
+        "[datasheet/datasheet.md](datasheet/datasheet.md).",
+        "",
+        *[f"![{f}](datasheet/{f})" for f in figs],
+        "",
+    ]
 
 
 def _header_section(r: _Report) -> list[str]:
@@ -456,7 +506,23 @@ def _compute_section(r: _Report) -> list[str]:
     lines = ["## Compute", "", "Mean training wall time per cell (seconds, from each run's log):", ""]
     seconds = methods.assign(t_mean=methods["train_seconds"], t_std=np.nan)
     labels = list(dict.fromkeys(methods["label"]))
-    return lines + [_grid(seconds, "t", labels, r.horizons, "{:.0f}"), ""]
+    lines += [_grid(seconds, "t", labels, r.horizons, "{:.0f}"), ""]
+    cells = {k: v for k, v in r.results.items() if k in {it.cell.key for it in r.items}}
+    train_s = sum(float(v.get("train_seconds") or 0.0) for v in cells.values())
+    eval_s = sum(float(v.get("eval_seconds") or 0.0) for v in cells.values())
+    lines.append(
+        f"Summed over the {len(cells)} finished cells: {train_s / 3600:.2f} h training + "
+        f"{eval_s / 3600:.2f} h scoring (one process each; {r.spec.workers} ran side by side)."
+    )
+    log = r.runs / "sweep_log.json" if r.runs is not None else None
+    if log is not None and log.is_file():
+        runs = json.loads(log.read_text()).get("invocations", [])
+        wall = sum(x["wall_seconds"] for x in runs)
+        lines.append(
+            f"Measured wall time of the sweep: {wall / 3600:.2f} h over {len(runs)} invocation(s) "
+            f"(first started {runs[0]['started']}), on this machine ({os.cpu_count()} CPU cores)."
+        )
+    return lines + [""]
 
 
 def _provenance_section(r: _Report) -> list[str]:

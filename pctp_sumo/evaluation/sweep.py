@@ -141,14 +141,30 @@ def _check_settings(cell_dir: Path, settings: dict[str, Any]) -> None:
 ROWS_FILE = "rows.parquet"
 
 
-def cell_rows(preds: Any, data: Path) -> pd.DataFrame:
+def _focal_tracks(data: Path, split: str) -> dict[str, str]:
+    """scenario id → focal track id: from the manifest, or (real AV2 data, no manifest) from the
+    scenario files' ``focal_track_id`` column."""
+    if (data / MANIFEST_FILE).is_file():
+        m = pd.read_parquet(data / MANIFEST_FILE, columns=["scenario_id", "focal_track_id"])
+        return dict(zip(m["scenario_id"].astype(str), m["focal_track_id"].astype(str)))
+    import pyarrow.parquet as pq
+
+    from pctp_sumo.data.reader import list_scenarios
+
+    out = {}
+    for f in list_scenarios(data, split):
+        col = pq.read_table(f.parquet, columns=["scenario_id", "focal_track_id"]).slice(0, 1).to_pylist()[0]
+        out[str(col["scenario_id"])] = str(col["focal_track_id"])
+    return out
+
+
+def cell_rows(preds: Any, data: Path, split: str) -> pd.DataFrame:
     """One row per scored agent of a cell's predictions: its K = 6 metrics, whether it is the scene's
     focal agent, and the scene's focal behaviour (over the recorded future) from the manifest. The
     paired analysis joins these on (scenario_id, track_id) across cells of the same seed."""
     from pctp_sumo.metrics.av2 import row_metrics
 
-    manifest = pd.read_parquet(data / MANIFEST_FILE, columns=["scenario_id", "focal_track_id"])
-    focal = dict(zip(manifest["scenario_id"].astype(str), manifest["focal_track_id"].astype(str)))
+    focal = _focal_tracks(data, split)
     behaviour = focal_behaviours(data, preds.scenario_ids) or ["unknown"] * len(preds)
     r6 = row_metrics(preds.loc, preds.prob, preds.target, preds.target_valid, ks=(6,))[6]
     return pd.DataFrame(
@@ -201,7 +217,7 @@ def run_cell(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path, progress: 
     )
     train_s = time.perf_counter() - t0
     scored = predict(run_dir, split=spec.split, data=data, all_scored=True)
-    rows = cell_rows(scored, data)
+    rows = cell_rows(scored, data, spec.split)
     preds = scored if spec.all_scored else scored.subset(rows["is_focal"].to_numpy())
     table = score_predictions(preds, focal_behaviours(data, preds.scenario_ids))
     eval_s = time.perf_counter() - t0 - train_s
@@ -286,6 +302,21 @@ def _run_pool(
             print(f"[{n}/{len(todo)}] {key}: {msg}", flush=True)
 
 
+SWEEP_LOG = "sweep_log.json"
+
+
+def _log_invocation(runs: Path, started: str, seconds: float, cells_run: int, workers: int) -> None:
+    """Append this invocation's wall time to ``<runs>/sweep_log.json``: the study's measured cost
+    summed over its (possibly interrupted) runs."""
+    path = runs / SWEEP_LOG
+    log = json.loads(path.read_text()).get("invocations", []) if path.is_file() else []
+    log.append(
+        {"started": started, "wall_seconds": round(seconds, 1), "cells_run": cells_run, "workers": workers}
+    )
+    runs.mkdir(parents=True, exist_ok=True)
+    _write_json(path, {"invocations": log})
+
+
 def run_sweep(
     spec_path: str | Path, out: str | Path | None = None, only_report: bool = False, progress: bool = True
 ) -> Path:
@@ -309,6 +340,8 @@ def run_sweep(
             raise PctpError(f"{runs}: no finished cells to report on; run the sweep first")
     else:
         data = ensure_data(spec, spec_path, progress)
+        started, t0 = time.strftime("%Y-%m-%dT%H:%M:%S"), time.perf_counter()
+        before = sum((runs / k / "metrics.json").is_file() for k in cells)
         if spec.workers == 1:
             for i, (key, cell) in enumerate(cells.items(), 1):
                 state = "done" if (runs / key / "metrics.json").is_file() else "running"
@@ -321,8 +354,9 @@ def run_sweep(
                     print(f"[{i}/{len(cells)}] {key}: failed: {e}", flush=True)
         else:
             _run_pool(spec, cells, runs, data, results, failed, progress)
+        _log_invocation(runs, started, time.perf_counter() - t0, len(results) - before, spec.workers)
     # The report is written whatever failed: it lists the failed cells and what they left uncomputed.
-    write_report(spec, spec_path, items, results, out, failed)
+    write_report(spec, spec_path, items, results, out, failed, runs=runs)
     if progress:
         print(f"report: {out / 'report.md'} ({len(results)}/{len(cells)} cells)")
     if failed:

@@ -1,0 +1,308 @@
+"""The report's paired sections: PCTP against each baseline, and each schedule or ablation against
+the full model, as per-agent paired differences with bootstrap 95 % CIs over scenes and seeds
+(``pctp_sumo.metrics.paired``), for focal agents and for all scored agents, by focal behaviour at the
+longest horizon; plus the learning curves and how much each cell still moved at the end.
+
+Inputs are the cells' ``rows.parquet`` (one row per scored agent, written by the sweep) and the
+``val_curve`` of their ``metrics.json``. Files written: ``paired.csv``, ``convergence.csv``,
+``paired_gain_vs_horizon.png``, ``learning_curves.png``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from pctp_sumo.constants import STEP_HZ
+from pctp_sumo.evaluation import plots
+from pctp_sumo.evaluation.spec import PlanItem
+from pctp_sumo.fileio import atomic_path
+from pctp_sumo.metrics.paired import PairedDifference, paired_differences
+
+PAIRED_METRICS = ("brier_minFDE_6", "minFDE_6", "minADE_6", "MR_6")
+CURVE_METRIC = "val_brier_minFDE_6"
+# focal behaviour labels of the manifest, grouped as the study reads them
+BEHAVIOUR_GROUPS = {
+    "straight": "straight",
+    "stop_and_go": "stop and go",
+    "left_turn": "turn",
+    "right_turn": "turn",
+    "u_turn": "turn",
+    "lane_change_left": "lane change",
+    "lane_change_right": "lane change",
+}
+LATE_SHARE = 0.2  # "converged": the val metric moves < 2 % over the last 20 % of the steps
+
+
+def load_rows(items: Sequence[PlanItem], runs: Path) -> dict[tuple[str, str, float], pd.DataFrame]:
+    """(family, label, horizon_s) → every seed's rows (a ``seed`` column added); cells without a
+    ``rows.parquet`` (unfinished, or made before it existed) are left out."""
+    from pctp_sumo.evaluation.sweep import ROWS_FILE
+
+    frames: dict[tuple[str, str, float], list[pd.DataFrame]] = {}
+    for it in items:
+        path = runs / it.cell.key / ROWS_FILE
+        if path.is_file():
+            df = pd.read_parquet(path).assign(seed=it.cell.seed)
+            frames.setdefault((it.family, it.label, it.cell.horizon / STEP_HZ), []).append(df)
+    return {k: pd.concat(v, ignore_index=True) for k, v in frames.items()}
+
+
+def _subsets(df: pd.DataFrame) -> dict[str, pd.DataFrame]:
+    return {"focal": df[df["is_focal"]], "all scored": df}
+
+
+def _record(comparison: str, subset: str, h: float, a: str, b: str, res: dict[str, PairedDifference]):
+    return [
+        {"comparison": comparison, "subset": subset, "horizon_s": h, "a": a, "b": b, "metric": m} | asdict(d)
+        for m, d in res.items()
+    ]
+
+
+def paired_table(rows: dict[tuple[str, str, float], pd.DataFrame], reference: str) -> pd.DataFrame:
+    """Every comparison of the report as one long table (a row per comparison × subset × metric).
+    ``reference`` is the schedules family's label of the default schedule (the full model)."""
+    recs: list[dict[str, Any]] = []
+    methods = {(lb, h): df for (fam, lb, h), df in rows.items() if fam == "methods"}
+    horizons = sorted({h for _, h in methods})
+    for h in horizons:
+        ours = methods.get(("pctp", h))
+        if ours is None:
+            continue
+        for (base, hb), theirs in methods.items():
+            if hb != h or base == "pctp":
+                continue
+            for subset, a in _subsets(ours).items():
+                b = _subsets(theirs)[subset]
+                recs += _record(
+                    "pctp vs baseline", subset, h, "pctp", base, paired_differences(a, b, PAIRED_METRICS)
+                )
+    if horizons and ("pctp", horizons[-1]) in methods:
+        h = horizons[-1]
+        ours, focal_of = methods[("pctp", h)], {}
+        for base in [lb for lb, hb in methods if hb == h and lb != "pctp"]:
+            focal_of[base] = methods[(base, h)]
+        for group in dict.fromkeys(BEHAVIOUR_GROUPS.values()):
+            labels = [k for k, v in BEHAVIOUR_GROUPS.items() if v == group]
+            a = ours[ours["is_focal"] & ours["focal_behaviour"].isin(labels)]
+            for base, theirs in focal_of.items():
+                b = theirs[theirs["is_focal"]]
+                res = paired_differences(a, b, PAIRED_METRICS)
+                recs += _record("by behaviour", group, h, "pctp", base, res)
+    for family, ref in (("schedules", reference), ("ablations", "full")):
+        fam = {(lb, h): df for (f, lb, h), df in rows.items() if f == family}
+        for (label, h), a in fam.items():
+            rivals = {ref: fam.get((ref, h)), "qcnet": methods.get(("qcnet", h))}
+            for base, b in rivals.items():
+                if b is None or base == label:
+                    continue
+                res = paired_differences(a[a["is_focal"]], b[b["is_focal"]], PAIRED_METRICS)
+                recs += _record(family, "focal", h, label, base, res)
+    return pd.DataFrame.from_records(recs)
+
+
+def convergence_table(items: Sequence[PlanItem], results: dict[str, dict[str, Any]]) -> pd.DataFrame:
+    """Per finished cell: its steps, the val metric at the end and about ``LATE_SHARE`` of the steps
+    before, and the change between them in % (negative: still improving)."""
+    recs, seen = [], set()
+    for it in items:
+        res = results.get(it.cell.key)
+        if res is None or it.cell.key in seen or not res.get("val_curve"):
+            continue
+        seen.add(it.cell.key)
+        curve = [
+            (p["step"], p.get(CURVE_METRIC)) for p in res["val_curve"] if p.get(CURVE_METRIC) is not None
+        ]
+        if not curve:
+            continue
+        steps = np.array([s for s, _ in curve], float)
+        vals = np.array([v for _, v in curve], float)
+        late = int(np.argmin(np.abs(steps - (1 - LATE_SHARE) * steps[-1])))
+        change = 100.0 * (vals[-1] - vals[late]) / vals[late] if late < len(vals) - 1 else np.nan
+        recs.append(
+            {
+                "family": it.family,
+                "label": it.label,
+                "horizon_s": it.cell.horizon / STEP_HZ,
+                "seed": it.cell.seed,
+                "key": it.cell.key,
+                "steps": int(steps[-1]),
+                "val_late": vals[late],
+                "val_final": vals[-1],
+                "val_best": float(vals.min()),
+                "late_change_pct": change,
+            }
+        )
+    return pd.DataFrame.from_records(recs)
+
+
+def _ci(d: pd.Series, fmt: str = "{:+.1f}", col: str = "pct") -> str:
+    if not np.isfinite(d[col]):
+        return f"{d['diff']:+.3f} (B's mean is 0: no %)"
+    return f"{fmt.format(d[col])} [{fmt.format(d[col + '_low'])}, {fmt.format(d[col + '_high'])}]"
+
+
+def _mark(d: pd.Series) -> str:
+    return "**" if d["ci_low"] > 0 or d["ci_high"] < 0 else ""
+
+
+def _diff_table(df: pd.DataFrame, by: str, by_title: str) -> list[str]:
+    """Markdown: a row per ``by`` value and baseline, a column per metric: A mean, B mean, and the
+    difference A − B in % of B with its CI (bold where the CI excludes 0)."""
+    head = f"| {by_title} | B | n (agents × seeds) |" + "".join(
+        f" {m}: A / B, A − B % [95 % CI] |" for m in PAIRED_METRICS
+    )
+    lines = [head, "|---" * (3 + len(PAIRED_METRICS)) + "|"]
+    for (key, base), g in df.groupby([by, "b"], sort=False):
+        g = g.set_index("metric")
+        first = g.iloc[0]
+        if not first["rows"]:
+            continue
+        cells = []
+        for m in PAIRED_METRICS:
+            if m not in g.index or not np.isfinite(g.loc[m, "diff"]):
+                cells.append("–")
+                continue
+            d = g.loc[m]
+            cells.append(f"{d['mean_a']:.3f} / {d['mean_b']:.3f}, {_mark(d)}{_ci(d)}{_mark(d)}")
+        shown = f"{key:g} s" if isinstance(key, float) else str(key)
+        lines.append(
+            f"| {shown} | {base} | {int(first['rows'])} × {int(first['seeds'])} | " + " | ".join(cells) + " |"
+        )
+    return lines
+
+
+def paired_sections(
+    items: Sequence[PlanItem], results: dict[str, dict[str, Any]], runs: Path, out: Path, reference: str
+) -> tuple[list[str], pd.DataFrame]:
+    """The markdown of the paired sections and the paired table (empty without any rows file)."""
+    rows = load_rows(items, runs)
+    if not rows:
+        return [], pd.DataFrame()
+    table = paired_table(rows, reference)
+    if table.empty:
+        return [], table
+    with atomic_path(out / "paired.csv") as tmp:
+        table.to_csv(tmp, index=False, float_format="%.5f")
+    main = table[table["comparison"] == "pctp vs baseline"]
+    lines = [
+        "## PCTP against each baseline: paired differences",
+        "",
+        "Per-agent differences A − B on the same test agents and training seeds (A = PCTP), as % of B's "
+        "mean, with a bootstrap 95 % CI over scenes and seeds (2,000 replicates, scenes and seeds "
+        "drawn with replacement). Negative: PCTP has the lower error. **Bold**: the CI excludes 0.",
+        "",
+    ]
+    if not main.empty:
+        plots.paired_gain_vs_horizon(main, out / "paired_gain_vs_horizon.png", PAIRED_METRICS)
+        lines += ["![paired gain vs horizon](paired_gain_vs_horizon.png)", ""]
+        for subset in ("focal", "all scored"):
+            sub = main[main["subset"] == subset]
+            if not sub.empty:
+                lines += [f"**{subset} agents**", "", *_diff_table(sub, "horizon_s", "horizon"), ""]
+    beh = table[table["comparison"] == "by behaviour"]
+    if not beh.empty:
+        h = beh["horizon_s"].iloc[0]
+        lines += [
+            f"## By focal behaviour at {h:g} s (paired, focal agents)",
+            "",
+            "Behaviour over the recorded future (manifest `focal_behaviour`): turns are left, right "
+            "and U-turns; lane changes left and right.",
+            "",
+            *_diff_table(beh, "subset", "behaviour"),
+            "",
+        ]
+    for family, title, ref in (
+        ("schedules", "Pivot schedules", reference),
+        ("ablations", "Ablations (paper Table 4) and reference-style PCTP", "full"),
+    ):
+        fam = table[table["comparison"] == family]
+        if fam.empty:
+            continue
+        lines += [f"## {title}: paired differences", "", f"A = the row's variant; B = `{ref}` or qcnet.", ""]
+        for h, g in fam.groupby("horizon_s"):
+            lines += [f"**{h:g} s, focal agents**", "", *_diff_table(g, "a", "variant"), ""]
+    return lines, table
+
+
+def convergence_sections(
+    items: Sequence[PlanItem], results: dict[str, dict[str, Any]], out: Path
+) -> list[str]:
+    conv = convergence_table(items, results)
+    if conv.empty:
+        return []
+    with atomic_path(out / "convergence.csv") as tmp:
+        conv.to_csv(tmp, index=False, float_format="%.5f")
+    plots.learning_curves(items, results, out / "learning_curves.png", CURVE_METRIC)
+    lines = [
+        "## Learning curves and convergence",
+        "",
+        "![learning curves](learning_curves.png)",
+        "",
+        f"Change of val brier-minFDE₆ over the last {LATE_SHARE:.0%} of each cell's steps (final vs the "
+        "val point nearest 80 % of the steps; negative: still improving), mean and range over seeds. "
+        "Under ±2 % reads as converged.",
+        "",
+        "| family | variant | horizon | steps | val final | change over last 20 % (%) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for (fam, label, h), g in conv.groupby(["family", "label", "horizon_s"], sort=False):
+        ch = g["late_change_pct"]
+        lines.append(
+            f"| {fam} | {label} | {h:g} s | {int(g['steps'].max())} | {g['val_final'].mean():.3f} | "
+            f"{ch.mean():+.1f} [{ch.min():+.1f}, {ch.max():+.1f}] |"
+        )
+    moving = conv[conv["late_change_pct"].abs() >= 2.0]
+    lines += [
+        "",
+        f"{len(conv) - len(moving)} of {len(conv)} cells moved less than 2 % over their last 20 % of steps.",
+        "",
+    ]
+    return lines
+
+
+def reading(table: pd.DataFrame, metric: str = "brier_minFDE_6") -> list[str]:
+    """Plain statements read off the focal-agent CIs of PCTP − QCNet-style: a difference is called
+    only where its CI excludes zero; the issue's target (PCTP ahead by ≥ 3 % at 6 s and by more at
+    12 s, CIs excluding 0) is checked as stated."""
+    if table.empty:
+        return []
+    main = table[
+        (table["comparison"] == "pctp vs baseline")
+        & (table["subset"] == "focal")
+        & (table["b"] == "qcnet")
+        & (table["metric"] == metric)
+    ].sort_values("horizon_s")
+    out = []
+    for d in main.itertuples():
+        ci = f"{d.pct:+.1f} % [{d.pct_low:+.1f}, {d.pct_high:+.1f}]"
+        if d.ci_high < 0:
+            verdict = "PCTP has the lower error"
+        elif d.ci_low > 0:
+            verdict = "the QCNet-style decoder has the lower error"
+        else:
+            verdict = "the CI includes 0: no difference is resolved"
+        out.append(f"At {d.horizon_s:g} s, PCTP − QCNet-style {metric} on focal agents is {ci}: {verdict}.")
+    by_h = {d.horizon_s: d for d in main.itertuples()}
+    if 6.0 in by_h and 12.0 in by_h:
+        six, twelve = by_h[6.0], by_h[12.0]
+        met = six.pct_high <= -3.0 and twelve.pct_high < 0 and twelve.pct < six.pct
+        out.append(
+            "Target (PCTP ahead by ≥ 3 % at 6 s with its CI, and by more at 12 s with a CI excluding 0): "
+            + ("met." if met else "not met.")
+        )
+        overlap = not (twelve.pct_high < six.pct_low or six.pct_high < twelve.pct_low)
+        out.append(
+            "The 6 s and 12 s intervals "
+            + (
+                "overlap, so these runs do not show the gap changing with the horizon."
+                if overlap
+                else "do not overlap."
+            )
+        )
+    return out

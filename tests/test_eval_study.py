@@ -1,0 +1,113 @@
+"""The horizon study's machinery end to end on a tiny SUMO dataset: cells trained side by side on a
+process pool, per-agent rows for the paired analysis (the same agents in every cell), learning curves
+every ``steps_per_epoch`` steps, an ablation with its own [model] settings, and the report's paired,
+convergence and reading sections."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from pctp_sumo.cli import main
+from pctp_sumo.errors import PctpError
+from pctp_sumo.evaluation.spec import load_spec
+
+REPO = Path(__file__).resolve().parents[1]
+
+SPEC = """
+title = "tiny study"
+preset = "tiny"
+horizons_s = [3]
+methods = ["pctp", "qcnet", "cv"]
+seeds = [0, 1]
+schedule_horizon = 30
+schedule = [1, 3]
+ablation_seeds = [0]
+split = "test"
+workers = 2
+runs = "{runs}"
+
+[data]
+path = "{data}"
+recipe = "{recipe}"
+
+[[ablations]]
+name = "reference"
+model = {{ trajectory_query = "reference", pivot_reembed = false }}
+
+[train]
+epochs = 2
+steps_per_epoch = 10
+batch_size = 2
+threads = 1
+"""
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("study")
+    spec = root / "study.toml"
+    spec.write_text(
+        SPEC.format(data=root / "data", recipe=REPO / "datasets" / "tiny.toml", runs=root / "cells")
+    )
+    assert main(["sweep", str(spec), "--out", str(root / "report"), "--quiet"]) == 0
+    return {"spec": spec, "cells": root / "cells", "report": root / "report", "data": root / "data"}
+
+
+def test_every_cell_scores_the_same_agents(study: dict[str, Path]) -> None:
+    n_test = sum(1 for p in (study["data"] / "test").iterdir() if p.is_dir())
+    keys = set()
+    for cell in sorted(p for p in study["cells"].iterdir() if p.is_dir()):
+        rows = pd.read_parquet(cell / "rows.parquet")
+        assert rows.groupby("scenario_id")["is_focal"].sum().eq(1).all()  # one focal agent per scene
+        assert rows["scenario_id"].nunique() == n_test
+        keys.add(tuple(sorted(zip(rows["scenario_id"], rows["track_id"]))))
+    assert len(keys) == 1  # pctp, qcnet, cv and the ablation: identical agents
+
+
+def test_learning_curve_every_epoch_of_fixed_length(study: dict[str, Path]) -> None:
+    # 10 steps per epoch is longer than one pass over the tiny train split at batch 2
+    res = json.loads((study["cells"] / "h030-qcnet-seed1" / "metrics.json").read_text())
+    assert [p["step"] for p in res["val_curve"]] == [10, 20] and res["steps"] == 20
+    assert all(p["val_brier_minFDE_6"] > 0 for p in res["val_curve"])
+
+
+def test_ablation_model_settings_reach_the_run(study: dict[str, Path]) -> None:
+    cfg = json.loads((study["cells"] / "h030-pctp-s1_3-reference-seed0" / "run" / "config.json").read_text())
+    assert cfg["model"]["trajectory_query"] == "reference" and cfg["model"]["pivot_reembed"] is False
+
+
+def test_report_pairs_methods_on_the_same_scenes_and_seeds(study: dict[str, Path]) -> None:
+    n_test = sum(1 for p in (study["data"] / "test").iterdir() if p.is_dir())
+    paired = pd.read_csv(study["report"] / "paired.csv")
+    main_rows = paired[(paired["comparison"] == "pctp vs baseline") & (paired["subset"] == "focal")]
+    assert set(main_rows["b"]) == {"qcnet", "cv"}
+    assert (main_rows["rows"] == n_test).all() and (main_rows["seeds"] == 2).all()
+    assert ((main_rows["ci_low"] <= main_rows["diff"]) & (main_rows["diff"] <= main_rows["ci_high"])).all()
+    abl = paired[paired["comparison"] == "ablations"]
+    assert set(zip(abl["a"], abl["b"])) >= {("reference", "full"), ("reference", "qcnet")}
+    md = (study["report"] / "report.md").read_text()
+    for heading in ("## Reading", "paired differences", "## Learning curves and convergence", "## The data"):
+        assert heading in md
+    assert (study["report"] / "learning_curves.png").read_bytes()[:4] == b"\x89PNG"
+    assert (study["report"] / "datasheet" / "datasheet.md").is_file()
+    assert json.loads((study["cells"] / "sweep_log.json").read_text())["invocations"][0]["cells_run"] == 7
+
+
+@pytest.mark.parametrize(
+    ("model", "message"),
+    [
+        ("{ use_pp = false }", "set by the grid or the switches"),
+        ("{ no_such = 1 }", "unknown [model] setting"),
+    ],
+)
+def test_bad_ablation_settings_are_refused(tmp_path: Path, model: str, message: str) -> None:
+    text = SPEC.format(data=tmp_path, recipe="x", runs=tmp_path).replace(
+        'model = { trajectory_query = "reference", pivot_reembed = false }', f"model = {model}"
+    )
+    (tmp_path / "s.toml").write_text(text)
+    with pytest.raises(PctpError, match=message.replace("[", r"\[")):
+        load_spec(tmp_path / "s.toml")

@@ -1,0 +1,72 @@
+"""The paired comparison behind the study report: rows paired on (seed, scene, agent), bootstrap CIs
+over scenes and seeds checked against cases worked out by hand."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pctp_sumo.metrics.paired import bootstrap_paired, pair_rows, paired_differences
+
+
+def rows(values: dict[tuple[int, str, str], float], name: str = "m") -> pd.DataFrame:
+    return pd.DataFrame(
+        [{"seed": s, "scenario_id": c, "track_id": t, name: v} for (s, c, t), v in values.items()]
+    )
+
+
+def test_two_scene_bootstrap_matches_hand_computation() -> None:
+    # differences 0 and 1 on two scenes: a replicate's mean is 0, 0.5 or 1 with chance 1/4, 1/2, 1/4,
+    # so the 95 % percentile interval is [0, 1]; b is 1 everywhere, so the % interval is [0, 100]
+    a = rows({(0, "x", "1"): 1.0, (0, "y", "1"): 2.0})
+    b = rows({(0, "x", "1"): 1.0, (0, "y", "1"): 1.0})
+    d = bootstrap_paired(pair_rows(a, b, "m"), n_boot=4000)
+    assert (d.diff, d.ci_low, d.ci_high) == (0.5, 0.0, 1.0)
+    assert (d.pct, d.pct_low, d.pct_high) == (50.0, 0.0, 100.0)
+    assert (d.rows, d.scenes, d.seeds) == (2, 2, 1)
+    assert not d.excludes_zero
+
+
+def test_scene_is_the_resampling_unit() -> None:
+    # scene x has two agents with difference +1, scene y one with -2: a draw of two scenes gives
+    # xx -> 1, xy -> (1 + 1 - 2) / 3 = 0, yy -> -2; nothing else is possible
+    a = rows({(0, "x", "1"): 2.0, (0, "x", "2"): 2.0, (0, "y", "1"): 0.0})
+    b = rows({(0, "x", "1"): 1.0, (0, "x", "2"): 1.0, (0, "y", "1"): 2.0})
+    d = bootstrap_paired(pair_rows(a, b, "m"), n_boot=4000)
+    assert d.diff == pytest.approx(0.0)
+    assert (d.ci_low, d.ci_high) == (-2.0, 1.0)
+
+
+def test_constant_difference_has_a_zero_width_interval_over_seeds_and_scenes() -> None:
+    rng = np.random.default_rng(1)
+    base = {(s, f"c{c}", "0"): float(rng.uniform(1, 5)) for s in range(3) for c in range(20)}
+    a = rows({k: v - 0.3 for k, v in base.items()})
+    d = bootstrap_paired(pair_rows(a, rows(base), "m"))
+    assert d.seeds == 3 and d.scenes == 20
+    assert (
+        d.diff == pytest.approx(-0.3) and d.ci_low == pytest.approx(-0.3) and d.ci_high == pytest.approx(-0.3)
+    )
+    assert d.excludes_zero
+
+
+def test_pairing_uses_only_the_agents_both_methods_scored_in_every_seed() -> None:
+    a = rows(
+        {(s, c, "7"): 10.0 * s + i for s in (0, 1) for i, c in enumerate(("s1", "s2", "s3"))}
+        | {(2, "s2", "7"): 99.0}  # a seed b does not have
+    )
+    b_vals = {(s, c, "7"): 1.0 for s in (0, 1) for c in ("s2", "s3", "s4")}
+    b_vals.pop((1, "s3", "7"))  # s3 scored by b in seed 0 only: dropped in both seeds
+    b = rows(b_vals).sample(frac=1.0, random_state=0)  # order must not matter
+    p = pair_rows(a, b, "m")
+    assert p.seeds == [0, 1] and p.scenes == ["s2"]
+    np.testing.assert_array_equal(p.a, [[1.0], [11.0]])
+    np.testing.assert_array_equal(p.b, [[1.0], [1.0]])
+    assert paired_differences(a, b, ["m"])["m"].diff == pytest.approx(5.0)
+
+
+def test_rows_without_a_finite_value_are_left_out() -> None:
+    a = rows({(0, "x", "1"): 1.0, (0, "y", "1"): float("nan")})
+    b = rows({(0, "x", "1"): 3.0, (0, "y", "1"): 1.0})
+    d = bootstrap_paired(pair_rows(a, b, "m"))
+    assert d.rows == 1 and d.diff == -2.0
