@@ -11,6 +11,10 @@ STEP_HZ = 10
 STEP_NS = 1_000_000_000 // STEP_HZ
 STEP_S = 1.0 / STEP_HZ  # SUMO's --step-length, so one simulation step is one AV2 step
 
+# The horizons (seconds) at which the manifest labels the focal behaviour and the datasheet tallies
+# it: AV2's 6 s and the longer horizons of the horizon study.
+BEHAVIOUR_HORIZONS_S = (3, 6, 9, 12)
+
 # Dataset splits, in plan order (generation seeds runs by the split's index, so the order is fixed).
 SPLITS = ("train", "val", "test")
 
@@ -40,3 +44,6 @@ RUN_CONFIG_FILE = "config.json"
 CHECKPOINT_DIR = "checkpoints"
 LAST_CHECKPOINT, BEST_CHECKPOINT = "last.pt", "best.pt"
 RUN_LOG_FILE = "log.csv"
+
+# A sweep cell's per-agent metrics (written by the sweep, read by the report's paired analysis).
+CELL_ROWS_FILE = "rows.parquet"

@@ -27,14 +27,15 @@ import numpy as np
 import orjson
 import pyarrow.parquet as pq
 
-from pctp_sumo.constants import SPLITS
+from pctp_sumo.constants import BEHAVIOUR_HORIZONS_S, SPLITS
 from pctp_sumo.errors import PctpError
+from pctp_sumo.scenarios.manifest import behaviour_column
 from pctp_sumo.scenarios.types import STEP_HZ, Scenario, Track, TrackCategory
 
 EXCESS_M = 1.0
 TURN_RAD = 0.4
 MOVING_MS = 1.0
-HORIZONS_S = (3, 6, 9, 12)
+HORIZONS_S = BEHAVIOUR_HORIZONS_S
 
 #: Figures of the real AV2 sample scenario in av2-api's test data (cited as figures only) and of
 #: AV2's release; None where no figure is known.
@@ -95,6 +96,10 @@ class Tally:
     accel: dict[str, list[np.ndarray]] = field(default_factory=dict)
     yaw: dict[str, list[np.ndarray]] = field(default_factory=dict)
     behaviour: Counter = field(default_factory=Counter)
+    # manifest labels over the first 3/6/9/12 s (turns and SUMO's lane changes)
+    behaviour_by_horizon: dict[int, Counter] = field(
+        default_factory=lambda: {h: Counter() for h in HORIZONS_S}
+    )
     turns: dict[int, Counter] = field(default_factory=lambda: {h: Counter() for h in HORIZONS_S})
     cv_fde: dict[int, list[float]] = field(default_factory=lambda: {h: [] for h in HORIZONS_S})
     track_steps: int = 0
@@ -104,7 +109,14 @@ class Tally:
     bad_focal: int = 0
     worst: list[tuple[float, str, str, int]] = field(default_factory=list)
 
-    def add(self, sc: Scenario, lanes: int, crosswalks: int, label: str | None) -> None:
+    def add(
+        self,
+        sc: Scenario,
+        lanes: int,
+        crosswalks: int,
+        label: str | None,
+        by_horizon: dict[int, str] | None = None,
+    ) -> None:
         self.scenes += 1
         self.tracks.append(len(sc.tracks))
         self.lanes.append(lanes)
@@ -133,6 +145,8 @@ class Tally:
         self.static_scenes += static
         if label is not None:
             self.behaviour[label] += 1
+        for h, lab in (by_horizon or {}).items():
+            self.behaviour_by_horizon[h][lab] += 1
         focal = sc.focal_track
         h0 = sc.num_observed - 1
         at = {int(t): i for i, t in enumerate(focal.timesteps)}
@@ -172,15 +186,25 @@ def _num_observed(data: Path) -> int:
     return 50
 
 
-def _labels(data: Path) -> dict[str, str]:
+def _labels(data: Path) -> dict[str, tuple[str, dict[int, str]]]:
+    """scenario id → (full-future behaviour label, {horizon s: label over that horizon}) from the
+    manifest; the per-horizon labels are absent in datasets made before they were recorded."""
     path = data / "manifest.parquet"
     if not path.is_file():
         return {}
     try:
-        t = pq.read_table(path, columns=["scenario_id", "focal_behaviour"])
+        names = pq.read_schema(path).names
+        cols = [behaviour_column(s) for s in HORIZONS_S if behaviour_column(s) in names]
+        t = pq.read_table(path, columns=["scenario_id", "focal_behaviour", *cols])
     except Exception as e:  # noqa: BLE001 -- pyarrow raises several types for a broken file
         raise PctpError(f"{path}: not a readable manifest: {e}") from None
-    return dict(zip(t.column("scenario_id").to_pylist(), t.column("focal_behaviour").to_pylist()))
+    per_h = {s: t.column(behaviour_column(s)).to_pylist() for s in HORIZONS_S if behaviour_column(s) in cols}
+    return {
+        sid: (label, {s: v[i] for s, v in per_h.items() if v[i] is not None})
+        for i, (sid, label) in enumerate(
+            zip(t.column("scenario_id").to_pylist(), t.column("focal_behaviour").to_pylist())
+        )
+    }
 
 
 def _map_counts(path: Path) -> tuple[int, int]:
@@ -211,7 +235,8 @@ def collect(data: str | Path) -> Tally:
         if not any(t.track_id == sc.focal_track_id for t in sc.tracks):
             raise PctpError(f"{parquet}: focal track {sc.focal_track_id!r} is not among the tracks")
         lanes, crosswalks = _map_counts(amap)
-        tally.add(sc, lanes, crosswalks, labels.get(sid))
+        label, by_horizon = labels.get(sid, (None, {}))
+        tally.add(sc, lanes, crosswalks, label, by_horizon)
     return tally
 
 
@@ -379,6 +404,24 @@ def datasheet_markdown(t: Tally, data: Path, figs: list[tuple[str, str]]) -> str
         n = max(sum(t.turns[h].values()), 1)
         lines.append(f"| {h} s (n={sum(t.turns[h].values())}) | "
                      + " | ".join(f"{100 * t.turns[h][k] / n:.0f}%" for k in labels) + " |")  # fmt: skip
+    per_h = {h: c for h, c in t.behaviour_by_horizon.items() if c}
+    if per_h:
+        kinds = sorted({k for c in per_h.values() for k in c})
+        lines += [
+            "",
+            "Manifest labels over each horizon (turns from the heading change; lane changes from SUMO's "
+            "lane-change output, which the Parquet tracks do not carry):",
+            "",
+            "| horizon | " + " | ".join(kinds) + " |",
+            "|---|" + "---|" * len(kinds),
+        ]
+        for h, c in per_h.items():
+            n = max(sum(c.values()), 1)
+            lines.append(
+                f"| {h} s (n={sum(c.values())}) | "
+                + " | ".join(f"{100 * c[k] / n:.0f}%" for k in kinds)
+                + " |"
+            )
     if t.behaviour:
         total = sum(t.behaviour.values())
         mix = ", ".join(f"{k} {100 * v / total:.0f}%" for k, v in t.behaviour.most_common())

@@ -156,6 +156,23 @@ def test_generated_dataset_has_no_impossible_steps(dataset: Path, tmp_path: Path
     tally = run_stats(dataset, tmp_path / "sheet", progress=False)
     assert tally.scenes == 24 and tally.track_steps > 10_000
     assert (tally.bad_position, tally.bad_heading) == (0, 0)
+    # the manifest's per-horizon labels are tallied at every horizon the 6 s future covers
+    assert sum(tally.behaviour_by_horizon[3].values()) == sum(tally.behaviour_by_horizon[6].values()) == 24
+    assert (
+        not tally.behaviour_by_horizon[9]
+        and "Manifest labels over each horizon" in (tmp_path / "sheet" / "datasheet.md").read_text()
+    )
+
+
+def test_behaviour_is_labelled_at_each_horizon_the_future_covers(dataset: Path) -> None:
+    """3 s and 6 s labels on the tiny recipe's 6 s future (the 6 s one is the full-future label), none
+    beyond; a lane change or turn inside the first 3 s is still one at 6 s."""
+    m = pq.read_table(dataset / "manifest.parquet").to_pandas()
+    assert m["focal_behaviour_6s"].tolist() == m["focal_behaviour"].tolist()
+    assert m["focal_behaviour_3s"].notna().all()
+    assert m["focal_behaviour_9s"].isna().all() and m["focal_behaviour_12s"].isna().all()
+    early = m["focal_behaviour_3s"].str.startswith("lane_change")
+    assert (m.loc[early, "focal_behaviour_6s"].str.startswith(("lane_change", "left", "right", "u_"))).all()
 
 
 def test_parked_cars_are_static_context(dataset: Path) -> None:

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from pctp_sumo.constants import STEP_HZ
+from pctp_sumo.constants import CELL_ROWS_FILE, STEP_HZ
 from pctp_sumo.evaluation import plots
 from pctp_sumo.evaluation.spec import PlanItem
 from pctp_sumo.fileio import atomic_path
@@ -42,11 +42,9 @@ LATE_SHARE = 0.2  # "converged": the val metric moves < 2 % over the last 20 % o
 def load_rows(items: Sequence[PlanItem], runs: Path) -> dict[tuple[str, str, float], pd.DataFrame]:
     """(family, label, horizon_s) → every seed's rows (a ``seed`` column added); cells without a
     ``rows.parquet`` (unfinished, or made before it existed) are left out."""
-    from pctp_sumo.evaluation.sweep import ROWS_FILE
-
     frames: dict[tuple[str, str, float], list[pd.DataFrame]] = {}
     for it in items:
-        path = runs / it.cell.key / ROWS_FILE
+        path = runs / it.cell.key / CELL_ROWS_FILE
         if path.is_file():
             df = pd.read_parquet(path).assign(seed=it.cell.seed)
             frames.setdefault((it.family, it.label, it.cell.horizon / STEP_HZ), []).append(df)

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from pctp_sumo.constants import MANIFEST_FILE
+from pctp_sumo.constants import CELL_ROWS_FILE, MANIFEST_FILE
 from pctp_sumo.errors import PctpError
 from pctp_sumo.evaluation.run_eval import focal_behaviours, json_ready
 from pctp_sumo.evaluation.spec import Cell, SweepSpec, load_spec, plan, steps
@@ -138,9 +138,6 @@ def _check_settings(cell_dir: Path, settings: dict[str, Any]) -> None:
     _write_json(path, settings)
 
 
-ROWS_FILE = "rows.parquet"
-
-
 def _focal_tracks(data: Path, split: str) -> dict[str, str]:
     """scenario id → focal track id: from the manifest, or (real AV2 data, no manifest) from the
     scenario files' ``focal_track_id`` column."""
@@ -221,7 +218,7 @@ def run_cell(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path, progress: 
     preds = scored if spec.all_scored else scored.subset(rows["is_focal"].to_numpy())
     table = score_predictions(preds, focal_behaviours(data, preds.scenario_ids))
     eval_s = time.perf_counter() - t0 - train_s
-    with atomic_path(cell_dir / ROWS_FILE) as tmp:
+    with atomic_path(cell_dir / CELL_ROWS_FILE) as tmp:
         rows.to_parquet(tmp, index=False)
     overall = table[table["breakdown"] == "all"]
     nested = nested_metrics(table)

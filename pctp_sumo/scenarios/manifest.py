@@ -13,11 +13,17 @@ from typing import TYPE_CHECKING
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from pctp_sumo.constants import MANIFEST_FILE
+from pctp_sumo.constants import BEHAVIOUR_HORIZONS_S, MANIFEST_FILE
 from pctp_sumo.fileio import atomic_path
 
 if TYPE_CHECKING:
     from pctp_sumo.scenarios.windows import ScenarioInfo
+
+
+def behaviour_column(seconds: int) -> str:
+    """The manifest column of the focal behaviour over the first ``seconds`` of the future."""
+    return f"focal_behaviour_{seconds}s"
+
 
 SCHEMA = pa.schema(
     [
@@ -29,6 +35,7 @@ SCHEMA = pa.schema(
         ("window_start", pa.int64()),
         ("focal_track_id", pa.string()),
         ("focal_behaviour", pa.string()),
+        *((behaviour_column(s), pa.string()) for s in BEHAVIOUR_HORIZONS_S),
         ("focal_object_type", pa.string()),
         ("num_tracks", pa.int64()),
         ("num_scored", pa.int64()),
@@ -39,6 +46,10 @@ SCHEMA = pa.schema(
         ("run_recorded_steps", pa.int64()),
     ]
 )
+
+
+def _value(labels: tuple, k: int) -> str | None:
+    return labels[k].value if k < len(labels) and labels[k] is not None else None
 
 
 def write_shard(
@@ -64,6 +75,10 @@ def write_shard(
         "window_start": [i.window_start for i in infos],
         "focal_track_id": [i.focal_track_id for i in infos],
         "focal_behaviour": [i.focal_behaviour.value for i in infos],
+        **{
+            behaviour_column(s): [_value(i.behaviour_by_horizon, k) for i in infos]
+            for k, s in enumerate(BEHAVIOUR_HORIZONS_S)
+        },
         "focal_object_type": [i.focal_object_type.value for i in infos],
         "num_tracks": [i.num_tracks for i in infos],
         "num_scored": [i.num_scored for i in infos],
@@ -83,7 +98,9 @@ def shard_count(path: Path) -> int:
 def build_manifest(out: Path, run_ids: list[str]) -> pa.Table:
     """Join the shards of ``run_ids`` (in that order) into ``<out>/manifest.parquet`` atomically."""
     tables = [pq.read_table(out / ".runs" / f"{r}.parquet") for r in run_ids]
-    table = pa.concat_tables(tables) if tables else SCHEMA.empty_table()
+    # shards of a dataset begun by an earlier version may lack newer columns: those read as null
+    table = pa.concat_tables(tables, promote_options="default") if tables else SCHEMA.empty_table()
+    table = table.select(SCHEMA.names) if set(SCHEMA.names) <= set(table.column_names) else table
     with atomic_path(out / MANIFEST_FILE) as tmp:
         pq.write_table(table, tmp)
     return table

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pctp_sumo.constants import MAX_WINDOW_STEPS, STEP_HZ
+from pctp_sumo.constants import BEHAVIOUR_HORIZONS_S, MAX_WINDOW_STEPS, STEP_HZ
 from pctp_sumo.scenarios.categories import DYNAMIC, behaviour, track_category
 from pctp_sumo.scenarios.record import RunRecord
 from pctp_sumo.scenarios.types import (
@@ -81,6 +81,19 @@ class ScenarioInfo:
     num_scored: int
     num_unscored: int
     num_fragments: int
+    # the label over the first 3, 6, 9, 12 s of the future (constants.BEHAVIOUR_HORIZONS_S); None
+    # where the recorded future is shorter
+    behaviour_by_horizon: tuple[Behaviour | None, ...] = ()
+
+
+def _behaviour_until(
+    rec: RunRecord, focal: int, pos: np.ndarray, head: np.ndarray, spd: np.ndarray, t0: int, H: int, end: int
+) -> Behaviour:
+    """The focal's label over its future up to window step ``end`` (exclusive): the same rule as the
+    full-future label, on the states and SUMO lane changes of that stretch."""
+    lc = (rec.lc_obj == focal) & (rec.lc_step >= t0 + H) & (rec.lc_step < t0 + end)
+    order = np.argsort(rec.lc_step[lc])
+    return behaviour(pos[:end], head[:end], spd[:end], rec.lc_dir[lc][order], H)
 
 
 def _ranges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -233,6 +246,12 @@ def cut_scenarios(
             fr = slice(lo[focal], hi[focal])
             lc = (rec.lc_obj == focal) & (rec.lc_step >= t0 + H) & (rec.lc_step < t0 + T)
             label = behaviour(pos[fr], head[fr], spd[fr], rec.lc_dir[lc][np.argsort(rec.lc_step[lc])], H)
+            by_horizon = tuple(
+                _behaviour_until(rec, focal, pos[fr], head[fr], spd[fr], t0, H, H + s * STEP_HZ)
+                if H + s * STEP_HZ <= T
+                else None
+                for s in BEHAVIOUR_HORIZONS_S
+            )
             scenario = Scenario(
                 scenario_id=sid, tracks=tracks, focal_track_id=str(focal), city_name=city,
                 start_timestamp_ns=rec.first_step_ns + t0 * STEP_NS, num_timestamps=T, num_observed=H,
@@ -240,7 +259,7 @@ def cut_scenarios(
             info = ScenarioInfo(
                 sid, t0, str(focal), label, types[focal], len(tracks),
                 counts[TrackCategory.SCORED_TRACK], counts[TrackCategory.UNSCORED_TRACK],
-                counts[TrackCategory.TRACK_FRAGMENT],
+                counts[TrackCategory.TRACK_FRAGMENT], by_horizon,
             )  # fmt: skip
             made += 1
             yield scenario, av_pos, info
