@@ -63,7 +63,7 @@ class SweepSpec:
     ablation_horizons_s: tuple[float, ...] | None = None  # default: every horizon
     ablation_seeds: tuple[int, ...] | None = None  # default: seeds
     seeds: tuple[int, ...] = (0,)
-    runs: str | None = None  # where the cells' runs go (default runs/sweeps/<spec name>)
+    runs: str | None = None  # where the cells go (default $PCTP_SUMO_CACHE/sweeps/<spec name>; ~ expands)
     split: Literal["val", "test"] = "val"
     all_scored: bool = False  # score every scored agent, not only the focal one
     device: str = "cpu"

@@ -11,10 +11,16 @@ The grid is three families of cells, which share runs where their settings coinc
 - **ablations**: PCTP with each set of Table-4 switches (``use_pp``/``use_msp``/``use_ptp``).
 
 Each cell lives in ``<runs>/<key>/`` (``run/`` is the training run, ``metrics.json`` marks it done;
-``runs`` defaults to ``runs/sweeps/<spec name>``, outside version control), the report in ``<out>``
+``runs`` defaults to ``$PCTP_SUMO_CACHE/sweeps/<spec name>``, by default ``~/.cache/pctp-sumo/sweeps/``,
+outside the checkout, so a fresh clone resumes the same cells), the report in ``<out>``
 (default ``eval/reports/<spec name>`` beside the spec). A rerun skips finished cells and resumes an
 interrupted one; ``--report-only`` rebuilds the report from the finished cells. Paths in the spec are
 relative to the current directory.
+
+A finished cell also keeps ``rows.parquet``: the K = 6 metrics of every scored agent of the scored
+split, flagged focal or not, which the report pairs across cells (``pctp_sumo.metrics.paired``).
+``workers > 1`` trains that many cells side by side on a process pool (give each
+``train.threads = 1``); each invocation's wall time is appended to ``<runs>/sweep_log.json``.
 """
 
 from __future__ import annotations
