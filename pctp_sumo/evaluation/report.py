@@ -366,10 +366,19 @@ def _header_section(r: _Report) -> list[str]:
 
 
 def _failed_section(r: _Report) -> list[str]:
-    if not r.failed:
-        return []
-    lines = ["**Failed cells** (missing from the tables; a rerun retries them):", ""]
-    return lines + [f"- `{key}`: {msg}" for key, msg in r.failed.items()] + [""]
+    lines = []
+    if r.failed:
+        lines += ["**Failed cells** (missing from the tables; a rerun retries them):", ""]
+        lines += [f"- `{key}`: {msg}" for key, msg in r.failed.items()] + [""]
+    pending = list(dict.fromkeys(it.cell.key for it in r.items if it.cell.key not in r.results))
+    pending = [k for k in pending if k not in r.failed]
+    if pending:
+        lines += [
+            f"**Not run yet** ({len(pending)} cells; the same command continues the study and rebuilds "
+            "this report): " + ", ".join(f"`{k}`" for k in pending),
+            "",
+        ]
+    return lines
 
 
 def _methods_section(r: _Report) -> list[str]:
