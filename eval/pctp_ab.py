@@ -94,17 +94,15 @@ def run_cell(data: Path, runs: Path, method: str, horizon: int, seed: int, confi
 
 
 def _bootstrap(diff: np.ndarray, base: np.ndarray, rng: np.random.Generator) -> tuple[float, ...]:
-    """diff, base (seeds, scenes) → (mean diff, CI low, CI high, mean % vs base, % CI low, % CI high)."""
-    ns, nc = diff.shape
-    means, rels = np.empty(BOOT), np.empty(BOOT)
-    for b in range(BOOT):
-        si, ci = rng.integers(0, ns, ns), rng.integers(0, nc, nc)
-        d, x = diff[si][:, ci], base[si][:, ci]
-        means[b] = np.nanmean(d)
-        rels[b] = 100 * np.nanmean(d) / np.nanmean(x)
-    lo, hi = np.percentile(means, [2.5, 97.5])
-    rlo, rhi = np.percentile(rels, [2.5, 97.5])
-    return float(np.nanmean(diff)), lo, hi, float(100 * np.nanmean(diff) / np.nanmean(base)), rlo, rhi
+    """diff, base (seeds, scenes) → (mean diff, CI low, CI high, mean % vs base, % CI low, % CI high),
+    from the package's two-way bootstrap (``pctp_sumo.metrics.paired``; one focal agent per scene)."""
+    from pctp_sumo.metrics.paired import PairedRows, bootstrap_paired
+
+    ok = np.isfinite(diff).all(0) & np.isfinite(base).all(0)
+    a, b = (diff + base)[:, ok], base[:, ok]
+    pairs = PairedRows(a, b, np.arange(a.shape[1]), [str(i) for i in range(a.shape[1])], list(range(len(a))))
+    d = bootstrap_paired(pairs, n_boot=BOOT, seed=int(rng.integers(2**31)))
+    return d.diff, d.ci_low, d.ci_high, d.pct, d.pct_low, d.pct_high
 
 
 def _load(runs: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
