@@ -47,7 +47,7 @@ def swept(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 def test_sweep_writes_a_report_with_every_cell(swept: dict[str, Path]) -> None:
     report = swept["report"]
-    cells = sorted(p.name for p in swept["cells"].iterdir())
+    cells = sorted(p.name for p in swept["cells"].iterdir() if p.is_dir())
     assert cells == [
         "h030-cv-seed0",
         "h030-pctp-s1_2_6-seed0",
