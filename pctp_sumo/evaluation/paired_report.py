@@ -116,7 +116,7 @@ def convergence_table(items: Sequence[PlanItem], results: dict[str, dict[str, An
         curve = [
             (p["step"], p.get(CURVE_METRIC)) for p in res["val_curve"] if p.get(CURVE_METRIC) is not None
         ]
-        if not curve:
+        if not curve or curve[-1][0] == 0:  # an untrained method (constant velocity)
             continue
         steps = np.array([s for s, _ in curve], float)
         vals = np.array([v for _, v in curve], float)

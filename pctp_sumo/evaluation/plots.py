@@ -146,6 +146,8 @@ def learning_curves(items: Sequence, results: dict, path: Path, metric: str) -> 
         family = "methods" if it.family == "methods" else "schedules / ablations"
         title = f"{family}, {it.cell.horizon / 10:g} s"
         curve = [(p["step"], p[metric]) for p in res["val_curve"] if p.get(metric) is not None]
+        if not curve or curve[-1][0] == 0:  # an untrained method (constant velocity): no curve
+            continue
         panels.setdefault(title, {}).setdefault(it.label, [])
         if it.cell.key not in {k for k, _ in panels[title][it.label]}:
             panels[title][it.label].append((it.cell.key, curve))
