@@ -107,7 +107,7 @@ def metric_vs_cut(cuts: pd.DataFrame, path: Path, metric: str = "minFDE_6") -> P
 def paired_gain_vs_horizon(table: pd.DataFrame, path: Path, metrics: Sequence[str] = MAIN_METRICS) -> Path:
     """PCTP's paired gain over each baseline (−(A − B) in % of B; positive = PCTP lower error) against
     the horizon, with the bootstrap 95 % CI as error bars; solid: focal agents, dashed: all scored."""
-    fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.6))
+    fig, axes = plt.subplots(1, len(metrics), figsize=(5.0 * len(metrics), 3.8))
     for ax, m in zip(np.atleast_1d(axes), metrics):
         sub = table[table["metric"] == m]
         for (base, subset), g in sub.groupby(["b", "subset"], sort=False):
@@ -132,6 +132,7 @@ def paired_gain_vs_horizon(table: pd.DataFrame, path: Path, metrics: Sequence[st
         "PCTP's paired gain over each baseline, bootstrap 95 % CI over scenes and seeds "
         "(positive = PCTP better)"
     )
+    fig.tight_layout()
     return _save(fig, path)
 
 
