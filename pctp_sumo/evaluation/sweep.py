@@ -345,19 +345,22 @@ def run_sweep(
         data = ensure_data(spec, spec_path, progress)
         started, t0 = time.strftime("%Y-%m-%dT%H:%M:%S"), time.perf_counter()
         before = sum((runs / k / "metrics.json").is_file() for k in cells)
-        if spec.workers == 1:
-            for i, (key, cell) in enumerate(cells.items(), 1):
-                state = "done" if (runs / key / "metrics.json").is_file() else "running"
-                if progress:
-                    print(f"[{i}/{len(cells)}] {key}: {state}", flush=True)
-                try:
-                    results[key] = run_cell(spec, cell, runs / key, data, progress)
-                except PctpError as e:  # e.g. a loss that turned NaN: keep going, report it, retry on rerun
-                    failed[key] = str(e)
-                    print(f"[{i}/{len(cells)}] {key}: failed: {e}", flush=True)
-        else:
-            _run_pool(spec, cells, runs, data, results, failed, progress)
-        _log_invocation(runs, started, time.perf_counter() - t0, len(results) - before, spec.workers)
+        try:
+            if spec.workers == 1:
+                for i, (key, cell) in enumerate(cells.items(), 1):
+                    state = "done" if (runs / key / "metrics.json").is_file() else "running"
+                    if progress:
+                        print(f"[{i}/{len(cells)}] {key}: {state}", flush=True)
+                    try:
+                        results[key] = run_cell(spec, cell, runs / key, data, progress)
+                    except PctpError as e:  # e.g. a loss that turned NaN: go on, report it, retry on rerun
+                        failed[key] = str(e)
+                        print(f"[{i}/{len(cells)}] {key}: failed: {e}", flush=True)
+            else:
+                _run_pool(spec, cells, runs, data, results, failed, progress)
+        finally:  # an interrupted invocation's time counts too
+            done = sum((runs / k / "metrics.json").is_file() for k in cells)
+            _log_invocation(runs, started, time.perf_counter() - t0, done - before, spec.workers)
     # The report is written whatever failed: it lists the failed cells and what they left uncomputed.
     write_report(spec, spec_path, items, results, out, failed, runs=runs)
     if progress:
