@@ -147,10 +147,12 @@ def _check_settings(cell_dir: Path, settings: dict[str, Any]) -> None:
 def _focal_tracks(data: Path, split: str) -> dict[str, str]:
     """scenario id → focal track id: from the manifest, or (real AV2 data, no manifest) from the
     scenario files' ``focal_track_id`` column."""
-    if (data / MANIFEST_FILE).is_file():
-        m = pd.read_parquet(data / MANIFEST_FILE, columns=["scenario_id", "focal_track_id"])
-        return dict(zip(m["scenario_id"].astype(str), m["focal_track_id"].astype(str)))
     import pyarrow.parquet as pq
+
+    manifest = data / MANIFEST_FILE
+    if manifest.is_file() and {"scenario_id", "focal_track_id"} <= set(pq.read_schema(manifest).names):
+        m = pd.read_parquet(manifest, columns=["scenario_id", "focal_track_id"])
+        return dict(zip(m["scenario_id"].astype(str), m["focal_track_id"].astype(str)))
 
     from pctp_sumo.data.reader import list_scenarios
 
