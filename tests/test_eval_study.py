@@ -6,6 +6,11 @@ convergence and reading sections."""
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pandas as pd
@@ -111,3 +116,33 @@ def test_bad_ablation_settings_are_refused(tmp_path: Path, model: str, message: 
     (tmp_path / "s.toml").write_text(text)
     with pytest.raises(PctpError, match=message.replace("[", r"\[")):
         load_spec(tmp_path / "s.toml")
+
+
+def test_ctrl_c_stops_a_pooled_sweep_at_once(study: dict[str, Path], tmp_path: Path) -> None:
+    """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) ends the sweep within
+    seconds with exit 130 and its time logged; no running cell is recorded as failed or done, and no
+    queued cell starts (the pool used to wait for every queued cell)."""
+    long = SPEC.replace("epochs = 2", "epochs = 1000").replace("seeds = [0, 1]", "seeds = [0, 1, 2]")
+    spec = tmp_path / "long.toml"
+    runs = tmp_path / "cells"
+    spec.write_text(long.format(data=study["data"], recipe=REPO / "datasets" / "tiny.toml", runs=runs))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pctp_sumo", "sweep", str(spec), "--out", str(tmp_path / "report")],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 300
+        while len(list(runs.glob("*/run/log.csv"))) < 2:  # both workers past their first steps
+            assert proc.poll() is None and time.monotonic() < deadline, proc.stdout.read()
+            time.sleep(0.5)
+        started = {p.parents[1].name for p in runs.glob("*/run")}
+        os.killpg(proc.pid, signal.SIGINT)
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, out
+    assert "interrupted" in out and "failed" not in out
+    assert {p.parents[1].name for p in runs.glob("*/run")} == started  # nothing queued was started
+    assert not list(runs.glob("*/metrics.json"))
+    assert json.loads((runs / "sweep_log.json").read_text())["invocations"][0]["cells_run"] == 0

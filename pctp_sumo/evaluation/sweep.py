@@ -28,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import multiprocessing
+import signal
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -255,6 +256,12 @@ def _steps(run_dir: Path) -> int:
     return int(float(log[-1]["step"])) if log else 0
 
 
+def _leave_interrupts_to_the_parent() -> None:
+    """Pool workers ignore Ctrl-C (the terminal sends it to the whole process group): otherwise each
+    running cell would end as failed with KeyboardInterrupt and its worker would start the next one."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _run_cell_quietly(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path) -> dict[str, Any]:
     """``run_cell`` in a pool worker (no progress bars: several cells share the terminal)."""
     return run_cell(spec, cell, cell_dir, data, progress=False)
@@ -294,17 +301,28 @@ def _run_pool(
     if progress:
         print(f"{len(results)} of {len(cells)} cells done; {len(todo)} to run on {spec.workers} processes")
     # spawn: a forked child would inherit this process's torch thread pool and could deadlock in it
-    with ProcessPoolExecutor(spec.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(
+        spec.workers, mp_context=ctx, initializer=_leave_interrupts_to_the_parent
+    ) as pool:
         futures = {pool.submit(_run_cell_quietly, spec, c, runs / k, data): k for k, c in todo.items()}
-        for n, fut in enumerate(as_completed(futures), 1):
-            key = futures[fut]
-            try:
-                results[key] = fut.result()
-                msg = f"done ({results[key]['train_seconds']:.0f} s training)"
-            except Exception as e:  # noqa: BLE001 - a crashed cell is listed; the others go on
-                failed[key] = str(e) if isinstance(e, PctpError) else f"{type(e).__name__}: {e}"
-                msg = f"failed: {failed[key]}"
-            print(f"[{n}/{len(todo)}] {key}: {msg}", flush=True)
+        try:
+            for n, fut in enumerate(as_completed(futures), 1):
+                key = futures[fut]
+                try:
+                    results[key] = fut.result()
+                    msg = f"done ({results[key]['train_seconds']:.0f} s training)"
+                except Exception as e:  # noqa: BLE001 - a crashed cell is listed; the others go on
+                    failed[key] = str(e) if isinstance(e, PctpError) else f"{type(e).__name__}: {e}"
+                    msg = f"failed: {failed[key]}"
+                print(f"[{n}/{len(todo)}] {key}: {msg}", flush=True)
+        except BaseException:
+            # Interrupted: leaving the block would wait for every queued cell (hours). Drop the queue
+            # and stop the running cells now; they resume from their last checkpoint on a rerun.
+            pool.shutdown(wait=False, cancel_futures=True)
+            for child in multiprocessing.active_children():
+                child.terminate()
+            raise
 
 
 SWEEP_LOG = "sweep_log.json"
