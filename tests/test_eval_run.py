@@ -13,7 +13,7 @@ from av2.datasets.motion_forecasting.eval.submission import ChallengeSubmission
 from pctp_sumo.cli import main
 from pctp_sumo.data.features import to_agent_frame
 from pctp_sumo.errors import PctpError
-from pctp_sumo.evaluation.run_eval import evaluate_predictions, focal_behaviours
+from pctp_sumo.evaluation.run_eval import evaluate_predictions, focal_behaviours, format_step_diagnostics
 from pctp_sumo.evaluation.submission import read_submission
 from pctp_sumo.metrics import breakdown_table, compute_metrics, terminal_summary
 from pctp_sumo.training.predict import Predictions
@@ -126,6 +126,22 @@ def test_step_diagnostics_in_json_and_by_hand(tmp_path: Path) -> None:
     spread = np.linalg.norm(p.loc[:, :, 9] - centre, axis=-1).mean()
     assert set(diag["mode_spread_m"]) == {"1", "2"}
     assert diag["mode_spread_m"]["1"] == pytest.approx(spread)
+    # step lengths of the best mode, from the origin on; a jump of the best mode shows at its step
+    path = np.concatenate([np.zeros((5, 1, 2)), p.loc[np.arange(5), best]], 1)
+    steps = np.linalg.norm(np.diff(path, axis=1), axis=-1)
+    assert diag["best_mode_step_m"][0] == pytest.approx(steps[:, 0].mean())
+    assert diag["best_mode_step_m"][12] == pytest.approx(steps[:, 12].mean())
+    assert diag["best_mode_step_m"][16] == pytest.approx(steps[[0, 1, 2, 4], 16].mean())  # row 3 ended
+    assert diag["best_mode_step_m"][8] is None  # its previous step (7) is valid for nobody
+    true = np.linalg.norm(np.diff(np.concatenate([np.zeros((5, 1, 2)), p.target], 1), axis=1), axis=-1)
+    assert diag["true_step_m"][4] == pytest.approx(true[:, 4].mean())
+    p.loc[:, :, 10:] += 50.0  # every mode jumps 50 m sideways at step 10 (1.1 s)
+    diag = json.loads(evaluate_predictions(p, tmp_path / "j.csv", None).json_path.read_text())[
+        "step_diagnostics"
+    ]
+    assert diag["best_mode_step_m"][10] > 40 and max(diag["best_mode_step_m"][11:15]) < 40
+    assert "largest best-mode step beyond the truth" in format_step_diagnostics(diag)
+    assert "at 1.1 s" in format_step_diagnostics(diag)
     # identical modes have no spread
     p.loc[:] = p.loc[:, :1]
     res = evaluate_predictions(p, tmp_path / "m2.csv", None)

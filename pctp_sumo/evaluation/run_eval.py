@@ -14,6 +14,9 @@ valid there of the min-over-modes displacement error and of the error of the bes
 final-step error, the mode the AV2 metrics score), and at every whole second the mode spread: the
 mean over rows of the K modes' mean distance to their centroid. A decoder whose modes collapse
 (spread near 0) or whose first second is poorly anchored shows here, not in the horizon metrics.
+Also per step, the best mode's step length (distance moved since the previous step, from the origin
+at the last observed step) beside the truth's: a trajectory that jumps, e.g. where pivot-guided
+segments meet, spikes there.
 
 Metrics are computed in each agent's own frame (they are invariant to the rigid transform back to the
 map frame). A split without ground truth (AV2-style test) gets the submission only.
@@ -157,9 +160,17 @@ def step_diagnostics(loc: np.ndarray, target: np.ndarray, valid: np.ndarray) -> 
     best = np.argmin(dist[np.arange(len(dist)), :, last], axis=1)  # (S,) lowest final-step error
     count = valid.sum(0)
 
-    def mean_over_rows(x: np.ndarray) -> list[float]:  # (S, F) → (F,) mean over valid rows
+    def mean_over_rows(x: np.ndarray, mask: np.ndarray = valid) -> list[float]:  # (S, F) → (F,)
+        n = mask.sum(0)
         with np.errstate(invalid="ignore"):
-            return (np.where(valid, x, 0.0).sum(0) / np.where(count > 0, count, np.nan)).tolist()
+            return (np.where(mask, x, 0.0).sum(0) / np.where(n > 0, n, np.nan)).tolist()
+
+    # step lengths from the origin (the agent-frame position at the last observed step) on
+    best_path = loc[np.arange(len(dist)), best]
+    origin = np.zeros_like(best_path[:, :1])
+    pred_step = np.linalg.norm(np.diff(np.concatenate([origin, best_path], 1), axis=1), axis=-1)
+    true_step = np.linalg.norm(np.diff(np.concatenate([origin, target], 1), axis=1), axis=-1)
+    both = valid & np.concatenate([np.ones_like(valid[:, :1]), valid[:, :-1]], axis=1)
 
     spread = np.linalg.norm(loc - loc.mean(1, keepdims=True), axis=-1).mean(1)  # (S, F)
     spread_all = np.nanmean(np.where(valid.any(1, keepdims=True), spread, np.nan), axis=0)
@@ -170,13 +181,19 @@ def step_diagnostics(loc: np.ndarray, target: np.ndarray, valid: np.ndarray) -> 
         "best_mode_m": mean_over_rows(dist[np.arange(len(dist)), best]),
         "rows": count.tolist(),
         "mode_spread_m": {f"{s // STEP_HZ}": float(spread_all[s - 1]) for s in seconds},
+        "best_mode_step_m": mean_over_rows(pred_step, both),
+        "true_step_m": mean_over_rows(true_step, both),
     }
 
 
 def format_step_diagnostics(diag: dict[str, Any]) -> str:
     """Two per-step tables (one row per second, one column per 0.1 s) and the spread per second."""
     steps = len(diag["t_s"])
-    tables = (("min_over_modes_m", "min-over-modes error (m)"), ("best_mode_m", "best-mode error (m)"))
+    tables = (
+        ("min_over_modes_m", "min-over-modes error (m)"),
+        ("best_mode_m", "best-mode error (m)"),
+        ("best_mode_step_m", "best-mode step length (m per 0.1 s; a spike is a jump in the trajectory)"),
+    )
     header = "  s   " + " ".join(f"{'+' + format((j + 1) / STEP_HZ, '.1f'):>6s}" for j in range(STEP_HZ))
     lines = []
     for key, title in tables:
@@ -184,11 +201,27 @@ def format_step_diagnostics(diag: dict[str, Any]) -> str:
         for s0 in range(0, steps, STEP_HZ):
             vals = [math.nan if v is None else v for v in diag[key][s0 : s0 + STEP_HZ]]
             lines.append(f"{s0 // STEP_HZ:3d}   " + " ".join(f"{v:6.2f}" for v in vals))
+    jump = _largest_jump(diag)
+    if jump:
+        lines.append(jump)
     lines.append(
         "mode spread (m, mean distance of the modes to their centroid): "
         + ", ".join(f"{s} s {math.nan if v is None else v:.2f}" for s, v in diag["mode_spread_m"].items())
     )
     return "\n".join(lines)
+
+
+def _largest_jump(diag: dict[str, Any]) -> str:
+    """The step where the best mode moves furthest beyond the truth, in one line ('' if none)."""
+    pred = np.array([np.nan if v is None else v for v in diag.get("best_mode_step_m", [])], float)
+    true = np.array([np.nan if v is None else v for v in diag.get("true_step_m", [])], float)
+    if not np.isfinite(pred - true).any():
+        return ""
+    i = int(np.nanargmax(pred - true))
+    return (
+        f"largest best-mode step beyond the truth: {pred[i]:.2f} m at {diag['t_s'][i]:.1f} s "
+        f"(truth {true[i]:.2f} m; median best-mode step {np.nanmedian(pred):.2f} m)"
+    )
 
 
 def evaluate_run(
