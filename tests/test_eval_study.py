@@ -146,3 +146,43 @@ def test_ctrl_c_stops_a_pooled_sweep_at_once(study: dict[str, Path], tmp_path: P
     assert {p.parents[1].name for p in runs.glob("*/run")} == started  # nothing queued was started
     assert not list(runs.glob("*/metrics.json"))
     assert json.loads((runs / "sweep_log.json").read_text())["invocations"][0]["cells_run"] == 0
+
+
+def test_gap_change_across_horizons_is_paired_and_read() -> None:
+    # PCTP 10 % behind QCNet-style at 3 s and 10 % ahead at 6 s on every focal agent: the gap moves
+    # by exactly -20 points, and the reading calls it a gain that grows with the horizon
+    from pctp_sumo.evaluation.paired_report import (
+        PAIRED_METRICS,
+        _gap_change_section,
+        gap_change_table,
+        paired_table,
+        reading,
+    )
+
+    def frame(scale: float, h: float) -> pd.DataFrame:
+        recs = [
+            {
+                "seed": s,
+                "scenario_id": f"c{c}",
+                "track_id": "1",
+                "is_focal": True,
+                "focal_behaviour": "straight",
+            }
+            | {m: scale * h * (1 + c % 3) for m in PAIRED_METRICS}
+            for s in range(2)
+            for c in range(12)
+        ]
+        return pd.DataFrame(recs)
+
+    rows = {("methods", "pctp", 3.0): frame(1.1, 3.0), ("methods", "qcnet", 3.0): frame(1.0, 3.0)}
+    rows |= {("methods", "pctp", 6.0): frame(0.9, 6.0), ("methods", "qcnet", 6.0): frame(1.0, 6.0)}
+    gaps = gap_change_table(rows)
+    brier = gaps[gaps["metric"] == "brier_minFDE_6"].iloc[0]
+    assert (brier["near_s"], brier["far_s"], brier["rows"], brier["seeds"]) == (3.0, 6.0, 12, 2)
+    assert brier["change"] == pytest.approx(-20.0) and brier["ci_high"] == pytest.approx(-20.0)
+    assert "| 3 s → 6 s | qcnet | 12 × 2 |" in "\n".join(_gap_change_section(gaps))
+    lines = reading(paired_table(rows, "[1, 3]"), gaps)
+    assert lines[0].startswith("At 3 s") and "QCNet-style decoder has the lower error" in lines[0]
+    assert "PCTP has the lower error" in lines[1]
+    assert "a change of -20.0 points [-20.0, -20.0]" in lines[-1]
+    assert "PCTP gains on the QCNet-style decoder as the horizon grows" in lines[-1]

@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pctp_sumo.metrics.paired import bootstrap_paired, pair_rows, paired_differences
+from pctp_sumo.metrics.paired import bootstrap_gap_change, bootstrap_paired, pair_rows, paired_differences
 
 
 def rows(values: dict[tuple[int, str, str], float], name: str = "m") -> pd.DataFrame:
@@ -70,3 +70,31 @@ def test_rows_without_a_finite_value_are_left_out() -> None:
     b = rows({(0, "x", "1"): 3.0, (0, "y", "1"): 1.0})
     d = bootstrap_paired(pair_rows(a, b, "m"))
     assert d.rows == 1 and d.diff == -2.0
+
+
+def test_gap_change_is_exact_when_each_gap_is_constant() -> None:
+    # a is 10 % below b at the near horizon and 30 % below at the far one, on every agent: every
+    # replicate's change is -20 points, whatever scenes and seeds it draws
+    rng = np.random.default_rng(2)
+    near = {(s, f"c{c}", "0"): float(rng.uniform(1, 5)) for s in range(3) for c in range(15)}
+    far = {k: 4.0 * v + float(rng.uniform(0, 1)) for k, v in near.items()}
+    g = bootstrap_gap_change(
+        rows({k: 0.9 * v for k, v in near.items()}), rows(near),
+        rows({k: 0.7 * v for k, v in far.items()}), rows(far), "m",
+    )  # fmt: skip
+    assert (g.near_pct, g.far_pct) == (pytest.approx(-10.0), pytest.approx(-30.0))
+    assert g.change == pytest.approx(-20.0)
+    assert g.ci_low == pytest.approx(-20.0) and g.ci_high == pytest.approx(-20.0) and g.excludes_zero
+    assert (g.rows, g.scenes, g.seeds) == (15, 15, 3)
+
+
+def test_gap_change_draws_the_same_scenes_for_both_settings() -> None:
+    # two scenes; near gap +100 % on x and 0 on y, the far gap the same per scene: with shared draws
+    # the change is 0 in every replicate (independent draws would give a wide interval)
+    a_near = rows({(0, "x", "1"): 2.0, (0, "y", "1"): 1.0})
+    b_near = rows({(0, "x", "1"): 1.0, (0, "y", "1"): 1.0})
+    g = bootstrap_gap_change(a_near, b_near, a_near, b_near, "m", n_boot=500)
+    assert (g.change, g.ci_low, g.ci_high) == (0.0, 0.0, 0.0) and not g.excludes_zero
+    # an agent the far setting lacks is dropped from both: only scene x remains
+    g = bootstrap_gap_change(a_near, b_near, a_near.iloc[:1], b_near, "m")
+    assert g.rows == 1 and g.near_pct == pytest.approx(100.0)

@@ -4,8 +4,10 @@ the full model, as per-agent paired differences with bootstrap 95 % CIs over sce
 longest horizon; plus the learning curves and how much each cell still moved at the end.
 
 Inputs are the cells' ``rows.parquet`` (one row per scored agent, written by the sweep) and the
-``val_curve`` of their ``metrics.json``. Files written: ``paired.csv``, ``convergence.csv``,
-``paired_gain_vs_horizon.png``, ``learning_curves.png``.
+``val_curve`` of their ``metrics.json``. Files written: ``paired.csv``, ``gap_change.csv`` (how
+PCTP's gap to each baseline moves from the shortest horizon to each longer one, paired across
+horizons on the same agents), ``convergence.csv``, ``paired_gain_vs_horizon.png``,
+``learning_curves.png``.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from pctp_sumo.constants import CELL_ROWS_FILE, STEP_HZ
 from pctp_sumo.evaluation import plots
 from pctp_sumo.evaluation.spec import PlanItem
 from pctp_sumo.fileio import atomic_path
-from pctp_sumo.metrics.paired import PairedDifference, paired_differences
+from pctp_sumo.metrics.paired import PairedDifference, bootstrap_gap_change, paired_differences
 
 PAIRED_METRICS = ("brier_minFDE_6", "minFDE_6", "minADE_6", "MR_6")
 CURVE_METRIC = "val_brier_minFDE_6"
@@ -104,6 +106,60 @@ def paired_table(rows: dict[tuple[str, str, float], pd.DataFrame], reference: st
     return pd.DataFrame.from_records(recs)
 
 
+def gap_change_table(rows: dict[tuple[str, str, float], pd.DataFrame]) -> pd.DataFrame:
+    """PCTP − baseline (% of the baseline) at the shortest horizon against each longer one, on the
+    focal agents and seeds both horizons share (``bootstrap_gap_change``): does the gap grow with the
+    horizon? A row per baseline × longer horizon × metric."""
+    methods = {(lb, h): df[df["is_focal"]] for (fam, lb, h), df in rows.items() if fam == "methods"}
+    horizons = sorted(h for lb, h in methods if lb == "pctp")
+    recs: list[dict[str, Any]] = []
+    for base in dict.fromkeys(lb for lb, _ in methods if lb != "pctp"):
+        near = next((h for h in horizons if (base, h) in methods), None)
+        for far in (h for h in horizons if near is not None and h > near and (base, h) in methods):
+            frames = [methods[k] for k in (("pctp", near), (base, near), ("pctp", far), (base, far))]
+            for m in PAIRED_METRICS:
+                g = bootstrap_gap_change(*frames, m)
+                recs.append({"b": base, "near_s": near, "far_s": far, "metric": m} | asdict(g))
+    return pd.DataFrame.from_records(recs)
+
+
+def _gap_change_section(gaps: pd.DataFrame) -> list[str]:
+    if gaps.empty:
+        return []
+    lines = [
+        "## Does PCTP's gap change with the horizon? (paired across horizons)",
+        "",
+        "PCTP − B in % of B at the shortest horizon and at a longer one, on the same focal agents and "
+        "seeds, and the change between them in percentage points with a bootstrap 95 % CI (each "
+        "replicate draws the same scenes and seeds for both horizons). Negative change: PCTP gains "
+        "on B as the horizon grows. **Bold**: the CI excludes 0.",
+        "",
+        "| from → to | B | n (agents × seeds) |"
+        + "".join(f" {m}: near % → far %, change [95 % CI] |" for m in PAIRED_METRICS),
+        "|---" * (3 + len(PAIRED_METRICS)) + "|",
+    ]
+    for (base, near, far), g in gaps.groupby(["b", "near_s", "far_s"], sort=False):
+        g = g.set_index("metric")
+        cells = []
+        for m in PAIRED_METRICS:
+            d = g.loc[m]
+            if not np.isfinite(d["change"]):
+                cells.append("–")
+                continue
+            mark = "**" if d["ci_low"] > 0 or d["ci_high"] < 0 else ""
+            cells.append(
+                f"{d['near_pct']:+.1f} → {d['far_pct']:+.1f}, "
+                f"{mark}{d['change']:+.1f} [{d['ci_low']:+.1f}, {d['ci_high']:+.1f}]{mark}"
+            )
+        first = g.iloc[0]
+        lines.append(
+            f"| {near:g} s → {far:g} s | {base} | {int(first['rows'])} × {int(first['seeds'])} | "
+            + " | ".join(cells)
+            + " |"
+        )
+    return [*lines, ""]
+
+
 def convergence_table(items: Sequence[PlanItem], results: dict[str, dict[str, Any]]) -> pd.DataFrame:
     """Per finished cell: its steps, the val metric at the end and about ``LATE_SHARE`` of the steps
     before, and the change between them in % (negative: still improving)."""
@@ -177,16 +233,20 @@ def _diff_table(df: pd.DataFrame, by: str, by_title: str) -> list[str]:
 
 def paired_sections(
     items: Sequence[PlanItem], results: dict[str, dict[str, Any]], runs: Path, out: Path, reference: str
-) -> tuple[list[str], pd.DataFrame]:
-    """The markdown of the paired sections and the paired table (empty without any rows file)."""
+) -> tuple[list[str], pd.DataFrame, pd.DataFrame]:
+    """The markdown of the paired sections, the paired table and the gap-change table (both empty
+    without any rows file)."""
     rows = load_rows(items, runs)
     if not rows:
-        return [], pd.DataFrame()
+        return [], pd.DataFrame(), pd.DataFrame()
     table = paired_table(rows, reference)
     if table.empty:
-        return [], table
-    with atomic_path(out / "paired.csv") as tmp:
-        table.to_csv(tmp, index=False, float_format="%.5f")
+        return [], table, pd.DataFrame()
+    gaps = gap_change_table(rows)
+    for name, frame in (("paired.csv", table), ("gap_change.csv", gaps)):
+        if not frame.empty:
+            with atomic_path(out / name) as tmp:
+                frame.to_csv(tmp, index=False, float_format="%.5f")
     main = table[table["comparison"] == "pctp vs baseline"]
     lines = [
         "## PCTP against each baseline: paired differences",
@@ -203,6 +263,7 @@ def paired_sections(
             sub = main[main["subset"] == subset]
             if not sub.empty:
                 lines += [f"**{subset} agents**", "", *_diff_table(sub, "horizon_s", "horizon"), ""]
+    lines += _gap_change_section(gaps)
     beh = table[table["comparison"] == "by behaviour"]
     if not beh.empty:
         h = beh["horizon_s"].iloc[0]
@@ -225,7 +286,7 @@ def paired_sections(
         lines += [f"## {title}: paired differences", "", f"A = the row's variant; B = `{ref}` or qcnet.", ""]
         for h, g in fam.groupby("horizon_s"):
             lines += [f"**{h:g} s, focal agents**", "", *_diff_table(g, "a", "variant"), ""]
-    return lines, table
+    return lines, table, gaps
 
 
 def convergence_sections(
@@ -264,10 +325,13 @@ def convergence_sections(
     return lines
 
 
-def reading(table: pd.DataFrame, metric: str = "brier_minFDE_6") -> list[str]:
+def reading(
+    table: pd.DataFrame, gaps: pd.DataFrame | None = None, metric: str = "brier_minFDE_6"
+) -> list[str]:
     """Plain statements read off the focal-agent CIs of PCTP − QCNet-style: a difference is called
     only where its CI excludes zero; the issue's target (PCTP ahead by ≥ 3 % at 6 s and by more at
-    12 s, CIs excluding 0) is checked as stated."""
+    12 s, CIs excluding 0) is checked as stated; whether the gap changes with the horizon is read
+    off the paired gap-change CI (``gap_change_table``) where there is one."""
     if table.empty:
         return []
     main = table[
@@ -294,6 +358,11 @@ def reading(table: pd.DataFrame, metric: str = "brier_minFDE_6") -> list[str]:
             "Target (PCTP ahead by ≥ 3 % at 6 s with its CI, and by more at 12 s with a CI excluding 0): "
             + ("met." if met else "not met.")
         )
+    trend = _trend_reading(gaps, metric)
+    if trend:
+        out.append(trend)
+    elif 6.0 in by_h and 12.0 in by_h:  # no paired gap change: only whether the two CIs overlap
+        six, twelve = by_h[6.0], by_h[12.0]
         overlap = not (twelve.pct_high < six.pct_low or six.pct_high < twelve.pct_low)
         out.append(
             "The 6 s and 12 s intervals "
@@ -304,3 +373,24 @@ def reading(table: pd.DataFrame, metric: str = "brier_minFDE_6") -> list[str]:
             )
         )
     return out
+
+
+def _trend_reading(gaps: pd.DataFrame | None, metric: str) -> str:
+    """One sentence on the gap change from the shortest to the longest horizon against QCNet-style."""
+    if gaps is None or gaps.empty:
+        return ""
+    g = gaps[(gaps["b"] == "qcnet") & (gaps["metric"] == metric)]
+    if g.empty or not np.isfinite(g["change"]).any():
+        return ""
+    d = g.sort_values("far_s").iloc[-1]
+    ci = f"{d['change']:+.1f} points [{d['ci_low']:+.1f}, {d['ci_high']:+.1f}]"
+    if d["ci_high"] < 0:
+        verdict = "PCTP gains on the QCNet-style decoder as the horizon grows"
+    elif d["ci_low"] > 0:
+        verdict = "PCTP falls further behind the QCNet-style decoder as the horizon grows"
+    else:
+        verdict = "the CI includes 0: no change of the gap with the horizon is resolved"
+    return (
+        f"From {d['near_s']:g} s to {d['far_s']:g} s (paired on the same agents), PCTP's gap moves from "
+        f"{d['near_pct']:+.1f} % to {d['far_pct']:+.1f} %, a change of {ci}: {verdict}."
+    )

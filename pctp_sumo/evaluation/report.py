@@ -282,13 +282,15 @@ def write_report(
             with atomic_path(out / name) as tmp:
                 frame.to_csv(tmp, index=False, float_format="%.6f")
     sections: list[str] = []
-    paired_lines, paired = (
-        paired_sections(items, results, runs, out, _reference_label(spec)) if runs is not None else ([], None)
+    paired_lines, paired, gaps = (
+        paired_sections(items, results, runs, out, _reference_label(spec))
+        if runs is not None
+        else ([], None, None)
     )
     for build in (
         _header_section,
         _failed_section,
-        lambda r: _reading_section(paired),
+        lambda r: _reading_section(paired, gaps),
         lambda r: paired_lines,
         _convergence_section,
         _methods_section,
@@ -310,8 +312,8 @@ def _reference_label(spec: SweepSpec) -> str:
     return "[" + ", ".join(map(str, spec.schedule)) + "]"
 
 
-def _reading_section(paired: pd.DataFrame | None) -> list[str]:
-    lines = reading(paired) if paired is not None else []
+def _reading_section(paired: pd.DataFrame | None, gaps: pd.DataFrame | None) -> list[str]:
+    lines = reading(paired, gaps) if paired is not None else []
     if not lines:
         return []
     return ["## Reading (only what the 95 % CIs support)", "", *[f"- {x}" for x in lines], ""]

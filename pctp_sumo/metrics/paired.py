@@ -57,24 +57,72 @@ class PairedDifference:
         return self.ci_low > 0 or self.ci_high < 0
 
 
-def pair_rows(a: pd.DataFrame, b: pd.DataFrame, value: str) -> PairedRows:
-    """``a`` and ``b``: one row per (seed, scenario_id, track_id) with the column ``value``. Rows are
-    kept where both have a finite value, in the seeds both have, and only if present in every one of
-    those seeds (so the same agents count in each seed)."""
+def _pair_many(
+    frames: Sequence[pd.DataFrame], value: str
+) -> tuple[list[np.ndarray], np.ndarray, list[str], list[int]]:
+    """``value`` of each frame on the (seed, scenario_id, track_id) rows all of them share with a
+    finite value, in the seeds all have, kept only if present in every one of those seeds: a
+    (seeds, rows) array per frame, each row's scene index, the scenes and the seeds."""
     keys = ["seed", *PAIR_KEYS]
-    m = a[[*keys, value]].merge(b[[*keys, value]], on=keys, suffixes=("_a", "_b"), validate="one_to_one")
-    m = m[np.isfinite(m[f"{value}_a"]) & np.isfinite(m[f"{value}_b"])]
-    seeds = sorted(set(a["seed"]) & set(b["seed"]) & set(m["seed"]))
+    cols = [f"v{i}" for i in range(len(frames))]
+    m = frames[0][[*keys, value]].rename(columns={value: cols[0]})
+    for col, f in zip(cols[1:], frames[1:]):
+        m = m.merge(f[[*keys, value]].rename(columns={value: col}), on=keys, validate="one_to_one")
+    m = m[np.isfinite(m[cols].to_numpy(float)).all(axis=1)]
+    seeds = sorted(set.intersection(*(set(f["seed"]) for f in frames)) & set(m["seed"]))
     m = m[m["seed"].isin(seeds)]
     per_row = m.groupby(list(PAIR_KEYS))["seed"].nunique()
     complete = per_row[per_row == len(seeds)].index
     m = m.set_index(list(PAIR_KEYS)).loc[complete].reset_index().sort_values(keys)
     n_rows = len(complete)
-    va = m[f"{value}_a"].to_numpy(float).reshape(len(seeds), n_rows)
-    vb = m[f"{value}_b"].to_numpy(float).reshape(len(seeds), n_rows)
+    values = [m[c].to_numpy(float).reshape(len(seeds), n_rows) for c in cols]
     first = m[m["seed"] == seeds[0]] if seeds else m
     codes, scenes = pd.factorize(first["scenario_id"], sort=True)
-    return PairedRows(va, vb, np.asarray(codes), [str(s) for s in scenes], [int(s) for s in seeds])
+    return values, np.asarray(codes), [str(s) for s in scenes], [int(s) for s in seeds]
+
+
+def pair_rows(a: pd.DataFrame, b: pd.DataFrame, value: str) -> PairedRows:
+    """``a`` and ``b``: one row per (seed, scenario_id, track_id) with the column ``value``. Rows are
+    kept where both have a finite value, in the seeds both have, and only if present in every one of
+    those seeds (so the same agents count in each seed)."""
+    (va, vb), codes, scenes, seeds = _pair_many([a, b], value)
+    return PairedRows(va, vb, codes, scenes, seeds)
+
+
+def _replicate_totals(
+    values: Sequence[np.ndarray], scene: np.ndarray, n_scenes: int, n_boot: int, seed: int
+) -> tuple[list[np.ndarray], np.ndarray]:
+    """Two-way bootstrap: per replicate, the total of each (seeds, rows) array over the drawn seeds and
+    scenes (the same draws for every array), and the replicate's row count."""
+    n_seeds = values[0].shape[0]
+    count = np.bincount(scene, minlength=n_scenes).astype(float)
+    rng = np.random.default_rng(seed)
+    seed_w = np.stack(
+        [np.bincount(rng.integers(0, n_seeds, n_seeds), minlength=n_seeds) for _ in range(n_boot)]
+    )
+    scene_w = np.stack(
+        [np.bincount(rng.integers(0, n_scenes, n_scenes), minlength=n_scenes) for _ in range(n_boot)]
+    ).astype(float)
+    totals = []
+    for v in values:
+        # per (seed, scene) sums; replicate r: sum over s, c of seed_w[r,s] * scene_w[r,c] * sums[s,c]
+        sums = np.stack([np.bincount(scene, weights=v[s], minlength=n_scenes) for s in range(n_seeds)])
+        totals.append(np.einsum("rs,sc,rc->r", seed_w, sums, scene_w))
+    return totals, seed_w.sum(1) * (scene_w @ count)
+
+
+def _pct(a: np.ndarray | float, b: np.ndarray | float) -> np.ndarray:
+    """100 (a − b) / b, NaN where b is 0 (e.g. a miss rate of 0: no %)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(b != 0, 100.0 * (a - b) / b, np.nan)
+
+
+def _interval(x: np.ndarray, level: float) -> tuple[float, float]:
+    if not np.isfinite(x).any():
+        return float("nan"), float("nan")
+    lo, hi = np.nanpercentile(x, [50 * (1 - level), 50 * (1 + level)])
+    return float(lo), float(hi)
 
 
 def bootstrap_paired(
@@ -86,44 +134,58 @@ def bootstrap_paired(
         nan = float("nan")
         return PairedDifference(nan, nan, nan, nan, nan, nan, nan, nan, 0, 0, n_seeds)
     n_scenes = len(pairs.scenes)
-    # per (seed, scene) sums, and agents per scene: a replicate's mean is a weighted sum of these
-    sum_a = np.zeros((n_seeds, n_scenes))
-    sum_b = np.zeros((n_seeds, n_scenes))
-    for s in range(n_seeds):
-        sum_a[s] = np.bincount(pairs.scene, weights=pairs.a[s], minlength=n_scenes)
-        sum_b[s] = np.bincount(pairs.scene, weights=pairs.b[s], minlength=n_scenes)
-    count = np.bincount(pairs.scene, minlength=n_scenes).astype(float)
-    rng = np.random.default_rng(seed)
-    seed_w = np.stack(
-        [np.bincount(rng.integers(0, n_seeds, n_seeds), minlength=n_seeds) for _ in range(n_boot)]
-    )
-    scene_w = np.stack(
-        [np.bincount(rng.integers(0, n_scenes, n_scenes), minlength=n_scenes) for _ in range(n_boot)]
-    ).astype(float)
-    # replicate r: sum over seeds s and scenes c of seed_w[r,s] * scene_w[r,c] * sum[s,c]
-    tot_a = np.einsum("rs,sc,rc->r", seed_w, sum_a, scene_w)
-    tot_b = np.einsum("rs,sc,rc->r", seed_w, sum_b, scene_w)
-    n = seed_w.sum(1) * (scene_w @ count)
-    diff = (tot_a - tot_b) / n
-    with np.errstate(divide="ignore", invalid="ignore"):  # a baseline mean of 0 (e.g. MR): no %
-        pct = np.where(tot_b != 0, 100.0 * (tot_a - tot_b) / tot_b, np.nan)
-    q = [50 * (1 - level), 50 * (1 + level)]
-    lo, hi = np.percentile(diff, q)
-    plo, phi = np.nanpercentile(pct, q) if np.isfinite(pct).any() else (np.nan, np.nan)
+    (tot_a, tot_b), n = _replicate_totals([pairs.a, pairs.b], pairs.scene, n_scenes, n_boot, seed)
+    lo, hi = _interval((tot_a - tot_b) / n, level)
+    plo, phi = _interval(_pct(tot_a, tot_b), level)
     mean_a, mean_b = float(pairs.a.mean()), float(pairs.b.mean())
     return PairedDifference(
-        mean_a,
-        mean_b,
-        mean_a - mean_b,
-        float(lo),
-        float(hi),
-        100.0 * (mean_a - mean_b) / mean_b if mean_b != 0 else float("nan"),
-        float(plo),
-        float(phi),
-        n_rows,
-        n_scenes,
-        n_seeds,
-    )
+        mean_a, mean_b, mean_a - mean_b, lo, hi, float(_pct(mean_a, mean_b)), plo, phi,
+        n_rows, n_scenes, n_seeds,
+    )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class GapChange:
+    """How the relative difference a − b (% of b) moves from a ``near`` setting to a ``far`` one (e.g.
+    a short and a long horizon) on the same agents and seeds: ``change = far_pct − near_pct`` in
+    percentage points, with its bootstrap CI."""
+
+    near_pct: float
+    far_pct: float
+    change: float
+    ci_low: float
+    ci_high: float
+    rows: int
+    scenes: int
+    seeds: int
+
+    @property
+    def excludes_zero(self) -> bool:
+        return self.ci_low > 0 or self.ci_high < 0
+
+
+def bootstrap_gap_change(
+    near_a: pd.DataFrame,
+    near_b: pd.DataFrame,
+    far_a: pd.DataFrame,
+    far_b: pd.DataFrame,
+    value: str,
+    n_boot: int = 2000,
+    seed: int = 0,
+    level: float = 0.95,
+) -> GapChange:
+    """``far_pct − near_pct`` of ``value`` on the rows all four frames share, with a percentile CI from
+    two-way replicates that draw the same scenes and seeds for both settings: the two gaps are
+    measured on the same agents, so their difference is far tighter than two separate CIs suggest."""
+    vals, scene, scenes, seeds = _pair_many([near_a, near_b, far_a, far_b], value)
+    n_rows = vals[0].shape[1]
+    if not seeds or n_rows == 0:
+        nan = float("nan")
+        return GapChange(nan, nan, nan, nan, nan, 0, 0, len(seeds))
+    tots, _ = _replicate_totals(vals, scene, len(scenes), n_boot, seed)
+    lo, hi = _interval(_pct(tots[2], tots[3]) - _pct(tots[0], tots[1]), level)
+    near, far = (float(_pct(vals[i].mean(), vals[i + 1].mean())) for i in (0, 2))
+    return GapChange(near, far, far - near, lo, hi, n_rows, len(scenes), len(seeds))
 
 
 def paired_differences(
