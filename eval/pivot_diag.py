@@ -17,6 +17,7 @@ import argparse
 
 import numpy as np
 
+from pctp_sumo.evaluation.run_eval import step_diagnostics
 from pctp_sumo.model.pivots import pivot_layout
 from pctp_sumo.training.predict import load_run, predict
 
@@ -37,19 +38,15 @@ def main() -> None:
     finest, target, loc = p.pivots[-1][ok], p.target[ok], p.loc[ok]
     pivot_err = np.linalg.norm(finest - target[:, None, idx], axis=-1).min(1).mean(0)
     traj_err = np.linalg.norm(loc[:, :, idx] - target[:, None, idx], axis=-1).min(1).mean(0)
-    best = np.linalg.norm(loc[:, :, -1] - target[:, None, -1], axis=-1).argmin(1)
-    path = np.concatenate([np.zeros((len(best), 1, 2)), loc[np.arange(len(best)), best]], 1)
-    step = np.linalg.norm(np.diff(path, axis=1), axis=-1)  # step[:, t]: into future index t
-    truth = np.linalg.norm(
-        np.diff(np.concatenate([np.zeros_like(target[:, :1]), target], 1), axis=1), axis=-1
-    )
+    diag = step_diagnostics(loc, target, p.target_valid[ok])
+    step, truth = np.array(diag["best_mode_step_m"]), np.array(diag["true_step_m"])  # into index t
     print(f"{args.run}: {ok.sum()} focal agents valid at every pivot; schedule {list(layout.schedule)}")
     print(f"{'pivot at':>9} {'pivot err':>10} {'traj err':>9} {'step after it':>14} {'truth step':>11}")
     for j, t in enumerate(idx):
-        after = f"{step[:, t + 1].mean():14.2f}" if t + 1 < step.shape[1] else f"{'-':>14}"
-        truth_after = f"{truth[:, t + 1].mean():11.2f}" if t + 1 < step.shape[1] else f"{'-':>11}"
+        after = f"{step[t + 1]:14.2f}" if t + 1 < len(step) else f"{'-':>14}"
+        truth_after = f"{truth[t + 1]:11.2f}" if t + 1 < len(step) else f"{'-':>11}"
         print(f"{(t + 1) / 10:8.1f}s {pivot_err[j]:10.2f} {traj_err[j]:9.2f} {after} {truth_after}")
-    print(f"median best-mode step {np.median(step):.2f} m, truth {np.median(truth):.2f} m (per 0.1 s)")
+    print(f"median of the per-step mean best-mode step {np.median(step):.2f} m, truth {np.median(truth):.2f}")
 
 
 if __name__ == "__main__":

@@ -157,7 +157,8 @@ def step_diagnostics(loc: np.ndarray, target: np.ndarray, valid: np.ndarray) -> 
     target (S, F, 2), valid (S, F). Steps without any valid row give NaN (None in JSON)."""
     dist = np.linalg.norm(loc - target[:, None], axis=-1)  # (S, K, F)
     last = valid.shape[1] - 1 - np.argmax(valid[:, ::-1], axis=1)  # each row's last valid step
-    best = np.argmin(dist[np.arange(len(dist)), :, last], axis=1)  # (S,) lowest final-step error
+    rows = np.arange(len(dist))
+    best = np.argmin(dist[rows, :, last], axis=1)  # (S,) lowest final-step error
     count = valid.sum(0)
 
     def mean_over_rows(x: np.ndarray, mask: np.ndarray = valid) -> list[float]:  # (S, F) → (F,)
@@ -166,7 +167,7 @@ def step_diagnostics(loc: np.ndarray, target: np.ndarray, valid: np.ndarray) -> 
             return (np.where(mask, x, 0.0).sum(0) / np.where(n > 0, n, np.nan)).tolist()
 
     # step lengths from the origin (the agent-frame position at the last observed step) on
-    best_path = loc[np.arange(len(dist)), best]
+    best_path = loc[rows, best]
     origin = np.zeros_like(best_path[:, :1])
     pred_step = np.linalg.norm(np.diff(np.concatenate([origin, best_path], 1), axis=1), axis=-1)
     true_step = np.linalg.norm(np.diff(np.concatenate([origin, target], 1), axis=1), axis=-1)
@@ -178,7 +179,7 @@ def step_diagnostics(loc: np.ndarray, target: np.ndarray, valid: np.ndarray) -> 
     return {
         "t_s": [round((i + 1) / STEP_HZ, 1) for i in range(loc.shape[2])],
         "min_over_modes_m": mean_over_rows(dist.min(1)),
-        "best_mode_m": mean_over_rows(dist[np.arange(len(dist)), best]),
+        "best_mode_m": mean_over_rows(dist[rows, best]),
         "rows": count.tolist(),
         "mode_spread_m": {f"{s // STEP_HZ}": float(spread_all[s - 1]) for s in seconds},
         "best_mode_step_m": mean_over_rows(pred_step, both),
