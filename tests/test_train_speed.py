@@ -142,3 +142,42 @@ def test_cli_refuses_precision_and_device_in_one_line(tmp_path, capsys, write_da
     assert main(["train", "--data", str(data), "--device", "tpu", "--out", str(tmp_path / "r9")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "expected cpu or cuda" in err
+
+
+def test_padded_query_attention_matches_per_edge_attention():
+    """With several queries per destination the layer lays each destination's edges out in a padded
+    block (one fused attention kernel); outputs and gradients equal the per-edge form, including
+    destinations with no incoming edge (they aggregate zero) and edges in no particular order."""
+    torch.manual_seed(0)
+    layer = AttentionLayer(32, 4, 0.0, bipartite=True, has_pos_emb=True)
+    n_src, n_dst, n_q, e = 50, 20, 7, 120
+    edges = torch.stack([torch.randint(0, n_src, (e,)), torch.randint(0, n_dst - 3, (e,))])
+    edges = edges[:, torch.randperm(e)]
+    x_src, r = torch.randn(n_src, 32), torch.randn(e, 32)
+    results = []
+    for padded in (True, False):
+        x_dst = torch.randn(n_dst, n_q, 32, generator=torch.Generator().manual_seed(1)).requires_grad_()
+        layer.zero_grad()
+        if not padded:
+            layer._padded_attention = layer._edge_attention  # the per-edge form, same weights
+        out = layer(x_dst, x_src, r, edges)
+        (out * torch.linspace(-1, 1, 32)).sum().backward()
+        results.append((out.detach(), x_dst.grad, [p.grad.clone() for p in layer.parameters()]))
+    del layer._padded_attention
+    (o1, g1, p1), (o2, g2, p2) = results
+    torch.testing.assert_close(o1, o2, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(g1, g2, rtol=1e-5, atol=1e-5)
+    for a, b in zip(p1, p2):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-4)
+    # a destination without edges gets the gated skip of its own query only: the same in both
+    lonely = layer(torch.randn(n_dst, n_q, 32), x_src, r, edges)[n_dst - 1]
+    assert torch.isfinite(lonely).all()
+
+
+def test_edge_slots_number_each_destinations_edges():
+    from pctp_sumo.model.layers.attention import edge_slots
+
+    slot, width = edge_slots(torch.tensor([2, 0, 2, 2, 0]), 4)
+    assert slot.tolist() == [0, 0, 1, 2, 1] and width == 3
+    slot, width = edge_slots(torch.zeros(0, dtype=torch.long), 4)
+    assert slot.numel() == 0 and width == 1

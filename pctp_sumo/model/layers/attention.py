@@ -8,8 +8,10 @@ no incoming edge aggregates zero.
 Destinations may carry a **query axis** ``Q`` (the K modes of a decoder): ``x_dst`` is (N_dst, Q, H)
 and every edge ``src → dst`` serves all ``Q`` queries of ``dst``. Key/value projections and edge
 embeddings are therefore computed once per (source, agent) pair instead of once per mode, which is
-where this implementation saves most of QCNet's decoder time. With ``edge_index=None`` the layer is
-dense self-attention among the ``Q`` queries of each destination (mode ↔ mode).
+where this implementation saves most of QCNet's decoder time. With ``Q > 1`` the attention itself
+runs on each destination's edges laid out in a padded block (one fused kernel for all ``Q``
+queries); with ``Q = 1`` (the encoder) per-edge products are cheaper. With ``edge_index=None`` the
+layer is dense self-attention among the ``Q`` queries of each destination (mode ↔ mode).
 """
 
 from __future__ import annotations
@@ -27,6 +29,19 @@ def segment_softmax(scores: torch.Tensor, index: torch.Tensor, num_segments: int
     e = (scores - amax.index_select(0, index)).exp()
     denom = scores.new_zeros(shape).index_add_(0, index, e)
     return e / (denom.index_select(0, index) + 1e-16)
+
+
+def edge_slots(dst: torch.Tensor, n_dst: int) -> tuple[torch.Tensor, int]:
+    """Each edge's position among the edges of its destination (0, 1, … in edge order), and the
+    largest in-degree (at least 1)."""
+    if dst.numel() == 0:
+        return dst, 1
+    order = torch.argsort(dst, stable=True)
+    counts = torch.bincount(dst, minlength=n_dst)
+    starts = counts.cumsum(0) - counts
+    slot = torch.empty_like(dst)
+    slot[order] = torch.arange(len(dst), device=dst.device) - starts[dst[order]]
+    return slot, max(int(counts.max()), 1)
 
 
 class AttentionLayer(nn.Module):
@@ -79,6 +94,43 @@ class AttentionLayer(nn.Module):
         # per-edge products and sums stay in float32 under bf16 autocast (only the projections drop)
         return k.float(), v.float()
 
+    def _edge_attention(
+        self, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, dst: torch.Tensor, n_dst: int
+    ) -> torch.Tensor:
+        """Attention as per-edge products: q (N_dst, Q, h, d), k/v (E, H) → (N_dst, Q, h, d)."""
+        h, d = self.num_heads, self.head_dim
+        q = q.index_select(0, dst)  # (E, Q, h, d)
+        sim = (q * k.view(-1, 1, h, d)).sum(-1) * self.scale  # (E, Q, h)
+        attn = self.attn_drop(segment_softmax(sim, dst, n_dst))
+        msg = attn.unsqueeze(-1) * v.view(-1, 1, h, d)
+        return msg.new_zeros(n_dst, q.shape[1], h, d).index_add_(0, dst, msg)
+
+    def _padded_attention(
+        self, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, dst: torch.Tensor, n_dst: int
+    ) -> torch.Tensor:
+        """The same attention with each destination's edges laid out in a padded (N_dst, D, ·) block,
+        D its largest in-degree, so that the Q queries of a destination meet its keys in one batched
+        matmul (one fused kernel) instead of Q-fold per-edge copies. Padding has key 0, value 0 and
+        is masked out; a destination with no edge attends to its padding only, which aggregates
+        zero, as the per-edge form does."""
+        h, d = self.num_heads, self.head_dim
+        slot, width = edge_slots(dst, n_dst)
+        k_pad = k.new_zeros(n_dst, width, h, d).index_put_((dst, slot), k.view(-1, h, d))
+        v_pad = v.new_zeros(n_dst, width, h, d).index_put_((dst, slot), v.view(-1, h, d))
+        has = torch.zeros(n_dst, width, dtype=torch.bool, device=dst.device).index_put_(
+            (dst, slot), torch.ones_like(dst, dtype=torch.bool)
+        )
+        # rows without any edge keep all slots (zero values) so that their softmax stays finite
+        has = has | ~has.any(1, keepdim=True)
+        mask = torch.zeros(n_dst, 1, 1, width, dtype=q.dtype, device=q.device).masked_fill(
+            ~has.view(n_dst, 1, 1, width), float("-inf")
+        )
+        p = self.attn_drop.p if self.training else 0.0
+        out = F.scaled_dot_product_attention(
+            q.transpose(1, 2), k_pad.transpose(1, 2), v_pad.transpose(1, 2), attn_mask=mask, dropout_p=p
+        )  # (N_dst, h, Q, d)
+        return out.transpose(1, 2)
+
     def forward(
         self,
         x_dst: torch.Tensor,
@@ -112,12 +164,12 @@ class AttentionLayer(nn.Module):
             if kv is None:
                 kv = self.keys_values(x_dst[:, 0] if x_src is None else x_src, r, edge_index)
             k, v = kv
-            dst = edge_index[1]
-            q = self.to_q(xd).float().view(n_dst, n_q, h, d).index_select(0, dst)  # (E, Q, h, d)
-            sim = (q * k.view(-1, 1, h, d)).sum(-1) * self.scale  # (E, Q, h)
-            attn = self.attn_drop(segment_softmax(sim, dst, n_dst))
-            msg = attn.unsqueeze(-1) * v.view(-1, 1, h, d)
-            agg = msg.new_zeros(n_dst, n_q, h, d).index_add_(0, dst, msg).view(n_dst, n_q, h * d)
+            q = self.to_q(xd).float().view(n_dst, n_q, h, d)
+            if n_q > 1:
+                agg = self._padded_attention(q, k, v, edge_index[1], n_dst)
+            else:
+                agg = self._edge_attention(q, k, v, edge_index[1], n_dst)
+            agg = agg.reshape(n_dst, n_q, h * d)
         g = torch.sigmoid(self.to_g(torch.cat([agg, xd], dim=-1)))
         out = self.to_out(agg + g * (self.to_s(xd) - agg))
         x = x_dst + self.attn_postnorm(out)
