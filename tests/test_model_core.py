@@ -107,6 +107,35 @@ def test_invalid_agents_contribute_nothing(batch):
     assert leaf[0].grad[~invalid].abs().sum() > 0
 
 
+@pytest.mark.parametrize("method", ["pctp", "qcnet", "endpoint"])
+def test_only_agents_valid_now_are_decoded(method, batch):
+    """Agents not valid at the last observed step get no mode queries (they have no target): their
+    outputs are the fill values, and the other agents' outputs are those of decoding every agent
+    (the decoder reads them only through the encoder, which still sees everyone)."""
+    torch.manual_seed(0)
+    model = build_model(tiny(method=method), 50, 60).eval()
+    off = ~batch.agent_valid[:, -1]
+    assert off.any() and (~off).any()
+    seen = []
+    hook = model.decoder.context.register_forward_hook(lambda m, i, ctx: seen.append(ctx.query))
+    with torch.no_grad():
+        pred = model(batch)
+        # the same model with the decoder made to query every agent (the encoder sees the real batch)
+        every = dataclasses.replace(batch, agent_valid=batch.agent_valid.clone())
+        every.agent_valid[:, -1] = True
+        build = model.decoder.context.forward
+        model.decoder.context.forward = lambda b, enc: build(every, enc)
+        pred_all = model(batch)
+    hook.remove()
+    assert seen[0].tolist() == (~off).nonzero().squeeze(1).tolist() and len(seen[1]) == len(off)
+    torch.testing.assert_close(pred.loc[~off], pred_all.loc[~off])
+    torch.testing.assert_close(pred.pi[~off], pred_all.pi[~off])
+    assert (pred.loc[off] == 0).all() and (pred.scale[off] == 1).all() and (pred.pi[off] == 0).all()
+    assert torch.isfinite(pred.loc[~off]).all()
+    for level_loc, level_scale in pred.pivots:
+        assert (level_loc[off] == 0).all() and (level_scale[off] == 1).all()
+
+
 @pytest.mark.parametrize("reembed", [False, True])
 @pytest.mark.parametrize("decoding", ["one_shot", "recurrent"])
 @pytest.mark.parametrize("query", ["pivot", "reference"])

@@ -8,6 +8,10 @@ Each query belongs to agent n at its pose at the last observed step (map frame).
   reference code builds them once, exactly as QCNet's decoder does). Graphs and edge embeddings are
   built once per forward and shared by all blocks; edges are per agent and serve all K mode queries
   of that agent.
+
+Only agents valid at the last observed step get queries (``ModeContext.query``): the others have no
+target (QCNet's predict mask), so decoding them is work the loss throws away. Decoders return their
+outputs for those agents; ``Prediction.scattered`` puts them back on the batch's agent axis.
 """
 
 from __future__ import annotations
@@ -31,6 +35,8 @@ MIN_SCALE = 0.1  # added to every Laplace scale (QCNet)
 
 @dataclass
 class ModeContext:
+    query: torch.Tensor  # (Q,) indices of the agents that get mode queries (valid at the last step)
+    num_agents: int  # N, the batch's agents
     x_t: torch.Tensor  # (N·T, H) history tokens
     x_pl: torch.Tensor  # (M, H)
     x_a: torch.Tensor  # (N, H) agent tokens at the last encoded step
@@ -56,14 +62,15 @@ class ContextBuilder(nn.Module):
     def forward(self, b: Batch, enc: SceneEncoding) -> ModeContext:
         cfg = self.cfg
         n, t, h = enc.x_a.shape
-        pos_m = b.agent_position[:, -1]
-        head_m = b.agent_heading[:, -1]
-        query_ok = b.agent_valid[:, -1]
+        query = b.agent_valid[:, -1].nonzero().squeeze(1)
+        pos_a, head_a = b.agent_position[:, -1], b.agent_heading[:, -1]
+        pos_m, head_m, batch_m = pos_a[query], head_a[query], b.agent_batch[query]
         last = b.num_history - 1
         recent = enc.steps > last - cfg.num_t2m_steps
-        ok = enc.valid & recent.unsqueeze(0) & query_ok.unsqueeze(1)
-        agent_of = torch.arange(n, device=ok.device).unsqueeze(1).expand(n, t)
-        tok = torch.arange(n * t, device=ok.device).view(n, t)
+        ok = enc.valid[query] & recent.unsqueeze(0)
+        nq = len(query)
+        agent_of = torch.arange(nq, device=ok.device).unsqueeze(1).expand(nq, t)
+        tok = query.unsqueeze(1) * t + torch.arange(t, device=ok.device)
         e_t2m = torch.stack([tok[ok], agent_of[ok]])
         src, dst = e_t2m
         flat_pos, flat_head = enc.pos.reshape(-1, 2), enc.heading.reshape(-1)
@@ -72,32 +79,28 @@ class ContextBuilder(nn.Module):
         r_t2m = self.r_t2m_emb(torch.cat([rel, dt.unsqueeze(-1)], dim=-1))
 
         e_pl2m = radius_edges(
-            b.polygon_position,
-            b.polygon_batch,
-            pos_m,
-            b.agent_batch,
-            cfg.pl2m_radius,
-            cfg.max_neighbors,
-            mask_dst=query_ok,
+            b.polygon_position, b.polygon_batch, pos_m, batch_m, cfg.pl2m_radius, cfg.max_neighbors
         )
         src, dst = e_pl2m
         r_pl2m = self.r_pl2m_emb(
             relative_features(b.polygon_position[src], b.polygon_orientation[src], pos_m[dst], head_m[dst])
         )
         e_a2m = radius_edges(
-            pos_m,
+            pos_a,
             b.agent_batch,
             pos_m,
-            b.agent_batch,
+            batch_m,
             cfg.a2m_radius,
             cfg.max_neighbors,
             exclude_self=True,
             mask_src=enc.valid[:, -1],
-            mask_dst=query_ok,
+            dst_self=query,
         )
         src, dst = e_a2m
-        r_a2m = self.r_a2m_emb(relative_features(pos_m[src], head_m[src], pos_m[dst], head_m[dst]))
+        r_a2m = self.r_a2m_emb(relative_features(pos_a[src], head_a[src], pos_m[dst], head_m[dst]))
         return ModeContext(
+            query=query,
+            num_agents=n,
             x_t=enc.x_a.reshape(n * t, h),
             x_pl=enc.x_pl,
             x_a=enc.x_a[:, -1],

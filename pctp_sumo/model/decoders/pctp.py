@@ -151,7 +151,7 @@ class PctpDecoder(nn.Module):
 
     def forward(self, b: Batch, enc: SceneEncoding) -> Prediction:
         ctx = self.context(b, enc)
-        n, k = enc.x_a.shape[0], self.num_modes
+        n, k = len(ctx.query), self.num_modes
         pivots, m_pivot = self._pivots(ctx, n)
         finest = pivots[-1][0].detach()  # stop-gradient: pivots → queries and anchors
         if self.per_pivot:
@@ -165,8 +165,9 @@ class PctpDecoder(nn.Module):
         else:
             loc, scale = cumulative_laplace(raw_loc, raw_scale)
         if self.refiner is None:
-            return Prediction(loc=loc, scale=scale, pi=self.to_pi(m).squeeze(-1), pivots=pivots)
-        loc_ref, scale_ref, m = self.refiner(loc, ctx, self.embedder)
-        return Prediction(
-            loc=loc_ref, scale=scale_ref, pi=self.to_pi(m).squeeze(-1), pivots=pivots, propose=(loc, scale)
-        )
+            pred = Prediction(loc=loc, scale=scale, pi=self.to_pi(m).squeeze(-1), pivots=pivots)
+        else:
+            loc_ref, scale_ref, m = self.refiner(loc, ctx, self.embedder)
+            pi = self.to_pi(m).squeeze(-1)
+            pred = Prediction(loc=loc_ref, scale=scale_ref, pi=pi, pivots=pivots, propose=(loc, scale))
+        return pred.scattered(ctx.query, ctx.num_agents)

@@ -39,7 +39,7 @@ class QCNetDecoder(nn.Module):
 
     def forward(self, b: Batch, enc: SceneEncoding) -> Prediction:
         ctx = self.context(b, enc)
-        n = enc.x_a.shape[0]
+        n = len(ctx.query)
         m = self.mode_emb.weight.unsqueeze(0).expand(n, -1, -1)
         locs, scales = [], []
         kv = self.propose_block.keys_values(ctx)
@@ -49,6 +49,9 @@ class QCNetDecoder(nn.Module):
             scales.append(self.to_scale(m).view(n, self.num_modes, self.chunk, 2))
         loc, scale = cumulative_laplace(torch.cat(locs, dim=2), torch.cat(scales, dim=2))
         if self.refiner is None:
-            return Prediction(loc=loc, scale=scale, pi=self.to_pi(m).squeeze(-1))
+            return Prediction(loc=loc, scale=scale, pi=self.to_pi(m).squeeze(-1)).scattered(
+                ctx.query, ctx.num_agents
+            )
         loc_ref, scale_ref, m = self.refiner(loc, ctx, self.embedder)
-        return Prediction(loc=loc_ref, scale=scale_ref, pi=self.to_pi(m).squeeze(-1), propose=(loc, scale))
+        pred = Prediction(loc=loc_ref, scale=scale_ref, pi=self.to_pi(m).squeeze(-1), propose=(loc, scale))
+        return pred.scattered(ctx.query, ctx.num_agents)

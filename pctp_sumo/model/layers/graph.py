@@ -69,12 +69,15 @@ def radius_edges(
     exclude_self: bool = False,
     mask_src: torch.Tensor | None = None,
     mask_dst: torch.Tensor | None = None,
+    dst_self: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Edges (2, E) rows (source, destination) between elements of the same group within ``radius``.
 
     Each destination keeps at most its ``max_neighbors`` nearest sources. ``exclude_self`` drops
     ``i → i`` (only meaningful when sources and destinations are the same elements, same order).
-    ``mask_src``/``mask_dst`` (bool) leave elements out as sources/destinations.
+    ``mask_src``/``mask_dst`` (bool) leave elements out as sources/destinations. ``dst_self``: the
+    source index of each destination, when the destinations are a subset of the sources (for
+    ``exclude_self``; default: destination j is source j).
     Output is sorted by destination, then distance.
     """
     device = pos_src.device
@@ -95,7 +98,8 @@ def radius_edges(
     dist = torch.cdist(pd, ps)  # (G, max_d, max_s)
     invalid = (src_id < 0).unsqueeze(1) | (dst_id < 0).unsqueeze(2)
     if exclude_self:
-        invalid = invalid | (src_id.unsqueeze(1) == dst_id.unsqueeze(2))
+        self_id = dst_id if dst_self is None else torch.where(dst_id >= 0, dst_self[dst_id.clamp(min=0)], -2)
+        invalid = invalid | (src_id.unsqueeze(1) == self_id.unsqueeze(2))
     if mask_src is not None:
         ok = torch.zeros((num_groups, max_s), dtype=torch.bool, device=device)
         ok[group_src, slot_s] = mask_src
