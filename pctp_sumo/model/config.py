@@ -57,21 +57,40 @@ class ModelConfig:
     gain (× Δ_l), paper × 1                 120   435× (pivot_1) 100 %     2.58 / 38.9 m
     metric, paper × 1                       120   14×  (traj)    0 %       1.11 / 32.9 m
     metric, reference × 1                   120   67×            4 %       0.90 / 31.0 m
-    metric, paper × 3 (**default**)         120   1.6×           0 %       0.98 / 29.0 m
-    metric, reference × 3                   120   19×            18 %      0.83 / 29.6 m
+    metric, paper × 3                       120   1.6×           0 %       0.98 / 29.0 m
+    metric, reference × 3 (**default**)     120   19×            18 %      0.83 / 29.6 m
     metric, paper × 1                       60    8.1×           46 %      1.08 / 11.8 m
-    metric, paper × 3 (**default**)         60    2.7×           46 %      1.25 / 12.0 m
-    metric, reference × 3                   60    21× (pivot_3)  86 %      0.98 / 10.3 m
+    metric, paper × 3                       60    2.7×           46 %      1.25 / 12.0 m
+    metric, reference × 3 (**default**)     60    21× (pivot_3)  86 %      0.98 / 10.3 m
     ======================================  ====  =============  ========  ===============
 
     The × Δ_l gain let the endpoint term set the clip on every step; the metric gradient removes
     that, after which the trajectory term dominates unless the pivot terms are scaled up. With the
     paper's Δ_l/T_f the three levels' encoder gradients come out within 1.5× of each other (the finer
-    levels' larger gradients are offset by their smaller weights), so ``pivot_loss_scale = 3`` with
-    ``paper`` weights is the default: every term within 5× of every other at 6 and 12 s. The
-    reference's finest-heaviest order gave the better val errors in these short single-seed runs
-    (10.3 vs 12.0 m minFDE₆ at 6 s) but lets the finest level drive the encoder (21×) and keeps
-    clipping active on most steps; which order wins after longer training is not settled here.
+    levels' larger gradients are offset by their smaller weights); the reference's finest-heaviest
+    order lets the finest level drive the encoder (17–21×).
+
+    **Level weights: finest-heaviest (``reference`` × 3) is the default**, chosen on the horizon
+    study's budget (``pctp-sumo sweep eval/horizon_sweep.toml``: ``datasets/long12s.toml``, 2,000 train
+    scenes, 1,000 steps at batch 4, the same 1,000 test scenes; seeds 0 and 1; min-over-modes error at
+    1 s and brier-minFDE₆ at the horizon, focal agents):
+
+    ==========================  ====  ===================  ==================
+    level weights               H     1 s (m), seeds 0/1   brier-minFDE₆ (m)
+    ==========================  ====  ===================  ==================
+    paper × 3 (Δ_l/T_f)         120   0.58 / 0.74          21.41 / 21.97
+    **reference × 3**           120   0.43 / 0.46          19.96 / 18.84
+    QCNet-style decoder         120   0.34 / 0.38          18.36 / 18.90
+    paper × 3                   60    0.51 / 0.34          7.69 / 6.82
+    **reference × 3**           60    0.42 / 0.29          7.30 / 6.69
+    QCNet-style decoder         60    0.30 / 0.31          6.24 / 6.76
+    ==========================  ====  ===================  ==================
+
+    The finest pivots anchor every segment, so training them hardest puts the first second within
+    1.2–1.25× of the QCNet-style decoder (paper weights: 1.4–1.8×) and lowers brier-minFDE₆ by 4–11 %,
+    at the cost of the gradient balance above (the coarse level's encoder gradient is 17× below the
+    finest level's at 12 s after 100 steps). Two seeds: a direction, not a settled size. The horizon
+    study's main grid pins ``paper`` × 3, the default it was run with.
 
     Two more defaults keep its cost near QCNet's: the pivot block has ``num_pivot_layers = 1``
     cross-attention layer per pass (reference: 2) and the trajectory is decoded ``one_shot`` (the
@@ -125,7 +144,7 @@ class ModelConfig:
     use_msp: bool = True
     use_ptp: bool = True
     # loss
-    pivot_loss_weights: Literal["paper", "reference"] = "paper"  # Δ_l/T_f, or 0.75·P_l/P_max
+    pivot_loss_weights: Literal["paper", "reference"] = "reference"  # 0.75·P_l/P_max, or Δ_l/T_f
     pivot_loss_scale: float = 3.0  # multiplies every level's weight (see "Loss balance" above)
     beta: float = 1.0  # weight of the mode-classification (mixture NLL) loss
     # constant velocity: K identical copies, or K speed factors spread over [0.5, 1.5]
