@@ -87,10 +87,11 @@ class ModelConfig:
     ==========================  ====  ===================  ==================
 
     The finest pivots anchor every segment, so training them hardest puts the first second within
-    1.2–1.25× of the QCNet-style decoder (paper weights: 1.4–1.8×) and lowers brier-minFDE₆ by 4–11 %,
-    at the cost of the gradient balance above (the coarse level's encoder gradient is 17× below the
-    finest level's at 12 s after 100 steps). Two seeds: a direction, not a settled size. The horizon
-    study's main grid pins ``paper`` × 3, the default it was run with.
+    1.2–1.25× of the QCNet-style decoder (paper weights: 1.4–1.8×) and lowers brier-minFDE₆ by 3.6 %
+    (6 s) and 10.6 % (12 s; paired bootstrap CI 5.5–16.0 %), at the cost of the gradient balance
+    above (the coarse level's encoder gradient is 17× below the finest level's at 12 s after 100
+    steps). Two seeds: a direction, not a settled size. The horizon study's main grid pins
+    ``paper`` × 3, the default it was run with (6 s rows: ``eval/train/finest_heaviest_6s.toml``).
 
     Two more defaults keep its cost near QCNet's: the pivot block has ``num_pivot_layers = 1``
     cross-attention layer per pass (reference: 2) and the trajectory is decoded ``one_shot`` (the
