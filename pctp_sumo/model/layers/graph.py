@@ -73,11 +73,11 @@ def radius_edges(
 ) -> torch.Tensor:
     """Edges (2, E) rows (source, destination) between elements of the same group within ``radius``.
 
-    Each destination keeps at most its ``max_neighbors`` nearest sources. ``exclude_self`` drops
-    ``i → i`` (only meaningful when sources and destinations are the same elements, same order).
-    ``mask_src``/``mask_dst`` (bool) leave elements out as sources/destinations. ``dst_self``: the
-    source index of each destination, when the destinations are a subset of the sources (for
-    ``exclude_self``; default: destination j is source j).
+    Each destination keeps at most its ``max_neighbors`` nearest sources. ``exclude_self`` drops the
+    edge from each destination to itself as a source: source j for destination j (sources and
+    destinations the same elements in the same order), or source ``dst_self[j]`` when the
+    destinations are a subset of the sources. ``mask_src``/``mask_dst`` (bool) leave elements out
+    as sources/destinations.
     Output is sorted by destination, then distance.
     """
     device = pos_src.device
