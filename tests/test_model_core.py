@@ -385,3 +385,17 @@ def test_unknown_option_values_are_refused(key, value):
     with pytest.raises(PctpError) as e:
         load_dataclass(ModelConfig, {key: value}, "cfg.toml", "model")
     assert key in str(e.value) and "cfg.toml" in str(e.value)
+
+
+def test_radius_edges_with_a_subset_of_destinations():
+    """Destinations that are a subset of the sources: each keeps its nearest sources within the
+    radius, never itself (``dst_self``), and only sources of its own group."""
+    from pctp_sumo.model.layers.graph import radius_edges
+
+    pos = torch.tensor([[0.0, 0.0], [1.0, 0.0], [3.0, 0.0], [0.5, 0.0], [10.0, 0.0]])
+    group = torch.tensor([0, 0, 0, 0, 1])
+    dst = torch.tensor([1, 3])  # sources 1 and 3 as destinations 0 and 1
+    src, d = radius_edges(pos, group, pos[dst], group[dst], 2.5, 2, exclude_self=True, dst_self=dst)
+    edges = sorted(zip(d.tolist(), src.tolist()))
+    # destination 0 (= source 1): nearest others 3 (0.5 m) and 0 (1 m); destination 1 (= source 3): 0, 1
+    assert edges == [(0, 0), (0, 3), (1, 0), (1, 1)]
