@@ -75,23 +75,29 @@ class ModelConfig:
     scenes, 1,000 steps at batch 4, the same 1,000 test scenes; seeds 0 and 1; min-over-modes error at
     1 s and brier-minFDE₆ at the horizon, focal agents):
 
-    ==========================  ====  ===================  ==================
-    level weights               H     1 s (m), seeds 0/1   brier-minFDE₆ (m)
-    ==========================  ====  ===================  ==================
-    paper × 3 (Δ_l/T_f)         120   0.58 / 0.74          21.41 / 21.97
-    **reference × 3**           120   0.43 / 0.46          19.96 / 18.84
-    QCNet-style decoder         120   0.34 / 0.38          18.36 / 18.90
-    paper × 3                   60    0.51 / 0.34          7.69 / 6.82
-    **reference × 3**           60    0.42 / 0.29          7.30 / 6.69
-    QCNet-style decoder         60    0.30 / 0.31          6.24 / 6.76
-    ==========================  ====  ===================  ==================
+    ===================  ====  =====================  ==================  =================
+    level weights        H     1 s (m), seeds 0 / 1   ÷ QCNet-style 1 s   brier-minFDE₆ (m)
+    ===================  ====  =====================  ==================  =================
+    paper × 3            30    0.41 / 0.35            1.33×               2.92 / 2.78
+    **reference × 3**    30    0.28 / 0.30            1.00×               2.48 / 2.60
+    paper × 3            60    0.51 / 0.34            1.39×               7.69 / 6.82
+    **reference × 3**    60    0.42 / 0.29            1.17×               7.30 / 6.68
+    paper × 3            90    0.47 / 0.48            1.53×               12.72 / 13.19
+    **reference × 3**    90    0.68 / 0.40            1.73×               13.10 / 13.11
+    paper × 3            120   0.58 / 0.74            1.83×               21.41 / 21.97
+    **reference × 3**    120   0.43 / 0.46            1.24×               19.96 / 18.84
+    ===================  ====  =====================  ==================  =================
 
-    The finest pivots anchor every segment, so training them hardest puts the first second within
-    1.2–1.25× of the QCNet-style decoder (paper weights: 1.4–1.8×) and lowers brier-minFDE₆ by 3.6 %
-    (6 s) and 10.6 % (12 s; paired bootstrap CI 5.5–16.0 %), at the cost of the gradient balance
-    above (the coarse level's encoder gradient is 17× below the finest level's at 12 s after 100
-    steps). Two seeds: a direction, not a settled size. The horizon study's main grid pins
-    ``paper`` × 3, the default it was run with (6 s rows: ``eval/train/finest_heaviest_6s.toml``).
+    (QCNet-style decoder, same seeds: 1 s 0.29 / 0.28, 0.30 / 0.31, 0.32 / 0.30, 0.34 / 0.38 m;
+    brier-minFDE₆ 2.86 / 2.40, 6.24 / 6.76, 11.94 / 11.92, 18.36 / 18.89 m.) The finest pivots
+    anchor every segment; training them hardest lowers brier-minFDE₆ by 10.9, 3.6 and 10.6 % at 3, 6
+    and 12 s (12 s: paired bootstrap CI 5.5–16.0 %) and brings the first second within 1.0–1.24× of
+    the QCNet-style decoder there, but not at 9 s, where it is level in brier (+1.1 %) and its seed 0
+    starts badly (1.73×). Two seeds: a direction, not a settled size. The price is the gradient
+    balance above: the coarse level's encoder gradient is 17× below the finest level's at 12 s after
+    100 steps. The horizon study's main grid pins ``paper`` × 3, the default it was run with; the
+    12 s rows are its ``finest_heaviest`` cells, the others ``eval/train/finest_heaviest_6s.toml``
+    with ``--horizon`` 30, 60 or 90.
 
     Two more defaults keep its cost near QCNet's: the pivot block has ``num_pivot_layers = 1``
     cross-attention layer per pass (reference: 2) and the trajectory is decoded ``one_shot`` (the
