@@ -76,29 +76,29 @@ class ModelConfig:
     1 s and brier-minFDE₆ at the horizon, focal agents):
 
     ===================  ====  ======================  =================  ====================
-    level weights        H     1 s (m), seeds 0/1(/2)  ÷ QCNet-style 1 s  brier-minFDE₆ (m)
+    level weights        H     1 s (m), seeds 0/1/2    ÷ QCNet-style 1 s  brier-minFDE₆ (m)
     ===================  ====  ======================  =================  ====================
-    paper × 3            30    0.41 / 0.35             1.33×              2.92 / 2.78
-    **reference × 3**    30    0.28 / 0.30             1.00×              2.48 / 2.60
+    paper × 3            30    0.41 / 0.35 / 0.33      1.23×              2.92 / 2.78 / 2.73
+    **reference × 3**    30    0.28 / 0.30 / 0.32      1.01×              2.48 / 2.60 / 2.66
     paper × 3            60    0.51 / 0.34 / 0.36      1.28×              7.69 / 6.82 / 6.93
     **reference × 3**    60    0.42 / 0.29 / 0.30      1.07×              7.30 / 6.68 / 6.94
     paper × 3            90    0.47 / 0.48 / 0.48      1.57×              12.72 / 13.19 / 13.50
     **reference × 3**    90    0.68 / 0.40 / 0.37      1.58×              13.10 / 13.11 / 12.86
-    paper × 3            120   0.58 / 0.74             1.83×              21.41 / 21.97
-    **reference × 3**    120   0.43 / 0.46             1.24×              19.96 / 18.84
+    paper × 3            120   0.58 / 0.74 / 0.50      1.66×              21.41 / 21.97 / 19.35
+    **reference × 3**    120   0.43 / 0.46 / 0.49      1.25×              19.96 / 18.84 / 19.26
     ===================  ====  ======================  =================  ====================
 
-    (QCNet-style decoder, same seeds: 1 s 0.29 / 0.28, 0.30 / 0.31 / 0.33, 0.32 / 0.30 / 0.29,
-    0.34 / 0.38 m; brier-minFDE₆ 2.86 / 2.40, 6.24 / 6.76 / 6.97, 11.94 / 11.92 / 11.69,
-    18.36 / 18.89 m.) The finest pivots anchor every segment; training them hardest lowers
-    brier-minFDE₆ by 10.9, 2.4 and 10.6 % at 3, 6 and 12 s (12 s: paired bootstrap CI 5.5–16.0 %) and
-    brings the first second within 1.0–1.24× of the QCNet-style decoder there, but not at 9 s, where
-    it is level in brier (−0.9 %) and in the first second (1.58× against 1.57×). Two or three seeds:
-    a direction, not a settled size. The price is the gradient
+    (QCNet-style decoder, same seeds: 1 s 0.29 / 0.28 / 0.32, 0.30 / 0.31 / 0.33, 0.32 / 0.30 / 0.29,
+    0.34 / 0.38 / 0.38 m; brier-minFDE₆ 2.86 / 2.40 / 2.55, 6.24 / 6.76 / 6.97, 11.94 / 11.92 / 11.69,
+    18.36 / 18.89 / 18.75 m.) The finest pivots anchor every segment; training them hardest lowers
+    brier-minFDE₆ by 8.2, 2.4 and 7.5 % at 3, 6 and 12 s (12 s, seeds 0–1 paired: CI 5.5–16.0 %) and
+    brings the first second within 1.01–1.25× of the QCNet-style decoder there, but not at 9 s, where
+    it is level in brier (−0.9 %) and in the first second (1.58× against 1.57×). Three seeds: a
+    direction, not a settled size. The price is the gradient
     balance above: the coarse level's encoder gradient is 17× below the finest level's at 12 s after
     100 steps. The horizon study's main grid pins ``paper`` × 3, the default it was run with; the
-    12 s rows are its ``finest_heaviest`` cells, the others ``eval/train/finest_heaviest_6s.toml``
-    with ``--horizon`` 30, 60 or 90.
+    12 s seeds 0–1 are its ``finest_heaviest`` cells, the other runs ``eval/train/finest_heaviest_6s.toml``
+    with ``--horizon`` 30, 60, 90 or 120 (the cells' settings).
 
     Two more defaults keep its cost near QCNet's: the pivot block has ``num_pivot_layers = 1``
     cross-attention layer per pass (reference: 2) and the trajectory is decoded ``one_shot`` (the
