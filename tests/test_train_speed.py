@@ -177,7 +177,7 @@ def test_padded_query_attention_matches_per_edge_attention():
 def test_edge_slots_number_each_destinations_edges():
     from pctp_sumo.model.layers.attention import edge_slots
 
-    slot, width = edge_slots(torch.tensor([2, 0, 2, 2, 0]), 4)
-    assert slot.tolist() == [0, 0, 1, 2, 1] and width == 3
-    slot, width = edge_slots(torch.zeros(0, dtype=torch.long), 4)
-    assert slot.numel() == 0 and width == 1
+    slot, counts, width = edge_slots(torch.tensor([2, 0, 2, 2, 0]), 4)
+    assert slot.tolist() == [0, 0, 1, 2, 1] and counts.tolist() == [2, 0, 3, 0] and width == 3
+    slot, counts, width = edge_slots(torch.zeros(0, dtype=torch.long), 4)
+    assert slot.numel() == 0 and counts.tolist() == [0, 0, 0, 0] and width == 1

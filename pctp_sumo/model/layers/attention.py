@@ -31,17 +31,17 @@ def segment_softmax(scores: torch.Tensor, index: torch.Tensor, num_segments: int
     return e / (denom.index_select(0, index) + 1e-16)
 
 
-def edge_slots(dst: torch.Tensor, n_dst: int) -> tuple[torch.Tensor, int]:
-    """Each edge's position among the edges of its destination (0, 1, … in edge order), and the
-    largest in-degree (at least 1)."""
-    if dst.numel() == 0:
-        return dst, 1
-    order = torch.argsort(dst, stable=True)
+def edge_slots(dst: torch.Tensor, n_dst: int) -> tuple[torch.Tensor, torch.Tensor, int]:
+    """Each edge's position among the edges of its destination (0, 1, … in edge order), each
+    destination's in-degree (N_dst,), and the largest in-degree (at least 1)."""
     counts = torch.bincount(dst, minlength=n_dst)
+    if dst.numel() == 0:
+        return dst, counts, 1
+    order = torch.argsort(dst, stable=True)
     starts = counts.cumsum(0) - counts
     slot = torch.empty_like(dst)
     slot[order] = torch.arange(len(dst), device=dst.device) - starts[dst[order]]
-    return slot, max(int(counts.max()), 1)
+    return slot, counts, max(int(counts.max()), 1)
 
 
 class AttentionLayer(nn.Module):
@@ -114,14 +114,12 @@ class AttentionLayer(nn.Module):
         is masked out; a destination with no edge attends to its padding only, which aggregates
         zero, as the per-edge form does."""
         h, d = self.num_heads, self.head_dim
-        slot, width = edge_slots(dst, n_dst)
+        slot, counts, width = edge_slots(dst, n_dst)
         k_pad = k.new_zeros(n_dst, width, h, d).index_put_((dst, slot), k.view(-1, h, d))
         v_pad = v.new_zeros(n_dst, width, h, d).index_put_((dst, slot), v.view(-1, h, d))
-        has = torch.zeros(n_dst, width, dtype=torch.bool, device=dst.device).index_put_(
-            (dst, slot), torch.ones_like(dst, dtype=torch.bool)
-        )
-        # rows without any edge keep all slots (zero values) so that their softmax stays finite
-        has = has | ~has.any(1, keepdim=True)
+        # slots past a row's in-degree are padding; rows without any edge keep all slots (zero
+        # values) so that their softmax stays finite
+        has = (torch.arange(width, device=dst.device) < counts.unsqueeze(1)) | (counts == 0).unsqueeze(1)
         mask = torch.zeros(n_dst, 1, 1, width, dtype=q.dtype, device=q.device).masked_fill(
             ~has.view(n_dst, 1, 1, width), float("-inf")
         )
