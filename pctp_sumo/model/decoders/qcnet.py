@@ -49,9 +49,9 @@ class QCNetDecoder(nn.Module):
             scales.append(self.to_scale(m).view(n, self.num_modes, self.chunk, 2))
         loc, scale = cumulative_laplace(torch.cat(locs, dim=2), torch.cat(scales, dim=2))
         if self.refiner is None:
-            return Prediction(loc=loc, scale=scale, pi=self.to_pi(m).squeeze(-1)).scattered(
-                ctx.query, ctx.num_agents
-            )
-        loc_ref, scale_ref, m = self.refiner(loc, ctx, self.embedder)
-        pred = Prediction(loc=loc_ref, scale=scale_ref, pi=self.to_pi(m).squeeze(-1), propose=(loc, scale))
+            pred = Prediction(loc=loc, scale=scale, pi=self.to_pi(m).squeeze(-1))
+        else:
+            loc_ref, scale_ref, m = self.refiner(loc, ctx, self.embedder)
+            pi = self.to_pi(m).squeeze(-1)
+            pred = Prediction(loc=loc_ref, scale=scale_ref, pi=pi, propose=(loc, scale))
         return pred.scattered(ctx.query, ctx.num_agents)
