@@ -30,6 +30,7 @@ import json
 import multiprocessing
 import signal
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -261,16 +262,9 @@ def _leave_interrupts_to_the_parent() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _run_cell_quietly(
-    job: tuple[SweepSpec, Cell, Path, Path, str],
-) -> tuple[str, dict[str, Any] | None, str | None]:
-    """``run_cell`` in a pool worker (no progress bars: several cells share the terminal) →
-    (key, result, None), or (key, None, why) for a crashed cell, so that one crash ends only itself."""
-    spec, cell, cell_dir, data, key = job
-    try:
-        return key, run_cell(spec, cell, cell_dir, data, progress=False), None
-    except Exception as e:  # noqa: BLE001 - a crashed cell is listed; the others go on
-        return key, None, str(e) if isinstance(e, PctpError) else f"{type(e).__name__}: {e}"
+def _run_cell_quietly(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path) -> dict[str, Any]:
+    """``run_cell`` in a pool worker (no progress bars: several cells share the terminal)."""
+    return run_cell(spec, cell, cell_dir, data, progress=False)
 
 
 def default_runs(spec: SweepSpec, spec_path: Path) -> Path:
@@ -306,30 +300,29 @@ def _run_pool(
             todo[key] = cell
     if progress:
         print(f"{len(results)} of {len(cells)} cells done; {len(todo)} to run on {spec.workers} processes")
-    # spawn: a forked child would inherit this process's torch thread pool and could deadlock in it.
-    # multiprocessing.Pool, not ProcessPoolExecutor: on Ctrl-C, Pool.terminate() drops the queue and
-    # stops the workers without waiting on them; the executor's shutdown could hang on its manager
-    # thread once its workers were killed.
-    jobs = [(spec, c, runs / k, data, k) for k, c in todo.items()]
+    # spawn: a forked child would inherit this process's torch thread pool and could deadlock in it
     ctx = multiprocessing.get_context("spawn")
-    pool = ctx.Pool(spec.workers, initializer=_leave_interrupts_to_the_parent)
-    try:
-        for n, (key, result, why) in enumerate(pool.imap_unordered(_run_cell_quietly, jobs), 1):
-            if why is None:
-                results[key] = result
-                msg = f"done ({result['train_seconds']:.0f} s training)"
-            else:
-                failed[key] = why
-                msg = f"failed: {why}"
-            print(f"[{n}/{len(todo)}] {key}: {msg}", flush=True)
-    except BaseException:
-        # Interrupted: stop the running cells now (they resume from their last checkpoint on a
-        # rerun) and start none of the queued ones.
-        pool.terminate()
-        pool.join()
-        raise
-    pool.close()
-    pool.join()
+    with ProcessPoolExecutor(
+        spec.workers, mp_context=ctx, initializer=_leave_interrupts_to_the_parent
+    ) as pool:
+        futures = {pool.submit(_run_cell_quietly, spec, c, runs / k, data): k for k, c in todo.items()}
+        try:
+            for n, fut in enumerate(as_completed(futures), 1):
+                key = futures[fut]
+                try:
+                    results[key] = fut.result()
+                    msg = f"done ({results[key]['train_seconds']:.0f} s training)"
+                except Exception as e:  # noqa: BLE001 - a crashed cell is listed; the others go on
+                    failed[key] = str(e) if isinstance(e, PctpError) else f"{type(e).__name__}: {e}"
+                    msg = f"failed: {failed[key]}"
+                print(f"[{n}/{len(todo)}] {key}: {msg}", flush=True)
+        except BaseException:
+            # Interrupted: leaving the block would wait for every queued cell (hours). Drop the queue
+            # and stop the running cells now; they resume from their last checkpoint on a rerun.
+            pool.shutdown(wait=False, cancel_futures=True)
+            for child in multiprocessing.active_children():
+                child.terminate()
+            raise
 
 
 SWEEP_LOG = "sweep_log.json"
