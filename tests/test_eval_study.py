@@ -126,9 +126,13 @@ def test_ctrl_c_stops_a_pooled_sweep_at_once(study: dict[str, Path], tmp_path: P
     spec = tmp_path / "long.toml"
     runs = tmp_path / "cells"
     spec.write_text(long.format(data=study["data"], recipe=REPO / "datasets" / "tiny.toml", runs=runs))
+    # A terminal's Ctrl-C reaches a process with SIGINT's default handling; this test itself may run
+    # as a background job (``cmd &`` in a script), which starts with SIGINT ignored and would pass
+    # that on to the sweep, so the child restores the default first.
     proc = subprocess.Popen(
         [sys.executable, "-m", "pctp_sumo", "sweep", str(spec), "--out", str(tmp_path / "report")],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )  # fmt: skip
     try:
         deadline = time.monotonic() + 300
