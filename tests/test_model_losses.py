@@ -76,6 +76,7 @@ def test_pivot_weights():
     assert pivot_level_weights(lay, "paper") == (1.0, 0.5, 10 / 60)
     assert pivot_level_weights(lay, "reference") == (0.125, 0.25, 0.75)
     assert pivot_level_weights(lay, "paper", 3.0) == (3.0, 1.5, 0.5)
+    assert pivot_level_weights(lay, "uniform", 2.0) == (2.0, 2.0, 2.0)
 
 
 @pytest.mark.parametrize("scale", [0.0, -1.0, float("nan")])

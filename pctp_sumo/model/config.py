@@ -152,7 +152,7 @@ class ModelConfig:
     use_msp: bool = True
     use_ptp: bool = True
     # loss
-    pivot_loss_weights: Literal["paper", "reference"] = "reference"  # 0.75·P_l/P_max, or Δ_l/T_f
+    pivot_loss_weights: Literal["paper", "reference", "uniform"] = "reference"  # 0.75·P_l/P_max, Δ_l/T_f, 1
     pivot_loss_scale: float = 3.0  # multiplies every level's weight (see "Loss balance" above)
     beta: float = 1.0  # weight of the mode-classification (mixture NLL) loss
     # constant velocity: K identical copies, or K speed factors spread over [0.5, 1.5]

@@ -8,7 +8,7 @@
   pivot) as a mean over the agents valid there, then a mean over indices (QCNet).
 - **Pivot weights.** ``paper``: level l weighted Δ_l/T_f (1, ½, ⅙ for (1, 2, 6)); ``reference``:
   0.75·P_l/P_max (what the reference code hard-codes: 0.75·[1/6, 1/3, 1] for (1, 2, 6), so every
-  pivot weighs the same whatever its level); either times ``pivot_loss_scale``.
+  pivot weighs the same whatever its level); ``uniform``: 1 per level; each times ``pivot_loss_scale``.
 - **Classification.** Mixture NLL of the endpoint under the detached final locations/scales,
   −logsumexp_k(log softmax π_k − NLL_k), mean over agents whose last future step is valid; weight β.
 """
@@ -65,9 +65,12 @@ def mixture_nll(
 
 
 def pivot_level_weights(layout: PivotLayout, kind: str, scale: float = 1.0) -> tuple[float, ...]:
-    """Each level's loss weight: ``scale`` × (Δ_l/T_f for ``paper``, 0.75·P_l/P_max for ``reference``)."""
+    """Each level's loss weight: ``scale`` × (Δ_l/T_f for ``paper``, 0.75·P_l/P_max for ``reference``,
+    1 for ``uniform``)."""
     if kind == "paper":
         return tuple(scale * d / layout.horizon for d in layout.intervals)
+    if kind == "uniform":
+        return tuple(scale for _ in layout.schedule)
     p_max = max(layout.schedule)
     return tuple(scale * 0.75 * p / p_max for p in layout.schedule)
 
