@@ -62,13 +62,18 @@ class ModelConfig:
     metric, paper × 1                       60    8.1×           46 %      1.08 / 11.8 m
     metric, paper × 3                       60    2.7×           46 %      1.25 / 12.0 m
     metric, reference × 3 (**default**)     60    21× (pivot_3)  86 %      0.98 / 10.3 m
+    metric, uniform × 2                     120   8.4× (pivot_3) 46 %      1.00 / 26.1 m
+    metric, uniform × 2                     60    19×  (pivot_3) 88 %      0.99 / 10.6 m
     ======================================  ====  =============  ========  ===============
 
     The × Δ_l gain let the endpoint term set the clip on every step; the metric gradient removes
     that, after which the trajectory term dominates unless the pivot terms are scaled up. With the
     paper's Δ_l/T_f the three levels' encoder gradients come out within 1.5× of each other (the finer
     levels' larger gradients are offset by their smaller weights); the reference's finest-heaviest
-    order lets the finest level drive the encoder (17–21×).
+    order lets the finest level drive the encoder (17–21×). Weighting every level alike (``uniform``
+    × 2: the finest level keeps about its default weight, the coarse ones get 5× theirs) does not
+    restore the balance either: the classification term, whose gradient reaches the encoder only
+    through the mode logits, is then the smallest (8.4× and 19× below the finest level).
 
     **Level weights: finest-heaviest (``reference`` × 3) is the default**, chosen on the horizon
     study's budget (``pctp-sumo sweep eval/horizon_sweep.toml``: ``datasets/long12s.toml``, 2,000 train
@@ -96,9 +101,10 @@ class ModelConfig:
     it is level in brier (−0.9 %) and in the first second (1.58× against 1.57×). Three seeds: a
     direction, not a settled size. The price is the gradient
     balance above: the coarse level's encoder gradient is 17× below the finest level's at 12 s after
-    100 steps. The horizon study's main grid pins ``paper`` × 3, the default it was run with; the
-    12 s seeds 0–1 are its ``finest_heaviest`` cells, the other runs ``eval/train/finest_heaviest_6s.toml``
-    with ``--horizon`` 30, 60, 90 or 120 (the cells' settings).
+    100 steps. The horizon study's main grid has run with these weights since 15 Dec (its 12 s
+    seeds 0–1 were first trained as a ``finest_heaviest`` ablation, the other runs with
+    ``eval/train/finest_heaviest_6s.toml`` with ``--horizon`` 30, 60, 90 or 120, the cells'
+    settings, and were taken into the study's cache); ``paper`` × 3 is its ``paper_weights`` ablation.
 
     Two more defaults keep its cost near QCNet's: the pivot block has ``num_pivot_layers = 1``
     cross-attention layer per pass (reference: 2) and the trajectory is decoded ``one_shot`` (the
