@@ -4,6 +4,7 @@ counts of PCTP and the QCNet-style baseline at the same preset, PCTP's step time
 
     python benchmarks/bench_train.py --data DIR [--presets tiny small paper] [--steps 8] [--threads 2]
     python benchmarks/bench_train.py --data DIR --presets small paper --against 51bf36d
+    python benchmarks/bench_train.py --data DIR --presets small --compile   # torch.compile, this tree
 
 A step is what ``pctp-sumo train`` does per batch: forward (under the preset's ``train.precision``
 autocast when the revision has one), the float32 loss, backward, gradient clipping when the preset
@@ -38,8 +39,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def time_steps(model, batches, train, warmup: int) -> tuple[float, float]:
-    """(wall, CPU) seconds per optimizer step, averaged over the timed batches."""
+def time_steps(model, batches, train, warmup: int, net=None) -> tuple[float, float]:
+    """(wall, CPU) seconds per optimizer step, averaged over the timed batches; ``net`` is the module
+    called for the forward (e.g. a compiled ``model``), ``model`` by default."""
     import torch
 
     from pctp_sumo.training.loop import param_groups
@@ -62,7 +64,7 @@ def time_steps(model, batches, train, warmup: int) -> tuple[float, float]:
     for i, batch in enumerate(batches):
         t0, c0 = time.perf_counter(), time.process_time()
         with autocast(device, precision):
-            pred = model(batch)
+            pred = (net or model)(batch)
         loss, _ = model.loss(batch, to_float32(pred))
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -108,7 +110,12 @@ def worker(args: argparse.Namespace) -> None:
         n = sum(p.numel() for p in model.parameters())
         wall = cpu = math.nan
         if n and not args.params_only:
-            wall, cpu = time_steps(model, batches, run.train, args.warmup)
+            net = None
+            if args.compile:
+                from pctp_sumo.training.loop import compiled
+
+                net = compiled(model, log=lambda m: print(m, file=sys.stderr))
+            wall, cpu = time_steps(model, batches, run.train, args.warmup, net)
         out["methods"][method] = {"params": n, "wall": wall, "cpu": cpu}
     print("RESULT " + json.dumps(out), flush=True)
 
@@ -118,6 +125,7 @@ def run_worker(tree: Path, args: argparse.Namespace, name: str, batch: int) -> d
     cmd += ["--presets", name, "--methods", *args.methods, "--steps", str(args.steps)]
     cmd += ["--warmup", str(args.warmup), "--batch", str(batch), "--horizon", str(args.horizon)]
     cmd += ["--threads", str(args.threads)] + (["--params-only"] if args.params_only else [])
+    cmd += ["--compile"] if args.compile else []
     env = {**os.environ, "PYTHONPATH": str(tree)}
     res = subprocess.run(cmd, env=env, cwd=tree, capture_output=True, text=True)
     lines = [line for line in res.stdout.splitlines() if line.startswith("RESULT ")]
@@ -160,6 +168,9 @@ def main() -> None:
     ap.add_argument("--against", metavar="REV", default=None, help="git revision to time in the same run")
     ap.add_argument("--repeat", type=int, default=1, help="rounds per side with --against (fastest kept)")
     ap.add_argument("--params-only", action="store_true", help="count parameters, time nothing")
+    ap.add_argument(
+        "--compile", action="store_true", help="torch.compile this model (dynamic shapes); no --against"
+    )
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
@@ -177,6 +188,8 @@ def main() -> None:
         print("no --data: timing the hand-made test scenarios")
     args.data = args.data.resolve()
     rev = None
+    if args.compile and args.against:
+        sys.exit("bench_train: --compile times this tree only; leave out --against")
     if args.against:
         rev = subprocess.run(
             ["git", "-C", str(ROOT), "rev-parse", "--short", args.against], capture_output=True, text=True
