@@ -56,6 +56,7 @@ def time_steps(model, batches, train, warmup: int, net=None) -> tuple[float, flo
         def to_float32(x):
             return x
 
+    net = net or model
     precision = getattr(train, "precision", "fp32")
     device = torch.device("cpu")
     opt = torch.optim.AdamW(param_groups(model, 1e-4), lr=train.lr)
@@ -64,7 +65,7 @@ def time_steps(model, batches, train, warmup: int, net=None) -> tuple[float, flo
     for i, batch in enumerate(batches):
         t0, c0 = time.perf_counter(), time.process_time()
         with autocast(device, precision):
-            pred = (net or model)(batch)
+            pred = net(batch)
         loss, _ = model.loss(batch, to_float32(pred))
         opt.zero_grad(set_to_none=True)
         loss.backward()

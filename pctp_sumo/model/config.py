@@ -71,13 +71,13 @@ class ModelConfig:
     paper's Δ_l/T_f the three levels' encoder gradients come out within 1.5× of each other (the finer
     levels' larger gradients are offset by their smaller weights); the reference's finest-heaviest
     order lets the finest level drive the encoder (17–21×). Weighting every level alike (``uniform``
-    × 2: the finest level keeps about its default weight, the coarse ones get 5× theirs) does not
+    × 2: the finest level keeps about its default weight, the coarsest gets 5× its own) does not
     restore the balance either: the classification term, whose gradient reaches the encoder only
     through the mode logits, is then the smallest (8.4× and 19× below the finest level).
 
     **Level weights: finest-heaviest (``reference`` × 3) is the default**, chosen on the horizon
     study's budget (``pctp-sumo sweep eval/horizon_sweep.toml``: ``datasets/long12s.toml``, 2,000 train
-    scenes, 1,000 steps at batch 4, the same 1,000 test scenes; seeds 0 and 1; min-over-modes error at
+    scenes, 1,000 steps at batch 4, the same 1,000 test scenes; seeds 0–2; min-over-modes error at
     1 s and brier-minFDE₆ at the horizon, focal agents):
 
     ===================  ====  ======================  =================  ====================
