@@ -64,6 +64,12 @@ class ModelConfig:
     metric, reference × 3 (**default**)     60    21× (pivot_3)  86 %      0.98 / 10.3 m
     metric, uniform × 2                     120   8.4× (pivot_3) 46 %      1.00 / 26.1 m
     metric, uniform × 2                     60    19×  (pivot_3) 88 %      0.99 / 10.6 m
+    metric, uniform × 2, β = 4              30    30× (pivot_3)  100 %     0.87 / 3.39 m
+    metric, uniform × 2, β = 4              60    3.2×           86 %      0.86 / 10.4 m
+    metric, uniform × 2, β = 4              90    12× (cls)      58 %      0.92 / 19.3 m
+    metric, uniform × 2, β = 4              120   4.6×           16 %      0.81 / 31.5 m
+    same, seed 1, 20 measured batches       30    6.0×           100 %     0.87 / 3.31 m
+    same, seed 1, 20 measured batches       90    8.2× (cls)     28 %      0.86 / 20.7 m
     ======================================  ====  =============  ========  ===============
 
     The × Δ_l gain let the endpoint term set the clip on every step; the metric gradient removes
@@ -74,6 +80,11 @@ class ModelConfig:
     × 2: the finest level keeps about its default weight, the coarsest gets 5× its own) does not
     restore the balance either: the classification term, whose gradient reaches the encoder only
     through the mode logits, is then the smallest (8.4× and 19× below the finest level).
+    Raising the small terms instead of lowering the finest (``uniform`` × 2 and the classification
+    weight ``beta`` = 4) brings every term within 5× at 6 and 12 s, but not at 3 s (6–30×: the finest
+    pivots, 0.5 s apart, have the sharpest Laplace scales and so the largest gradients) or 9 s
+    (8–12×). The two 3 s / 9 s rows of different seeds and batch counts show how noisy one such
+    measurement is: read the ratios to a factor of about 2.
 
     **Level weights: finest-heaviest (``reference`` × 3) is the default**, chosen on the horizon
     study's budget (``pctp-sumo sweep eval/horizon_sweep.toml``: ``datasets/long12s.toml``, 2,000 train
@@ -105,6 +116,17 @@ class ModelConfig:
     seeds 0–1 were first trained as a ``finest_heaviest`` ablation, the other runs with
     ``eval/train/finest_heaviest_6s.toml`` with ``--horizon`` 30, 60, 90 or 120, the cells'
     settings, and were taken into the study's cache); ``paper`` × 3 is its ``paper_weights`` ablation.
+
+    **The balanced candidate** (``uniform`` × 2, ``beta`` = 4: ``eval/train/uniform2_beta4_6s.toml``
+    with ``--horizon`` 30–120, seeds 0–2, the study's budget and test scenes; ``python
+    eval/compare_with_study.py --runs 'RUNS/run{h}_s{s}'``) is no less accurate than the default at
+    any horizon. Focal brier-minFDE₆ against the default's cells, paired, 95 % CI: −1.7 % [−7.1, +3.0]
+    at 3 s, −3.5 % [−7.0, −0.0] at 6 s, −2.8 % [−8.5, +5.3] at 9 s, −0.8 % [−3.5, +2.0] at 12 s. Its
+    1 s error over QCNet-style's is 0.95×, 1.03×, **1.32×** and **1.33×** (default: 1.01×, 1.07×,
+    1.58×, 1.25×), the mode spread at 1 s 0.55–1.89 m. So lowering the finest level's weight is what
+    cost the paper weights their accuracy, not balance itself. It is not the default: it meets 5× only
+    at 6 and 12 s, and ``beta`` also weights the baselines' classification term, so making it the
+    default changes QCNet-style too.
 
     Two more defaults keep its cost near QCNet's: the pivot block has ``num_pivot_layers = 1``
     cross-attention layer per pass (reference: 2) and the trajectory is decoded ``one_shot`` (the
