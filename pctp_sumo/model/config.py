@@ -125,8 +125,10 @@ class ModelConfig:
     1 s error over QCNet-style's is 0.95×, 1.03×, **1.32×** and **1.33×** (default: 1.01×, 1.07×,
     1.58×, 1.25×), the mode spread at 1 s 0.55–1.89 m. So lowering the finest level's weight is what
     cost the paper weights their accuracy, not balance itself. It is not the default: it meets 5× only
-    at 6 and 12 s, and ``beta`` also weights the baselines' classification term, so making it the
-    default changes QCNet-style too.
+    at 6 and 12 s, and ``beta`` also weights the baselines' classification term, where 4 hurts:
+    QCNet-style with ``beta`` = 4 (``eval/train/qcnet_beta4_6s.toml``, same seeds and budget) is
+    +16.8 % [+12.0, +22.6] worse in brier-minFDE₆ at 6 s and +2.6 % [−1.0, +6.1] at 12 s than with 1.
+    Adopting it needs a classification weight of PCTP's own.
 
     Two more defaults keep its cost near QCNet's: the pivot block has ``num_pivot_layers = 1``
     cross-attention layer per pass (reference: 2) and the trajectory is decoded ``one_shot`` (the
