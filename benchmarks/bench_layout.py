@@ -16,7 +16,6 @@ Prints scenes/s per layout and the ratios: which layout a preset should default 
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import shutil
 import subprocess
@@ -34,9 +33,9 @@ def write_config(path: Path, preset: str, method: str, batch: int, steps: int, t
 
 
 def epoch2_seconds(run: Path) -> float:
-    with open(run / "log.csv", newline="") as f:
-        rows = list(csv.DictReader(f))
-    return float(rows[1]["time_s"])
+    from pctp_sumo.training.checkpoint import read_log_csv
+
+    return float(read_log_csv(run / "log.csv")[1]["time_s"])
 
 
 def run_layout(procs: int, threads: int, args, work: Path, tag: str) -> float:

@@ -84,7 +84,7 @@ class ModelConfig:
     weight ``beta`` = 4) brings every term within 5× at 6 and 12 s, but not at 3 s (6–30×: the finest
     pivots, 0.5 s apart, have the sharpest Laplace scales and so the largest gradients) or 9 s
     (8–12×). The two 3 s / 9 s rows of different seeds and batch counts show how noisy one such
-    measurement is: read the ratios to a factor of about 2.
+    measurement is: they differ by 5× at 3 s and 1.5× at 9 s.
 
     **Level weights: finest-heaviest (``reference`` × 3) is the default**, chosen on the horizon
     study's budget (``pctp-sumo sweep eval/horizon_sweep.toml``: ``datasets/long12s.toml``, 2,000 train
