@@ -176,6 +176,32 @@ def test_classification_trains_only_pi(batch):
     assert model.decoder.refiner.to_loc.mlp[-1].weight.grad is None
 
 
+@pytest.mark.parametrize("method", ["pctp", "qcnet"])
+def test_classification_weight_is_per_decoder(method, batch):
+    """``pivot_beta`` weights PCTP's classification term and ``beta`` everyone else's, so PCTP's
+    balanced setting (4) cannot leak into the baselines."""
+    torch.manual_seed(0)
+    model = build_model(tiny(method=method), 50, 60)
+    pred = model(batch)
+
+    def cls(**kw) -> float:
+        terms = loss_terms(dataclasses.replace(model.cfg, **kw), model.layout, batch, pred)
+        return float(terms["cls"].detach())
+
+    base = cls(beta=1.0, pivot_beta=1.0)
+    assert base > 0
+    own, other = ("pivot_beta", "beta") if method == "pctp" else ("beta", "pivot_beta")
+    assert math.isclose(cls(**{own: 3.0, other: 1.0}), 3 * base, rel_tol=1e-6)
+    assert math.isclose(cls(**{own: 1.0, other: 3.0}), base, rel_tol=1e-6)
+
+
+@pytest.mark.parametrize("name", ["beta", "pivot_beta"])
+def test_negative_classification_weight_is_refused(name):
+    with pytest.raises(PctpError) as e:
+        load_dataclass(ModelConfig, {name: -1.0}, "cfg.toml", "model")
+    assert f"model.{name}" in str(e.value) and "cfg.toml" in str(e.value)
+
+
 def _transform(batch, angle: float, shift: tuple[float, float]):
     c, s = math.cos(angle), math.sin(angle)
     rot = torch.tensor([[c, -s], [s, c]])

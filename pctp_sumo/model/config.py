@@ -182,9 +182,10 @@ class ModelConfig:
     use_msp: bool = True
     use_ptp: bool = True
     # loss
-    pivot_loss_weights: Literal["paper", "reference", "uniform"] = "reference"  # 0.75·P_l/P_max, Δ_l/T_f, 1
-    pivot_loss_scale: float = 3.0  # multiplies every level's weight (see "Loss balance" above)
-    beta: float = 1.0  # weight of the mode-classification (mixture NLL) loss
+    pivot_loss_weights: Literal["paper", "reference", "uniform"] = "uniform"  # Δ_l/T_f, 0.75·P_l/P_max, 1
+    pivot_loss_scale: float = 2.0  # multiplies every level's weight (see "Loss balance" above)
+    pivot_beta: float = 4.0  # weight of PCTP's mode-classification loss (see "Loss balance" above)
+    beta: float = 1.0  # weight of the other decoders' mode-classification (mixture NLL) loss
     # constant velocity: K identical copies, or K speed factors spread over [0.5, 1.5]
     cv_modes: Literal["copies", "speed_scaled"] = "copies"
 
@@ -214,8 +215,9 @@ class ModelConfig:
             )
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"model.dropout must be in [0, 1), got {self.dropout}")
-        if self.beta < 0:
-            raise ValueError(f"model.beta must not be negative, got {self.beta}")
+        for name in ("beta", "pivot_beta"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"model.{name} must not be negative, got {getattr(self, name)}")
         if not self.pivot_loss_scale > 0:
             raise ValueError(
                 f"model.pivot_loss_scale must be positive, got {self.pivot_loss_scale} "

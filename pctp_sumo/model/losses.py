@@ -10,7 +10,8 @@
   0.75·P_l/P_max (what the reference code hard-codes: 0.75·[1/6, 1/3, 1] for (1, 2, 6), so every
   pivot weighs the same whatever its level); ``uniform``: 1 per level; each times ``pivot_loss_scale``.
 - **Classification.** Mixture NLL of the endpoint under the detached final locations/scales,
-  −logsumexp_k(log softmax π_k − NLL_k), mean over agents whose last future step is valid; weight β.
+  −logsumexp_k(log softmax π_k − NLL_k), mean over agents whose last future step is valid; weight
+  ``pivot_beta`` for decoders with pivots (PCTP), ``beta`` for the others.
 """
 
 from __future__ import annotations
@@ -79,7 +80,7 @@ def loss_terms(
     cfg: ModelConfig, layout: PivotLayout | None, batch: Batch, pred: Prediction
 ) -> dict[str, torch.Tensor]:
     """Named, weighted terms: ``pivot_<l>`` (level l, 1 = coarsest), ``traj_propose`` (before
-    refinement, if any), ``traj`` (final trajectory), ``cls`` (β-weighted mixture NLL)."""
+    refinement, if any), ``traj`` (final trajectory), ``cls`` (weighted mixture NLL)."""
     y, valid = batch.target, batch.target_valid
     terms: dict[str, torch.Tensor] = {}
     if pred.pivots:
@@ -100,7 +101,10 @@ def loss_terms(
             laplace_nll(take_mode(loc, best), take_mode(scale, best), y), valid
         )
     terms["traj"] = index_mean(laplace_nll(take_mode(pred.loc, best), take_mode(pred.scale, best), y), valid)
-    terms["cls"] = cfg.beta * mixture_nll(
+    # PCTP has a classification weight of its own: the value that balances its gradients (4) makes
+    # the QCNet-style decoder worse (see ModelConfig, "Loss balance").
+    cls_weight = cfg.pivot_beta if pred.pivots else cfg.beta
+    terms["cls"] = cls_weight * mixture_nll(
         pred.loc[:, :, -1].detach(), pred.scale[:, :, -1].detach(), pred.pi, y[:, -1], valid[:, -1]
     )
     return terms
