@@ -1,5 +1,6 @@
-"""The PCTP A/B (``eval/reports/pctp_ab``): new PCTP vs reference-style PCTP vs the QCNet-style decoder
-under one budget, scored with paired per-scene differences and bootstrap CIs over scenes and seeds.
+"""The PCTP A/B (``eval/reports/pctp_ab``): new PCTP (at the model defaults, and with the former
+finest-heaviest loss weights) vs reference-style PCTP vs the QCNet-style decoder under one budget,
+scored with paired per-scene differences and bootstrap CIs over scenes and seeds.
 
     pctp-sumo generate --recipe eval/pctp_ab/ab12s.toml --out DATA --workers 2
     python eval/pctp_ab.py cell  --data DATA --runs RUNS --method pctp --horizon 60 --seed 0
@@ -27,9 +28,20 @@ import pandas as pd
 
 HERE = Path(__file__).resolve().parent
 CONFIGS = HERE / "pctp_ab"
-METHODS = ("pctp", "pctp_reference", "qcnet")
-LABELS = {"pctp": "new PCTP", "pctp_reference": "reference-style PCTP", "qcnet": "QCNet-style"}
-PAIRS = (("pctp", "qcnet"), ("pctp", "pctp_reference"), ("pctp_reference", "qcnet"))
+METHODS = ("pctp", "pctp_finest", "pctp_reference", "qcnet")
+LABELS = {
+    "pctp": "new PCTP",
+    "pctp_finest": "new PCTP, finest-heaviest",
+    "pctp_reference": "reference-style PCTP",
+    "qcnet": "QCNet-style",
+}
+PAIRS = (
+    ("pctp", "qcnet"),
+    ("pctp", "pctp_finest"),
+    ("pctp_finest", "qcnet"),
+    ("pctp", "pctp_reference"),
+    ("pctp_reference", "qcnet"),
+)
 METRICS = ("brier_minFDE_6", "minFDE_6", "minADE_6", "err_1s_min", "spread_1s")
 BOOT = 2000
 

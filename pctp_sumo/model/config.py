@@ -58,10 +58,10 @@ class ModelConfig:
     metric, paper × 1                       120   14×  (traj)    0 %       1.11 / 32.9 m
     metric, reference × 1                   120   67×            4 %       0.90 / 31.0 m
     metric, paper × 3                       120   1.6×           0 %       0.98 / 29.0 m
-    metric, reference × 3 (**default**)     120   19×            18 %      0.83 / 29.6 m
+    metric, reference × 3                   120   19×            18 %      0.83 / 29.6 m
     metric, paper × 1                       60    8.1×           46 %      1.08 / 11.8 m
     metric, paper × 3                       60    2.7×           46 %      1.25 / 12.0 m
-    metric, reference × 3 (**default**)     60    21× (pivot_3)  86 %      0.98 / 10.3 m
+    metric, reference × 3                   60    21× (pivot_3)  86 %      0.98 / 10.3 m
     metric, uniform × 2                     120   8.4× (pivot_3) 46 %      1.00 / 26.1 m
     metric, uniform × 2                     60    19×  (pivot_3) 88 %      0.99 / 10.6 m
     metric, uniform × 2, β = 4              30    30× (pivot_3)  100 %     0.87 / 3.39 m
@@ -72,7 +72,8 @@ class ModelConfig:
     same, seed 1, 20 measured batches       90    8.2× (cls)     28 %      0.86 / 20.7 m
     ======================================  ====  =============  ========  ===============
 
-    The × Δ_l gain let the endpoint term set the clip on every step; the metric gradient removes
+    The last six rows are the default (β here is PCTP's classification weight, ``pivot_beta``). The
+    × Δ_l gain let the endpoint term set the clip on every step; the metric gradient removes
     that, after which the trajectory term dominates unless the pivot terms are scaled up. With the
     paper's Δ_l/T_f the three levels' encoder gradients come out within 1.5× of each other (the finer
     levels' larger gradients are offset by their smaller weights); the reference's finest-heaviest
@@ -86,7 +87,7 @@ class ModelConfig:
     (8–12×). The two 3 s / 9 s rows of different seeds and batch counts show how noisy one such
     measurement is: they differ by 5× at 3 s and 1.5× at 9 s.
 
-    **Level weights: finest-heaviest (``reference`` × 3) is the default**, chosen on the horizon
+    **Level weights: finest-heaviest (``reference`` × 3) against the paper's**, compared on the horizon
     study's budget (``pctp-sumo sweep eval/horizon_sweep.toml``: ``datasets/long12s.toml``, 2,000 train
     scenes, 1,000 steps at batch 4, the same 1,000 test scenes; seeds 0–2; min-over-modes error at
     1 s and brier-minFDE₆ at the horizon, focal agents):
@@ -104,31 +105,31 @@ class ModelConfig:
     **reference × 3**    120   0.43 / 0.46 / 0.49      1.25×              19.96 / 18.84 / 19.26
     ===================  ====  ======================  =================  ====================
 
-    (QCNet-style decoder, same seeds: 1 s 0.29 / 0.28 / 0.32, 0.30 / 0.31 / 0.33, 0.32 / 0.30 / 0.29,
-    0.34 / 0.38 / 0.38 m; brier-minFDE₆ 2.86 / 2.40 / 2.55, 6.24 / 6.76 / 6.97, 11.94 / 11.92 / 11.69,
-    18.36 / 18.89 / 18.75 m.) The finest pivots anchor every segment; training them hardest lowers
-    brier-minFDE₆ by 8.2, 2.4 and 7.5 % at 3, 6 and 12 s (12 s, seeds 0–1 paired: CI 5.5–16.0 %) and
-    brings the first second within 1.01–1.25× of the QCNet-style decoder there, but not at 9 s, where
-    it is level in brier (−0.9 %) and in the first second (1.58× against 1.57×). Three seeds: a
-    direction, not a settled size. The price is the gradient
-    balance above: the coarse level's encoder gradient is 17× below the finest level's at 12 s after
-    100 steps. The horizon study's main grid has run with these weights since 15 Dec (its 12 s
-    seeds 0–1 were first trained as a ``finest_heaviest`` ablation, the other runs with
-    ``eval/train/finest_heaviest_6s.toml`` with ``--horizon`` 30, 60, 90 or 120, the cells'
-    settings, and were taken into the study's cache); ``paper`` × 3 is its ``paper_weights`` ablation.
+    (QCNet-style decoder, same seeds: 1 s 0.29 / 0.28 / 0.32, 0.30 / 0.31 / 0.33, 0.32 / 0.30 / 0.29, 0.34
+    / 0.38 / 0.38 m; brier-minFDE₆ 2.86 / 2.40 / 2.55, 6.24 / 6.76 / 6.97, 11.94 / 11.92 / 11.69, 18.36 /
+    18.89 / 18.75 m.) The finest pivots anchor every segment; training them hardest lowers brier-minFDE₆
+    by 8.2, 2.4 and 7.5 % at 3, 6 and 12 s (12 s, seeds 0–1 paired: CI 5.5–16.0 %) and brings the first
+    second within 1.01–1.25× of the QCNet-style decoder there, but not at 9 s, where it is level in brier
+    (−0.9 %) and in the first second (1.58× against 1.57×). Three seeds: a direction, not a settled size.
+    The price is the gradient balance above: the coarse level's encoder gradient is 17× below the finest
+    level's at 12 s after 100 steps. The horizon study's main grid has run with these weights (and
+    ``pivot_beta`` = 1) since 15 Dec, when they were the default (its 12 s seeds 0–1 were first trained as
+    a ``finest_heaviest`` ablation, the other runs with ``eval/train/finest_heaviest_6s.toml`` with
+    ``--horizon`` 30, 60, 90 or 120, the cells' settings, and were taken into the study's cache);
+    ``paper`` × 3 is its ``paper_weights`` ablation.
 
-    **The balanced candidate** (``uniform`` × 2, ``beta`` = 4: ``eval/train/uniform2_beta4_6s.toml``
-    with ``--horizon`` 30–120, seeds 0–2, the study's budget and test scenes; ``python
-    eval/compare_with_study.py --runs 'RUNS/run{h}_s{s}'``) is no less accurate than the default at
-    any horizon. Focal brier-minFDE₆ against the default's cells, paired, 95 % CI: −1.7 % [−7.1, +3.0]
-    at 3 s, −3.5 % [−7.0, −0.0] at 6 s, −2.8 % [−8.5, +5.3] at 9 s, −0.8 % [−3.5, +2.0] at 12 s. Its
-    1 s error over QCNet-style's is 0.95×, 1.03×, **1.32×** and **1.33×** (default: 1.01×, 1.07×,
-    1.58×, 1.25×), the mode spread at 1 s 0.55–1.89 m. So lowering the finest level's weight is what
-    cost the paper weights their accuracy, not balance itself. It is not the default: it meets 5× only
-    at 6 and 12 s, and ``beta`` also weights the baselines' classification term, where 4 hurts:
-    QCNet-style with ``beta`` = 4 (``eval/train/qcnet_beta4_6s.toml``, same seeds and budget) is
-    +16.8 % [+12.0, +22.6] worse in brier-minFDE₆ at 6 s and +2.6 % [−1.0, +6.1] at 12 s than with 1.
-    Adopting it needs a classification weight of PCTP's own.
+    **The default since 17 Dec: balanced** (``uniform`` × 2, ``pivot_beta`` = 4;
+    ``eval/train/uniform2_beta4_6s.toml`` with ``--horizon`` 30–120, seeds 0–2, the study's budget and
+    test scenes, paired by ``python eval/compare_with_study.py --runs 'RUNS/run{h}_s{s}'``) is no less
+    accurate than finest-heaviest at any horizon. Focal brier-minFDE₆ against those cells, paired, 95 %
+    CI: −1.7 % [−7.1, +3.0] at 3 s, −3.5 % [−7.0, −0.0] at 6 s, −2.8 % [−8.5, +5.3] at 9 s, −0.8 % [−3.5,
+    +2.0] at 12 s. Its 1 s error over QCNet-style's is 0.95×, 1.03×, **1.32×** and **1.33×**
+    (finest-heaviest: 1.01×, 1.07×, 1.58×, 1.25×), the mode spread at 1 s 0.55–1.89 m. So lowering the
+    finest level's weight is what cost the paper weights their accuracy, not balance itself. It meets 5×
+    only at 6 and 12 s. The classification weight is PCTP's own (``pivot_beta``; ``beta`` weights the
+    other decoders'), because 4 hurts the QCNet-style decoder: with ``beta`` = 4
+    (``eval/train/qcnet_beta4_6s.toml``, same seeds and budget) it is +16.8 % [+12.0, +22.6] worse in
+    brier-minFDE₆ at 6 s and +2.6 % [−1.0, +6.1] at 12 s than with 1.
 
     Two more defaults keep its cost near QCNet's: the pivot block has ``num_pivot_layers = 1``
     cross-attention layer per pass (reference: 2) and the trajectory is decoded ``one_shot`` (the
