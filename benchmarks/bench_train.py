@@ -5,6 +5,7 @@ counts of PCTP and the QCNet-style baseline at the same preset, PCTP's step time
     python benchmarks/bench_train.py --data DIR [--presets tiny small paper] [--steps 8] [--threads 2]
     python benchmarks/bench_train.py --data DIR --presets small paper --against 51bf36d
     python benchmarks/bench_train.py --data DIR --presets small --compile   # torch.compile, this tree
+    python benchmarks/bench_train.py --data DIR --presets paper --precision bf16   # override the preset's
 
 A step is what ``pctp-sumo train`` does per batch: forward (under the preset's ``train.precision``
 autocast when the revision has one), the float32 loss, backward, gradient clipping when the preset
@@ -92,6 +93,8 @@ def worker(args: argparse.Namespace) -> None:
     torch.set_num_threads(args.threads)
     scenes = open_split(args.data, "train")
     run = preset(args.presets[0])
+    if args.precision and hasattr(run.train, "precision"):  # a revision without it prints fp32
+        run = dataclasses.replace(run, train=dataclasses.replace(run.train, precision=args.precision))
     loader = DataLoader(
         scenes,
         batch_size=args.batch,
@@ -127,6 +130,7 @@ def run_worker(tree: Path, args: argparse.Namespace, name: str, batch: int) -> d
     cmd += ["--warmup", str(args.warmup), "--batch", str(batch), "--horizon", str(args.horizon)]
     cmd += ["--threads", str(args.threads)] + (["--params-only"] if args.params_only else [])
     cmd += ["--compile"] if args.compile else []
+    cmd += ["--precision", args.precision] if args.precision else []
     env = {**os.environ, "PYTHONPATH": str(tree)}
     res = subprocess.run(cmd, env=env, cwd=tree, capture_output=True, text=True)
     lines = [line for line in res.stdout.splitlines() if line.startswith("RESULT ")]
@@ -172,6 +176,7 @@ def main() -> None:
     ap.add_argument(
         "--compile", action="store_true", help="torch.compile this model (dynamic shapes); no --against"
     )
+    ap.add_argument("--precision", choices=["fp32", "bf16"], help="forward autocast (default: the preset's)")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:

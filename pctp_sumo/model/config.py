@@ -145,6 +145,9 @@ class ModelConfig:
     - ``use_ptp`` (pivot-guided trajectory): off decodes the trajectory as one cumulative sum from the
       origin over the whole horizon (still conditioned on the embedded pivots); on decodes each
       segment as offsets from the detached pivot that governs it (the origin for the first).
+      ``segment_base = "interpolate"`` adds the straight line from that pivot to the next one to the
+      offsets, so a segment with zero offsets runs along the line between its two pivots and ends on
+      the second (``"pivot"``: it stays on its start pivot).
     """
 
     method: Method = "pctp"
@@ -182,6 +185,7 @@ class ModelConfig:
     use_pp: bool = True
     use_msp: bool = True
     use_ptp: bool = True
+    segment_base: Literal["pivot", "interpolate"] = "pivot"  # what a segment's offsets are added to
     # loss
     pivot_loss_weights: Literal["paper", "reference", "uniform"] = "uniform"  # Δ_l/T_f, 0.75·P_l/P_max, 1
     pivot_loss_scale: float = 2.0  # multiplies every level's weight (see "Loss balance" above)

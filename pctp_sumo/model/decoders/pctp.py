@@ -23,7 +23,8 @@
    times (``recurrent``, one chunk each). Per-pivot queries emit their own segment's per-step
    offsets (recurrent: the queries of chunk c's segments after pass c); the reference query emits a
    chunk of the whole horizon. Offsets are summed within each segment and added to the detached
-   pivot that governs it (the origin for the first; ``PivotLayout.anchors``).
+   pivot that governs it (the origin for the first; ``PivotLayout.anchors``), and with
+   ``segment_base = "interpolate"`` to the straight line from that pivot to the next.
 4. **Refinement** (optional), as QCNet's; π from the last query (per-pivot: the mean over pivots).
 
 Stop-gradients: the pivots and the pivot-stage query enter stages 2–3 only detached, so the
@@ -91,6 +92,11 @@ class PctpDecoder(nn.Module):
         self.to_pi = MLPLayer(h, h, 1)
         # future step → index into [origin, pivot_0, …, pivot_{P-1}] of its governing anchor
         self.register_buffer("anchor_index", torch.tensor(layout.anchors) + 1, persistent=False)
+        # with "interpolate", step j of a segment (1-based) also adds j/Δ of the way to the next pivot
+        seg = layout.segment_length
+        frac = (torch.arange(layout.horizon) % seg + 1).float() / seg
+        self.interpolate = cfg.segment_base == "interpolate"
+        self.register_buffer("segment_fraction", frac.view(1, 1, -1, 1), persistent=False)
 
     def _pivots(self, ctx, n: int) -> tuple[list[tuple[torch.Tensor, torch.Tensor]], torch.Tensor]:
         """Stage 1: every level's (loc, scale) and the last pivot-stage query (N, K, H)."""
@@ -161,7 +167,11 @@ class PctpDecoder(nn.Module):
         if self.use_ptp:
             loc, scale = cumulative_laplace(raw_loc, raw_scale, segment=self.layout.segment_length)
             anchors = torch.cat([finest.new_zeros(n, k, 1, 2), finest], dim=2)
-            loc = loc + anchors.index_select(2, self.anchor_index)
+            start = anchors.index_select(2, self.anchor_index)
+            loc = loc + start
+            if self.interpolate:
+                end = anchors.index_select(2, self.anchor_index + 1)
+                loc = loc + self.segment_fraction.to(loc.dtype) * (end - start)
         else:
             loc, scale = cumulative_laplace(raw_loc, raw_scale)
         if self.refiner is None:
