@@ -147,7 +147,8 @@ class ModelConfig:
       segment as offsets from the detached pivot that governs it (the origin for the first).
       ``segment_base = "interpolate"`` adds the straight line from that pivot to the next one to the
       offsets, so a segment with zero offsets runs along the line between its two pivots and ends on
-      the second (``"pivot"``: it stays on its start pivot).
+      the second (``"pivot"``: it stays on its start pivot); ``"interpolate_first"`` does so for the
+      first segment only, the one that starts at a known point (the current position).
     """
 
     method: Method = "pctp"
@@ -185,7 +186,7 @@ class ModelConfig:
     use_pp: bool = True
     use_msp: bool = True
     use_ptp: bool = True
-    segment_base: Literal["pivot", "interpolate"] = "pivot"  # what a segment's offsets are added to
+    segment_base: Literal["pivot", "interpolate", "interpolate_first"] = "pivot"  # offsets added to
     # loss
     pivot_loss_weights: Literal["paper", "reference", "uniform"] = "uniform"  # Δ_l/T_f, 0.75·P_l/P_max, 1
     pivot_loss_scale: float = 2.0  # multiplies every level's weight (see "Loss balance" above)
