@@ -86,13 +86,11 @@ def test_pivot_guided_anchoring(batch):
         torch.testing.assert_close(pred.loc[:, :, t], anchors[:, :, a + 1])
 
 
-@pytest.mark.parametrize("base", ["interpolate", "interpolate_first"])
-def test_interpolated_segments(base, batch):
+def test_interpolated_segments(batch):
     """With zero offsets and ``segment_base = "interpolate"``, each segment runs along the straight
-    line between its two detached pivots and ends exactly on the second; ``"interpolate_first"``
-    does so for the first segment and starts every later one on its pivot."""
+    line between its two detached pivots and ends exactly on the second."""
     torch.manual_seed(0)
-    model = build_model(tiny(refine=False, segment_base=base), 50, 60).eval()
+    model = build_model(tiny(refine=False, segment_base="interpolate"), 50, 60).eval()
     last = model.decoder.to_loc.mlp[-1]
     torch.nn.init.zeros_(last.weight), torch.nn.init.zeros_(last.bias)
     pred = model(batch)
@@ -100,13 +98,11 @@ def test_interpolated_segments(base, batch):
     points = torch.cat([torch.zeros_like(finest[:, :, :1]), finest], dim=2)
     seg = model.layout.segment_length
     for t, a in enumerate(model.layout.anchors):
-        frac = (t % seg + 1) / seg if base == "interpolate" or t < seg else 0.0
+        frac = (t % seg + 1) / seg
         expected = points[:, :, a + 1] + frac * (points[:, :, a + 2] - points[:, :, a + 1])
         torch.testing.assert_close(pred.loc[:, :, t], expected)
-    torch.testing.assert_close(pred.loc[:, :, seg - 1], finest[:, :, 0])  # segment 0 ends on p_1
-    if base == "interpolate":  # every pivot's own step lies on the pivot
-        for i in range(finest.shape[2]):
-            torch.testing.assert_close(pred.loc[:, :, (i + 1) * seg - 1], finest[:, :, i])
+    for i in range(finest.shape[2]):  # every pivot's own step lies on the pivot
+        torch.testing.assert_close(pred.loc[:, :, (i + 1) * seg - 1], finest[:, :, i])
 
 
 def test_invalid_agents_contribute_nothing(batch):

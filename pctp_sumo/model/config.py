@@ -147,8 +147,10 @@ class ModelConfig:
       segment as offsets from the detached pivot that governs it (the origin for the first).
       ``segment_base = "interpolate"`` adds the straight line from that pivot to the next one to the
       offsets, so a segment with zero offsets runs along the line between its two pivots and ends on
-      the second (``"pivot"``: it stays on its start pivot); ``"interpolate_first"`` does so for the
-      first segment only, the one that starts at a known point (the current position).
+      the second (``"pivot"``: it stays on its start pivot). Interpolating the first segment only
+      was tried and is not offered: one trajectory head then has to emit near-zero residuals for
+      segment 0 and whole-segment displacements for the others, and at the A/B budget its error at
+      1 s came out 70 % worse than ``"pivot"`` at 6 s.
     """
 
     method: Method = "pctp"
@@ -186,7 +188,7 @@ class ModelConfig:
     use_pp: bool = True
     use_msp: bool = True
     use_ptp: bool = True
-    segment_base: Literal["pivot", "interpolate", "interpolate_first"] = "pivot"  # offsets added to
+    segment_base: Literal["pivot", "interpolate"] = "pivot"  # what a segment's offsets are added to
     # loss
     pivot_loss_weights: Literal["paper", "reference", "uniform"] = "uniform"  # Δ_l/T_f, 0.75·P_l/P_max, 1
     pivot_loss_scale: float = 2.0  # multiplies every level's weight (see "Loss balance" above)

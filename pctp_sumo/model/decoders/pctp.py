@@ -95,9 +95,7 @@ class PctpDecoder(nn.Module):
         # with "interpolate", step j of a segment (1-based) also adds j/Δ of the way to the next pivot
         seg = layout.segment_length
         frac = (torch.arange(layout.horizon) % seg + 1).float() / seg
-        if cfg.segment_base == "interpolate_first":
-            frac[seg:] = 0.0
-        self.interpolate = cfg.segment_base != "pivot"
+        self.interpolate = cfg.segment_base == "interpolate"
         self.register_buffer("segment_fraction", frac.view(1, 1, -1, 1), persistent=False)
 
     def _pivots(self, ctx, n: int) -> tuple[list[tuple[torch.Tensor, torch.Tensor]], torch.Tensor]:
