@@ -1,5 +1,6 @@
-"""The PCTP A/B (``eval/reports/pctp_ab``): new PCTP (at the model defaults, and with the former
-finest-heaviest loss weights) vs reference-style PCTP vs the QCNet-style decoder under one budget,
+"""The PCTP A/B (``eval/reports/pctp_ab``): new PCTP (at the model defaults, with the former
+finest-heaviest loss weights, and with interpolated segments) vs reference-style PCTP vs the
+QCNet-style decoder under one budget,
 scored with paired per-scene differences and bootstrap CIs over scenes and seeds.
 
     pctp-sumo generate --recipe eval/pctp_ab/ab12s.toml --out DATA --workers 2
@@ -28,10 +29,11 @@ import pandas as pd
 
 HERE = Path(__file__).resolve().parent
 CONFIGS = HERE / "pctp_ab"
-METHODS = ("pctp", "pctp_finest", "pctp_reference", "qcnet")
+METHODS = ("pctp", "pctp_finest", "pctp_interp", "pctp_reference", "qcnet")
 LABELS = {
     "pctp": "new PCTP",
     "pctp_finest": "new PCTP, finest-heaviest",
+    "pctp_interp": "new PCTP, interpolated segments",
     "pctp_reference": "reference-style PCTP",
     "qcnet": "QCNet-style",
 }
@@ -39,6 +41,8 @@ PAIRS = (
     ("pctp", "qcnet"),
     ("pctp", "pctp_finest"),
     ("pctp_finest", "qcnet"),
+    ("pctp_interp", "pctp"),
+    ("pctp_interp", "qcnet"),
     ("pctp", "pctp_reference"),
     ("pctp_reference", "qcnet"),
 )
