@@ -147,7 +147,11 @@ class ModelConfig:
       segment as offsets from the detached pivot that governs it (the origin for the first).
       ``segment_base = "interpolate"`` adds the straight line from that pivot to the next one to the
       offsets, so a segment with zero offsets runs along the line between its two pivots and ends on
-      the second (``"pivot"``: it stays on its start pivot). Interpolating the first segment only
+      the second (``"pivot"``: it stays on its start pivot). It is not the default: after 120 steps
+      (``eval/reports/pctp_ab``) it cuts the error at 1 s by 24–32 % but is 5.0 % [0.6, 9.2] worse in
+      brier-minFDE₆ at 12 s; after the horizon study's 1,000 steps at batch 4 (12 s, seed 0, 1,000
+      test scenes) it is worse everywhere: +17.3 % [13.8, 21.1] in brier-minFDE₆ and +58.9 % at 1 s.
+      Interpolating the first segment only
       was tried and is not offered: one trajectory head then has to emit near-zero residuals for
       segment 0 and whole-segment displacements for the others, and at the A/B budget its error at
       1 s came out 70 % worse than ``"pivot"`` at 6 s.
