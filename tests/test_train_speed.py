@@ -14,6 +14,7 @@ from pctp_sumo.model import PRESETS, build_model
 from pctp_sumo.model.encoder import reachable_polygons
 from pctp_sumo.model.layers.attention import AttentionLayer
 from pctp_sumo.model.layers.fourier import FourierEmbedding
+from pctp_sumo.model.losses import loss_terms
 from pctp_sumo.training.config import TrainConfig
 from pctp_sumo.training.loop import (
     autocast,
@@ -25,11 +26,15 @@ from pctp_sumo.training.loop import (
 )
 
 # Tolerance of one bf16 step against fp32 on the tiny model: bf16 keeps 8 mantissa bits (relative
-# rounding 2^-9 ≈ 0.2 %) in every matmul, so after a whole forward the loss agrees to ~1 % and
-# the gradient direction to a cosine > 0.99; a wrong cast (bf16 loss, lost master weights) misses
-# both by far.
+# rounding 2^-9 ≈ 0.2 %) in every matmul, so after a whole forward the loss agrees to ~1 % and each
+# regression term's gradient direction to a cosine > 0.99 (measured 0.995-0.9998 on an AVX2 CPU
+# without native bf16). The classification term's gradient is the noisiest: it reaches the network
+# only through the mode logits, as the small difference between the softmax and the modes'
+# posterior, and measured 0.90 there. A wrong cast (bf16 loss, lost master weights, positions summed
+# in bf16) misses these by far.
 BF16_LOSS_RTOL = 0.02
 BF16_GRAD_COS = 0.99
+BF16_CLS_GRAD_COS = 0.8
 
 
 def _model(method="pctp", **over):
@@ -62,14 +67,23 @@ def test_map_pruning_is_exact(batch, method):
         torch.testing.assert_close(getattr(pruned, name), getattr(full, name), rtol=1e-5, atol=1e-5)
 
 
-def _step(model, batch, precision):
-    model.zero_grad(set_to_none=True)
+def _step(model, batch, precision) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """The float32 loss of one forward under ``precision`` and each loss term's gradient on all
+    parameters (flattened; zeros where a term does not reach)."""
     with autocast(torch.device("cpu"), precision):
         pred = model(batch)
-    loss, _ = model.loss(batch, to_float32(pred))
+    terms = loss_terms(model.cfg, model.layout, batch, to_float32(pred))
+    grads = {}
+    for name, value in terms.items():
+        model.zero_grad(set_to_none=True)
+        value.backward(retain_graph=True)
+        grads[name] = torch.cat(
+            [torch.zeros(p.numel()) if p.grad is None else p.grad.flatten() for p in model.parameters()]
+        )
+    model.zero_grad(set_to_none=True)
+    loss = sum(terms.values())
     loss.backward()
-    grad = torch.cat([p.grad.flatten() for p in model.parameters() if p.grad is not None])
-    return loss.detach(), grad
+    return loss.detach(), grads
 
 
 def test_bf16_step_agrees_with_fp32(batch):
@@ -78,7 +92,10 @@ def test_bf16_step_agrees_with_fp32(batch):
     loss16, g16 = _step(model, batch, "bf16")
     assert loss16.dtype == torch.float32 and all(p.dtype == torch.float32 for p in model.parameters())
     assert abs(float(loss16) - float(loss32)) <= BF16_LOSS_RTOL * abs(float(loss32))
-    assert float(torch.nn.functional.cosine_similarity(g16, g32, dim=0)) > BF16_GRAD_COS
+    assert set(g16) == set(g32) and "cls" in g16
+    for name in g32:
+        cos = float(torch.nn.functional.cosine_similarity(g16[name], g32[name], dim=0))
+        assert cos > (BF16_CLS_GRAD_COS if name == "cls" else BF16_GRAD_COS), (name, cos)
     # and one AdamW step from each keeps the weights float32 and close
     opt = torch.optim.AdamW(param_groups(model, 1e-4), lr=1e-3)
     opt.step()

@@ -189,6 +189,9 @@ def cumulative_laplace(
     ``metric_grad`` only in the forward pass, so the gradient reaching the raw outputs (and whatever
     computed them) is that of outputs in metres, whatever the gain."""
     n, k, t, _ = raw_loc.shape
+    # Running sums in float32 whatever the autocast: a bf16 sum of 60-120 steps keeps 8 mantissa bits,
+    # i.e. ~0.25 m at 50 m from the origin, and the losses compare positions far finer than that.
+    raw_loc, raw_scale = raw_loc.float(), raw_scale.float()
     step_loc = _gain(raw_loc, gain, metric_grad)
     step_scale = _gain(F.elu(raw_scale, alpha=1.0) + 1.0, gain, metric_grad)
     if segment is None:
