@@ -1,7 +1,7 @@
 """The PCTP A/B (``eval/reports/pctp_ab``): new PCTP (at the model defaults, with the former
 finest-heaviest loss weights, and with interpolated segments) vs reference-style PCTP vs the
-QCNet-style decoder under one budget,
-scored with paired per-scene differences and bootstrap CIs over scenes and seeds.
+QCNet-style decoder under one budget, scored with paired per-scene differences and bootstrap CIs
+over scenes and seeds.
 
     pctp-sumo generate --recipe eval/pctp_ab/ab12s.toml --out DATA --workers 2
     python eval/pctp_ab.py cell  --data DATA --runs RUNS --method pctp --horizon 60 --seed 0
@@ -263,7 +263,12 @@ def main() -> None:
     c.add_argument("--method", choices=METHODS, required=True)
     c.add_argument("--horizon", type=int, required=True)
     c.add_argument("--seed", type=int, required=True)
-    c.add_argument("--configs", type=Path, default=CONFIGS, help="folder of <method>.toml (smoke tests)")
+    c.add_argument(
+        "--configs",
+        type=Path,
+        default=CONFIGS,
+        help="folder of <method>.toml (e.g. eval/pctp_ab/study_budget)",
+    )
     r = sub.add_parser("report")
     r.add_argument("--runs", type=Path, required=True)
     r.add_argument("--out", type=Path, default=Path("eval/reports/pctp_ab"))

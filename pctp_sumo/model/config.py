@@ -70,9 +70,13 @@ class ModelConfig:
     metric, uniform × 2, β = 4              120   4.6×           16 %      0.81 / 31.5 m
     same, seed 1, 20 measured batches       30    6.0×           100 %     0.87 / 3.31 m
     same, seed 1, 20 measured batches       90    8.2× (cls)     28 %      0.86 / 20.7 m
+    seed 0, 2,000 scenes, 20 batches (*)    30    15.5× (cls)    100 %     0.83 / 3.32 m
+    seed 0, 2,000 scenes, 20 batches (*)    90    16.9× (cls)    94 %      2.29 / 22.3 m
     ======================================  ====  =============  ========  ===============
 
-    The last six rows are the default (β here is PCTP's classification weight, ``pivot_beta``). The
+    The last eight rows are the default (β here is PCTP's classification weight, ``pivot_beta``); the
+    two marked (*) ran on 17 Dec on another machine (an AVX2 CPU) with the horizon study's 2,000
+    train scenes (``--threads 2``), and put the classification term lowest at both horizons. The
     × Δ_l gain let the endpoint term set the clip on every step; the metric gradient removes
     that, after which the trajectory term dominates unless the pivot terms are scaled up. With the
     paper's Δ_l/T_f the three levels' encoder gradients come out within 1.5× of each other (the finer
@@ -150,7 +154,8 @@ class ModelConfig:
       the second (``"pivot"``: it stays on its start pivot). It is not the default: after 120 steps
       (``eval/reports/pctp_ab``) it cuts the error at 1 s by 24–32 % but is 5.0 % [0.6, 9.2] worse in
       brier-minFDE₆ at 12 s; after the horizon study's 1,000 steps at batch 4 (12 s, seed 0, 1,000
-      test scenes) it is worse everywhere: +17.3 % [13.8, 21.1] in brier-minFDE₆ and +58.9 % at 1 s.
+      test scenes, one seed; ``eval/reports/pctp_ab/study_budget_12s``) it is worse everywhere: +17.3 %
+      [13.8, 21.0] in brier-minFDE₆ and +58.9 % at 1 s.
       Interpolating the first segment only
       was tried and is not offered: one trajectory head then has to emit near-zero residuals for
       segment 0 and whole-segment displacements for the others, and at the A/B budget its error at

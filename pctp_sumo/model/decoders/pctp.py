@@ -171,7 +171,7 @@ class PctpDecoder(nn.Module):
             loc = loc + start
             if self.interpolate:
                 end = anchors.index_select(2, self.anchor_index + 1)
-                loc = loc + self.segment_fraction.to(loc.dtype) * (end - start)
+                loc = loc + self.segment_fraction * (end - start)
         else:
             loc, scale = cumulative_laplace(raw_loc, raw_scale)
         if self.refiner is None:
