@@ -135,6 +135,7 @@ def test_report_from_finished_cells(tmp_path: Path) -> None:
         "schedules.png",
         "ablations.png",
         "metric_vs_cut.png",
+        "first_second.csv",
     ):
         assert (out / f).stat().st_size > 0, f
     gains = pd.read_csv(out / "gains.csv")
@@ -147,6 +148,13 @@ def test_report_from_finished_cells(tmp_path: Path) -> None:
     assert "## By focal behaviour at 6 s" in md
     assert "| left_turn | 10 | – | – | – |" in md and "| straight | 30 | 5.427 ± 0.038 |" in md
     assert "`[1, 2, 6]` | `[1, 3]`" in md  # the schedule actually trained at 3 s is shown
+    # the first second: 1 s error (pctp 0.9, qcnet 1.0, cv 2.0 × 1.005 over seeds 0-1) and PCTP's ratio
+    assert (
+        "## The first second" in md and "| qcnet | 0.90× | 0.90× |" in md and "| cv | 0.45× | 0.45× |" in md
+    )
+    first = pd.read_csv(out / "first_second.csv").set_index(["label", "horizon_s"])
+    assert first.loc[("pctp", 6.0), "minFDE_6_mean"] == pytest.approx(0.9 * 1.005)
+    assert first.loc[("qcnet", 3.0), "pctp_over_this"] == pytest.approx(0.9)
     summary = pd.read_csv(out / "summary.csv")
     row = summary[(summary["family"] == "methods") & (summary["label"] == "cv") & (summary["horizon_s"] == 3)]
     assert row["minFDE_6_mean"].iloc[0] == pytest.approx(3 * 2.0 * 1.005)

@@ -3,6 +3,7 @@ each baseline, the schedule and switch ablations, PNG plots, and the numbers as 
 
 Files in the report folder:
 - ``results.csv``: one row per (family, label, horizon, seed, cut) — every number the report uses;
+- ``first_second.csv``: the min-over-modes error at 1 s per method and horizon, and PCTP's over it;
 - ``summary.csv``: mean/std over seeds at each cell's full horizon, per (family, label, horizon);
 - ``gains.csv``: PCTP's relative gain over each baseline per horizon (paired by seed);
 - ``metric_vs_horizon.png``, ``gain_vs_horizon.png``, ``schedules.png``, ``ablations.png``,
@@ -298,6 +299,7 @@ def write_report(
         _schedules_section,
         _ablations_section,
         _cuts_section,
+        _first_second_section,
         _behaviour_section,
         _findings_section,
         _datasheet_section,
@@ -479,6 +481,59 @@ def _cuts_section(r: _Report) -> list[str]:
         ),
         "",
     ]
+
+
+def first_second(df: pd.DataFrame) -> pd.DataFrame:
+    """Per (label, horizon): the min-over-modes error at 1 s (``minFDE_6`` at the 1 s cut), mean and std
+    over seeds, and each method's mean over PCTP's (the first-second lag of pivot decoding)."""
+    one = df[(df["family"] == "methods") & np.isclose(df["cut_s"], 1.0)] if not df.empty else df
+    if one.empty:
+        return pd.DataFrame()
+    out = summarise(one, by=("label", "horizon_s"))[
+        ["label", "horizon_s", "minFDE_6_mean", "minFDE_6_std", "seeds"]
+    ]
+    pctp = out[out["label"] == "pctp"].set_index("horizon_s")["minFDE_6_mean"]
+    out["pctp_over_this"] = [
+        pctp.get(h, np.nan) / m if m > 0 else np.nan for h, m in zip(out["horizon_s"], out["minFDE_6_mean"])
+    ]
+    return out
+
+
+def _first_second_section(r: _Report) -> list[str]:
+    table = first_second(r.df)
+    if table.empty:
+        return []
+    labels = list(dict.fromkeys(table["label"]))
+    horizons = sorted(set(table["horizon_s"]))
+    lines = [
+        "## The first second",
+        "",
+        "Min-over-modes error at 1 s (m; `minFDE_6` at the 1 s cut of each cell's own horizon), mean ± "
+        "std over seeds, and PCTP's mean over each method's (a ratio of seed means, not paired):",
+        "",
+        _grid(
+            table.rename(columns={"minFDE_6_mean": "e_mean", "minFDE_6_std": "e_std"}),
+            "e",
+            labels,
+            horizons,
+            "{:.3f}",
+        ),
+        "",
+        "| PCTP ÷ | " + " | ".join(f"{h:g} s" for h in horizons) + " |",
+        "|---" * (len(horizons) + 1) + "|",
+    ]
+    idx = table.set_index(["label", "horizon_s"])["pctp_over_this"]
+    for label in labels:
+        if label == "pctp":
+            continue
+        cells = [
+            f"{idx[(label, h)]:.2f}×" if (label, h) in idx.index and np.isfinite(idx[(label, h)]) else "–"
+            for h in horizons
+        ]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    with atomic_path(r.out / "first_second.csv") as tmp:
+        table.to_csv(tmp, index=False, float_format="%.6f")
+    return [*lines, ""]
 
 
 def _behaviour_section(r: _Report) -> list[str]:
