@@ -72,11 +72,15 @@ class ModelConfig:
     same, seed 1, 20 measured batches       90    8.2× (cls)     28 %      0.86 / 20.7 m
     seed 0, 2,000 scenes, 20 batches (*)    30    15.5× (cls)    100 %     0.83 / 3.32 m
     seed 0, 2,000 scenes, 20 batches (*)    90    16.9× (cls)    94 %      2.29 / 22.3 m
+    seed 0, 2,000 scenes, 20 batches (*)    60    3.5× (pivot_1) 100 %     1.34 / 11.6 m
+    seed 0, 2,000 scenes, 20 batches (*)    120   2.9× (pivot_1) 66 %      1.01 / 29.1 m
     ======================================  ====  =============  ========  ===============
 
-    The last eight rows are the default (β here is PCTP's classification weight, ``pivot_beta``); the
-    two marked (*) ran on 17 Dec on another machine (an AVX2 CPU) with the horizon study's 2,000
-    train scenes (``--threads 2``), and put the classification term lowest at both horizons. The
+    The last ten rows are the default (β here is PCTP's classification weight, ``pivot_beta``); the
+    four marked (*) ran on 17 Dec on another machine (an AVX2 CPU) with the horizon study's 2,000
+    train scenes (3 and 9 s with ``--threads 2``, 6 and 12 s with ``--threads 1``): within 5× at 6
+    and 12 s (the coarsest level the smallest term, the classification term the largest at 6 s), not
+    at 3 and 9 s, where the classification term is the smallest. The
     × Δ_l gain let the endpoint term set the clip on every step; the metric gradient removes
     that, after which the trajectory term dominates unless the pivot terms are scaled up. With the
     paper's Δ_l/T_f the three levels' encoder gradients come out within 1.5× of each other (the finer
