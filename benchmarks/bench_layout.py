@@ -27,16 +27,27 @@ from pathlib import Path
 
 
 def write_config(
-    path: Path, preset: str, method: str, batch: int, steps: int, threads: int, workers: int = 0
+    path: Path,
+    preset: str,
+    method: str,
+    batch: int,
+    steps: int,
+    threads: int,
+    workers: int = 0,
+    precision: str | None = None,
 ) -> None:
+    """Three epochs of ``steps`` optimizer steps, val after the last only (``precision``: the preset's
+    when None)."""
     path.write_text(
         f'preset = "{preset}"\n[model]\nmethod = "{method}"\n[train]\n'
         f"batch_size = {batch}\nepochs = 3\nsteps_per_epoch = {steps}\nval_every = 100\n"
         f"threads = {threads}\nnum_workers = {workers}\n"
+        + (f'precision = "{precision}"\n' if precision else "")
     )
 
 
 def epoch2_seconds(run: Path) -> float:
+    """Epoch 2's seconds from ``log.csv``: its steps and the checkpoint write, no start-up, no val."""
     from pctp_sumo.training.checkpoint import read_log_csv
 
     return float(read_log_csv(run / "log.csv")[1]["time_s"])

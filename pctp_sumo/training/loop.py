@@ -511,6 +511,8 @@ def _end_of_epoch(
         if (epoch + 1) % t.val_every == 0 or epoch + 1 == t.epochs:
             row.update(_evaluate(fit.model, val_set, horizon, run, info.device, out))
         row["time_s"] = time.perf_counter() - t0
+        if info.device.type == "cuda":  # this process's peak so far (allocator bytes, GiB)
+            row["peak_mem_gib"] = torch.cuda.max_memory_allocated(info.device) / 2**30
         state.rows.append(row)
         metric = row.get(f"val_{BEST_METRIC}", math.nan)
         improved = math.isfinite(metric) and metric < state.best
