@@ -2,7 +2,9 @@
 
 - ``write_scenario`` / ``write_dataset`` / ``scenario_table``: hand-made AV2-layout files
   (``av2_fixtures.py``);
-- ``synthetic_batch``: a collated batch of synthetic scenes for the model tests (``model_fixtures.py``);
+- ``synthetic_batch``: a collated batch of synthetic scenes for the model tests, ``tiny_model`` and
+  ``term_gradients`` (each loss term's gradient, under a device and precision) for the precision and
+  device tests (``model_fixtures.py``);
 - ``tiny_recipe``: the text of ``datasets/tiny.toml``, the seconds-long generation recipe.
 """
 
@@ -36,6 +38,16 @@ def scenario_table() -> Callable:
 @pytest.fixture(scope="session")
 def synthetic_batch() -> Callable:
     return model_fixtures.synthetic_batch
+
+
+@pytest.fixture(scope="session")
+def tiny_model() -> Callable:
+    return model_fixtures.tiny_model
+
+
+@pytest.fixture(scope="session")
+def term_gradients() -> Callable:
+    return model_fixtures.term_gradients
 
 
 @pytest.fixture(scope="session")

@@ -1,11 +1,18 @@
 """Synthetic ``SceneFeatures`` for the model tests and benchmark: agents driving along straight or
-curving lanes of a small grid-like map, with AV2-like shapes (50 history steps, 60 future steps)."""
+curving lanes of a small grid-like map, with AV2-like shapes (50 history steps, 60 future steps);
+and the tiny model and per-loss-term gradients that the precision and device tests compare."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
+import torch
 
 from pctp_sumo.data.batch import EDGE_PRED, EDGE_SUCC, Batch, SceneFeatures
+from pctp_sumo.model import PRESETS, build_model
+from pctp_sumo.model.losses import loss_terms
+from pctp_sumo.training.loop import autocast, to_float32
 
 
 def synthetic_scene(
@@ -96,3 +103,34 @@ def synthetic_scene(
 
 def synthetic_batch(num_scenes: int = 2, horizon: int = 60, seed: int = 0, **kwargs) -> Batch:
     return Batch.collate([synthetic_scene(seed + i, **kwargs) for i in range(num_scenes)], horizon=horizon)
+
+
+def tiny_model(method: str = "pctp", **over) -> torch.nn.Module:
+    """The ``tiny`` preset's model (``over``: ModelConfig fields), seeded, for 50 + 60 steps."""
+    torch.manual_seed(0)
+    cfg = dataclasses.replace(PRESETS["tiny"], method=method, **over)
+    return build_model(cfg, num_history=50, horizon=60)
+
+
+def term_gradients(
+    model: torch.nn.Module, batch: Batch, device: torch.device | str = "cpu", precision: str = "fp32"
+) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+    """One forward of ``model`` on ``batch`` (both moved to ``device``) under ``precision``'s autocast:
+    each loss term (float32, detached) and its gradient on all parameters (flattened, on the CPU;
+    zeros where a term does not reach). The total loss's gradients are left in ``.grad``, so an
+    optimizer can step next."""
+    device = torch.device(device)
+    model, batch = model.to(device), batch.to(device)
+    with autocast(device, precision):
+        pred = model(batch)
+    terms = loss_terms(model.cfg, model.layout, batch, to_float32(pred))
+    grads = {}
+    for name, value in terms.items():
+        model.zero_grad(set_to_none=True)
+        value.backward(retain_graph=True)
+        grads[name] = torch.cat(
+            [torch.zeros(p.numel()) if p.grad is None else p.grad.flatten().cpu() for p in model.parameters()]
+        )
+    model.zero_grad(set_to_none=True)
+    sum(terms.values()).backward()
+    return {name: value.detach() for name, value in terms.items()}, grads

@@ -5,7 +5,6 @@ one)."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -13,11 +12,8 @@ import pytest
 import torch
 
 from pctp_sumo.cli import main
-from pctp_sumo.model import PRESETS, build_model
-from pctp_sumo.model.losses import loss_terms
 from pctp_sumo.training import predict
 from pctp_sumo.training.checkpoint import read_log_csv
-from pctp_sumo.training.loop import autocast, to_float32
 
 pytestmark = pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
 
@@ -35,30 +31,6 @@ LOW_GRAD_COS = 0.99
 LOW_CLS_GRAD_COS = 0.8
 
 
-def _model(method: str) -> torch.nn.Module:
-    torch.manual_seed(0)
-    return build_model(dataclasses.replace(PRESETS["tiny"], method=method), num_history=50, horizon=60)
-
-
-def _terms_and_grads(model, batch, device: torch.device, precision: str = "fp32"):
-    """Each loss term (float) and its gradient on all parameters (flattened, on the CPU)."""
-    model = model.to(device)
-    batch = batch.to(device)
-    with autocast(device, precision):
-        pred = model(batch)
-    terms = loss_terms(model.cfg, model.layout, batch, to_float32(pred))
-    values, grads = {}, {}
-    for name, value in terms.items():
-        model.zero_grad(set_to_none=True)
-        value.backward(retain_graph=True)
-        values[name] = float(value.detach())
-        grads[name] = torch.cat(
-            [torch.zeros(p.numel()) if p.grad is None else p.grad.flatten().cpu() for p in model.parameters()]
-        )
-    model.zero_grad(set_to_none=True)
-    return values, grads
-
-
 @pytest.fixture(scope="module")
 def batch(synthetic_batch):
     return synthetic_batch(num_scenes=2, num_agents=6, num_polygons=20)
@@ -69,25 +41,26 @@ def _cosine(a: torch.Tensor, b: torch.Tensor) -> float:
 
 
 @pytest.mark.parametrize("method", ["pctp", "qcnet"])
-def test_gpu_step_matches_cpu(batch, method):
-    model = _model(method).eval()  # eval: no dropout, so both devices run the same function
-    cpu_terms, cpu_grads = _terms_and_grads(model, batch, torch.device("cpu"))
-    gpu_terms, gpu_grads = _terms_and_grads(model, batch, CUDA)
+def test_gpu_step_matches_cpu(batch, tiny_model, term_gradients, method):
+    model = tiny_model(method).eval()  # eval: no dropout, so both devices run the same function
+    cpu_terms, cpu_grads = term_gradients(model, batch, "cpu")
+    gpu_terms, gpu_grads = term_gradients(model, batch, CUDA)
     assert set(gpu_terms) == set(cpu_terms)
     for name, value in cpu_terms.items():
-        assert gpu_terms[name] == pytest.approx(value, rel=FP32_LOSS_RTOL, abs=1e-6), name
+        assert float(gpu_terms[name]) == pytest.approx(float(value), rel=FP32_LOSS_RTOL, abs=1e-6), name
         assert _cosine(gpu_grads[name], cpu_grads[name]) > FP32_GRAD_COS, name
 
 
 @pytest.mark.parametrize("precision", ["bf16", "fp16"])
-def test_gpu_autocast_stays_close_to_fp32(batch, precision):
+def test_gpu_autocast_stays_close_to_fp32(batch, tiny_model, term_gradients, precision):
     if precision == "bf16" and not torch.cuda.is_bf16_supported():
         pytest.skip("this GPU has no bf16")
-    model = _model("pctp").eval()
-    ref_terms, ref_grads = _terms_and_grads(model, batch, CUDA)
-    low_terms, low_grads = _terms_and_grads(model, batch, CUDA, precision)
+    model = tiny_model("pctp").eval()
+    ref_terms, ref_grads = term_gradients(model, batch, CUDA)
+    low_terms, low_grads = term_gradients(model, batch, CUDA, precision)
     assert all(p.dtype == torch.float32 for p in model.parameters())  # master weights stay fp32
-    assert sum(low_terms.values()) == pytest.approx(sum(ref_terms.values()), rel=LOW_LOSS_RTOL)
+    low, ref = float(sum(low_terms.values())), float(sum(ref_terms.values()))
+    assert low == pytest.approx(ref, rel=LOW_LOSS_RTOL)
     for name in ref_grads:
         bound = LOW_CLS_GRAD_COS if name == "cls" else LOW_GRAD_COS
         assert _cosine(low_grads[name], ref_grads[name]) > bound, (name, precision)

@@ -3,26 +3,20 @@ model against the eager one, and the one-line refusals of an unsupported precisi
 
 from __future__ import annotations
 
-import dataclasses
-
 import pytest
 import torch
 
 from pctp_sumo.cli import main
 from pctp_sumo.errors import PctpError
-from pctp_sumo.model import PRESETS, build_model
 from pctp_sumo.model.encoder import reachable_polygons
 from pctp_sumo.model.layers.attention import AttentionLayer
 from pctp_sumo.model.layers.fourier import FourierEmbedding
-from pctp_sumo.model.losses import loss_terms
 from pctp_sumo.training.config import TrainConfig
 from pctp_sumo.training.loop import (
-    autocast,
     check_precision,
     compile_available,
     compiled,
     param_groups,
-    to_float32,
 )
 
 # Tolerance of one bf16 step against fp32 on the tiny model: bf16 keeps 8 mantissa bits (relative
@@ -37,12 +31,6 @@ BF16_GRAD_COS = 0.99
 BF16_CLS_GRAD_COS = 0.8
 
 
-def _model(method="pctp", **over):
-    torch.manual_seed(0)
-    cfg = dataclasses.replace(PRESETS["tiny"], method=method, **over)
-    return build_model(cfg, num_history=50, horizon=60)
-
-
 @pytest.fixture(scope="module")
 def batch(synthetic_batch):
     # agents within 20 m of the centre of a 300 m map: most polygons are out of every agent's reach
@@ -50,10 +38,10 @@ def batch(synthetic_batch):
 
 
 @pytest.mark.parametrize("method", ["pctp", "qcnet"])
-def test_map_pruning_is_exact(batch, method):
+def test_map_pruning_is_exact(batch, tiny_model, method):
     """Encoding only the polygons some attention reads gives the outputs of encoding all of them,
     on a map where most polygons are out of every agent's reach."""
-    m = _model(method, pl2a_radius=8.0, pl2m_radius=12.0, pl2pl_radius=6.0, max_neighbors=3).eval()
+    m = tiny_model(method, pl2a_radius=8.0, pl2m_radius=12.0, pl2pl_radius=6.0, max_neighbors=3).eval()
     agents = m.encoder.agent_encoder
     _, pos, _, _, valid = agents.tokens(batch)
     seeds = reachable_polygons(batch, m.cfg, agents.pl2a_edges(batch, pos, valid))
@@ -67,29 +55,11 @@ def test_map_pruning_is_exact(batch, method):
         torch.testing.assert_close(getattr(pruned, name), getattr(full, name), rtol=1e-5, atol=1e-5)
 
 
-def _step(model, batch, precision) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-    """The float32 loss of one forward under ``precision`` and each loss term's gradient on all
-    parameters (flattened; zeros where a term does not reach)."""
-    with autocast(torch.device("cpu"), precision):
-        pred = model(batch)
-    terms = loss_terms(model.cfg, model.layout, batch, to_float32(pred))
-    grads = {}
-    for name, value in terms.items():
-        model.zero_grad(set_to_none=True)
-        value.backward(retain_graph=True)
-        grads[name] = torch.cat(
-            [torch.zeros(p.numel()) if p.grad is None else p.grad.flatten() for p in model.parameters()]
-        )
-    model.zero_grad(set_to_none=True)
-    loss = sum(terms.values())
-    loss.backward()
-    return loss.detach(), grads
-
-
-def test_bf16_step_agrees_with_fp32(batch):
-    model = _model()
-    loss32, g32 = _step(model, batch, "fp32")
-    loss16, g16 = _step(model, batch, "bf16")
+def test_bf16_step_agrees_with_fp32(batch, tiny_model, term_gradients):
+    model = tiny_model()
+    terms32, g32 = term_gradients(model, batch, "cpu", "fp32")
+    terms16, g16 = term_gradients(model, batch, "cpu", "bf16")
+    loss32, loss16 = sum(terms32.values()), sum(terms16.values())
     assert loss16.dtype == torch.float32 and all(p.dtype == torch.float32 for p in model.parameters())
     assert abs(float(loss16) - float(loss32)) <= BF16_LOSS_RTOL * abs(float(loss32))
     assert set(g16) == set(g32) and "cls" in g16

@@ -485,7 +485,8 @@ def _cuts_section(r: _Report) -> list[str]:
 
 def first_second(df: pd.DataFrame) -> pd.DataFrame:
     """Per (label, horizon): the min-over-modes error at 1 s (``minFDE_6`` at the 1 s cut), mean and std
-    over seeds, and each method's mean over PCTP's (the first-second lag of pivot decoding)."""
+    over seeds, and PCTP's mean over each method's (``pctp_over_this``: the first-second lag of pivot
+    decoding; a ratio of seed means, not paired)."""
     one = df[(df["family"] == "methods") & np.isclose(df["cut_s"], 1.0)] if not df.empty else df
     if one.empty:
         return pd.DataFrame()
