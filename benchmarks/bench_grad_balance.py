@@ -8,7 +8,8 @@ linear warm-up then cosine over the warm-up steps, gradient clipping), counting 
 clipping was active (total gradient norm above ``grad_clip``). Then, on ``--measure`` further train
 batches, each term of ``model.loss`` is backpropagated alone and the L2 norm of its gradient over the
 encoder's parameters is recorded. Prints the mean norm per term, the largest/smallest ratio (aim: at
-most 5x) and, on the first ``--val`` val scenes, the min-over-modes error at 1 s and minFDE_6 at the
+most 5x), the classification residual (how far the mode probabilities are from their target) and,
+on the first ``--val`` val scenes, the min-over-modes error at 1 s and minFDE_6 at the
 horizon, so that settings (e.g. level weights) can be compared on the same runs. ``--set`` overrides
 ``ModelConfig`` fields (``key=value``, values parsed as TOML, e.g. ``--set 'pivot_schedule=[1,3,6]'``).
 """
@@ -23,12 +24,14 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch.utils.data import DataLoader, Subset
 
 from pctp_sumo.config import load_dataclass, to_dict
 from pctp_sumo.data.batch import Batch
 from pctp_sumo.data.cache import open_split
 from pctp_sumo.model import ModelConfig, build_model
+from pctp_sumo.model.losses import laplace_nll, loss_terms
 from pctp_sumo.training.config import preset
 from pctp_sumo.training.loop import cosine_lambda, param_groups
 
@@ -41,17 +44,30 @@ def _overrides(items: list[str]) -> dict:
     return out
 
 
-def encoder_grad_norms(model, batch: Batch) -> dict[str, float]:
-    """L2 norm over the encoder's parameters of each loss term's gradient (one batch)."""
-    params = [p for p in model.encoder.parameters() if p.requires_grad]
-    from pctp_sumo.model.losses import loss_terms
+def classification_residual(pred, batch: Batch) -> float:
+    """Mean over agents of ‖softmax(π) − posterior‖₁, the mixture NLL's gradient on one agent's logits
+    (0: the mode probabilities already match the detached endpoints' posterior; at most 2).
 
-    terms = loss_terms(model.cfg, model.layout, batch, model(batch))
+    A small classification gradient on the encoder with a small residual means the term is nearly
+    satisfied; with a large one, that little of it reaches the encoder."""
+    valid = batch.target_valid[:, -1]
+    nll = laplace_nll(pred.loc[:, :, -1].detach(), pred.scale[:, :, -1].detach(), batch.target[:, -1, None])
+    log_prior = F.log_softmax(pred.pi.detach(), dim=-1)
+    residual = (log_prior.exp() - F.softmax(log_prior - nll, dim=-1)).abs().sum(-1)
+    return float(residual[valid].mean()) if valid.any() else 0.0
+
+
+def encoder_grad_norms(model, batch: Batch) -> tuple[dict[str, float], float]:
+    """L2 norm over the encoder's parameters of each loss term's gradient (one batch), and the
+    classification residual of that batch."""
+    params = [p for p in model.encoder.parameters() if p.requires_grad]
+    pred = model(batch)
+    terms = loss_terms(model.cfg, model.layout, batch, pred)
     out = {}
     for name, value in terms.items():
         grads = torch.autograd.grad(value, params, retain_graph=True, allow_unused=True)
         out[name] = math.sqrt(sum(float(g.pow(2).sum()) for g in grads if g is not None))
-    return out
+    return out, classification_residual(pred, batch)
 
 
 @torch.no_grad()
@@ -120,13 +136,16 @@ def main() -> None:
         sched.step()
         steps += 1
     per_term: dict[str, list[float]] = {}
+    residuals: list[float] = []
     for _ in range(args.measure):
         batch = next(batches, None)
         if batch is None:
             batches = iter(loader)
             batch = next(batches)
-        for k, v in encoder_grad_norms(model, batch).items():
+        term_norms, residual = encoder_grad_norms(model, batch)
+        for k, v in term_norms.items():
             per_term.setdefault(k, []).append(v)
+        residuals.append(residual)
     changed = {k: v for k, v in _overrides(args.set).items()}
     print(
         f"{cfg.method} {args.preset} horizon {args.horizon} seed {args.seed} {changed or ''}: "
@@ -140,6 +159,7 @@ def main() -> None:
         print(f"  {k:14s} encoder grad norm {v:9.4f}")
     nonzero = [v for v in means.values() if v > 0]
     print(f"  largest / smallest term: {max(nonzero) / min(nonzero):.2f}x (aim <= 5x)")
+    print(f"  classification residual |softmax(pi) - posterior|_1 per agent: {np.mean(residuals):.3f} (of 2)")
     if args.val:
         val = open_split(args.data, "val")
         err1, fde = first_second_errors(model, Subset(val, range(min(args.val, len(val)))), args.horizon)
