@@ -74,13 +74,27 @@ class ModelConfig:
     seed 0, 2,000 scenes, 20 batches (*)    90    16.9× (cls)    94 %      2.29 / 22.3 m
     seed 0, 2,000 scenes, 20 batches (*)    60    3.5× (pivot_1) 100 %     1.34 / 11.6 m
     seed 0, 2,000 scenes, 20 batches (*)    120   2.9× (pivot_1) 66 %      1.01 / 29.1 m
+    seed 1, 2,000 scenes, 40 batches (*)    30    29×  (cls)     100 %     1.43 / 4.23 m
+    seed 1, 2,000 scenes, 40 batches (*)    90    4.2× (cls)     90 %      1.82 / 22.9 m
+    β = 16, seed 1, 40 batches (*)          30    7.2× (traj)    100 %     0.87 / 3.45 m
+    β = 16, seed 0, 20 batches (*)          30    5.4× (traj)    100 %     1.04 / 3.27 m
+    β = 16, seed 0, 20 batches (*)          60    32× (pivot_1)  100 %     1.11 / 10.1 m
     ======================================  ====  =============  ========  ===============
 
-    The last ten rows are the default (β here is PCTP's classification weight, ``pivot_beta``); the
-    four marked (*) ran on 17 Dec on another machine (an AVX2 CPU) with the horizon study's 2,000
-    train scenes (3 and 9 s with ``--threads 2``, 6 and 12 s with ``--threads 1``): within 5× at 6
-    and 12 s (the coarsest level the smallest term, the classification term the largest at 6 s), not
-    at 3 and 9 s, where the classification term is the smallest. The
+    Every row from "uniform × 2, β = 4" down, except the three β = 16 rows, is the default (β here
+    is PCTP's classification weight, ``pivot_beta``); the rows marked (*) ran on 17 Dec on another
+    machine (an AVX2 CPU) with the horizon study's 2,000 train scenes (the first 3 and 9 s rows with
+    ``--threads 2``, the others with ``--threads 1``): within 5× at 6 and 12 s (the coarsest level
+    the smallest term, the classification term the largest at 6 s) and at 9 s on seed 1 (4.2×; seed
+    0: 16.9×), not at 3 s on either seed (15.5×, 29×), where the classification term is the
+    smallest. That term is starved there, not satisfied: its residual ‖softmax(π) − posterior‖₁ per
+    agent (the benchmark prints it) is still 1.29 of 2 at 3 s, seed 1, while the finest level, whose
+    pivots are 0.5 s apart with the sharpest Laplace scales, has the largest gradient and keeps the
+    total norm at 25 (clipped to 5 on every step). β = 16 lifts the 3 s classification gradient 34×
+    (5.4× and 7.2× largest/smallest, still not within 5×), but at 6 s makes it the largest, 32× the smallest
+    term: one classification weight does not balance every horizon. Its val errors after 100 steps
+    are better at 6 s (seed 0) and move both ways at 3 s (better on seed 1, level in minFDE₆ and
+    worse at 1 s on seed 0). The
     × Δ_l gain let the endpoint term set the clip on every step; the metric gradient removes
     that, after which the trajectory term dominates unless the pivot terms are scaled up. With the
     paper's Δ_l/T_f the three levels' encoder gradients come out within 1.5× of each other (the finer
