@@ -7,11 +7,14 @@ eval / sweep / viz → ``pctp_sumo.evaluation``. Stage modules are imported lazi
 ``pctp-sumo --help`` is instant and one stage's heavy imports (torch, libsumo) do not slow another.
 
 A ``PctpError`` (bad input, broken file, failed tool) becomes a one-line message and exit code 2.
+Ctrl-C (exit 130) and SIGTERM (exit 143, what ``kill`` and job schedulers send) stop a command the
+same way: checkpoints stay, a sweep logs the time it ran, and the same command resumes.
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 
@@ -132,17 +135,34 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the process is, so that it unwinds like Ctrl-C: with SIGTERM's default
+    action the process dies at once and no ``finally`` runs (a sweep's time would go unlogged)."""
+
+
+def _raise_terminated(signum: int, frame: object) -> None:
+    raise Terminated
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    try:
+        previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    except ValueError:  # not the main thread (e.g. called from a thread): keep the default
+        previous = None
     try:
         args.func(args)
     except PctpError as e:
         print(f"pctp-sumo {args.command}: error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
         how = "add --resume to the same command" if args.command == "train" else "rerun the same command"
-        print(f"pctp-sumo {args.command}: interrupted; {how} to continue", file=sys.stderr)
-        return 130
+        what, code = ("terminated", 143) if isinstance(e, Terminated) else ("interrupted", 130)
+        print(f"pctp-sumo {args.command}: {what}; {how} to continue", file=sys.stderr)
+        return code
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     return 0
 
 

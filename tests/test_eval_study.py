@@ -5,6 +5,7 @@ convergence and reading sections."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -118,10 +119,18 @@ def test_bad_ablation_settings_are_refused(tmp_path: Path, model: str, message: 
         load_spec(tmp_path / "s.toml")
 
 
-def test_ctrl_c_stops_a_pooled_sweep_at_once(study: dict[str, Path], tmp_path: Path) -> None:
-    """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) ends the sweep within
-    seconds with exit 130 and its time logged; no running cell is recorded as failed or done, and no
-    queued cell starts (the pool used to wait for every queued cell)."""
+@pytest.mark.parametrize(
+    ("signum", "to_group", "code", "word"),
+    [(signal.SIGINT, True, 130, "interrupted"), (signal.SIGTERM, False, 143, "terminated")],
+    ids=["ctrl_c", "sigterm"],
+)
+def test_a_stopped_pooled_sweep_ends_at_once_with_its_time_logged(
+    study: dict[str, Path], tmp_path: Path, signum: int, to_group: bool, code: int, word: str
+) -> None:
+    """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) or SIGTERM to the sweep
+    alone (``kill PID``, a job scheduler) ends the sweep within seconds with exit 130 / 143 and its
+    time logged; no running cell is recorded as failed or done, and no queued cell starts (the pool
+    used to wait for every queued cell; SIGTERM used to kill the sweep before it logged its time)."""
     long = SPEC.replace("epochs = 2", "epochs = 1000").replace("seeds = [0, 1]", "seeds = [0, 1, 2]")
     spec = tmp_path / "long.toml"
     runs = tmp_path / "cells"
@@ -140,13 +149,13 @@ def test_ctrl_c_stops_a_pooled_sweep_at_once(study: dict[str, Path], tmp_path: P
             assert proc.poll() is None and time.monotonic() < deadline, proc.stdout.read()
             time.sleep(0.5)
         started = {p.parents[1].name for p in runs.glob("*/run")}
-        os.killpg(proc.pid, signal.SIGINT)
+        (os.killpg if to_group else os.kill)(proc.pid, signum)
         out, _ = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
+    finally:  # the whole group, so that a failure leaves no worker behind (the sweep may be gone)
+        with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGKILL)
-    assert proc.returncode == 130, out
-    assert "interrupted" in out and "failed" not in out
+    assert proc.returncode == code, out
+    assert word in out and "failed" not in out
     assert {p.parents[1].name for p in runs.glob("*/run")} == started  # nothing queued was started
     assert not list(runs.glob("*/metrics.json"))
     assert json.loads((runs / "sweep_log.json").read_text())["invocations"][0]["cells_run"] == 0
