@@ -199,3 +199,32 @@ def test_gap_change_across_horizons_is_paired_and_read() -> None:
     assert "PCTP has the lower error" in lines[1]
     assert "a change of -20.0 points [-20.0, -20.0]" in lines[-1]
     assert "PCTP gains on the QCNet-style decoder as the horizon grows" in lines[-1]
+
+
+def test_schedule_and_ablation_readings_call_only_what_the_cis_exclude() -> None:
+    # At 12 s, [1] is 10 % below [1, 2, 6] on every agent, [1, 2] is 10 % above on half the scenes
+    # and 10 % below on the other half (a zero mean difference), and the ablation pp is 20 % above
+    # the full model and QCNet-style alike; the reading sorts each family's variants by its CIs
+    from pctp_sumo.evaluation.paired_report import PAIRED_METRICS, paired_table, reading, variant_references
+
+    def frame(scale_of) -> pd.DataFrame:
+        agent = {"track_id": "1", "is_focal": True, "focal_behaviour": "straight"}
+        recs = [
+            {"seed": s, "scenario_id": f"c{c}", **agent}
+            | {m: scale_of(c) * 10.0 * (1 + c % 3) for m in PAIRED_METRICS}
+            for s in range(2)
+            for c in range(12)
+        ]
+        return pd.DataFrame(recs)
+
+    same = frame(lambda c: 1.0)
+    rows = {("methods", "pctp", 12.0): same, ("methods", "qcnet", 12.0): same}
+    rows |= {("schedules", "[1, 2, 6]", 12.0): same, ("schedules", "[1]", 12.0): frame(lambda c: 0.9)}
+    rows |= {("schedules", "[1, 2]", 12.0): frame(lambda c: 1.1 if c % 2 else 0.9)}
+    rows |= {("ablations", "full", 12.0): same, ("ablations", "pp", 12.0): frame(lambda c: 1.2)}
+    lines = reading(paired_table(rows, "[1, 2, 6]"), references=variant_references("[1, 2, 6]"))
+    sched = next(x for x in lines if x.startswith("Schedules at 12 s against `[1, 2, 6]`"))
+    assert "lower error: `[1]` -10.0 % [-10.0, -10.0]" in sched
+    assert "not resolved: `[1, 2]`" in sched and "higher error" not in sched
+    abl = [x for x in lines if x.startswith("Ablations at 12 s")]
+    assert len(abl) == 2 and all("higher error: `pp` +20.0 % [+20.0, +20.0]" in x for x in abl)

@@ -57,6 +57,12 @@ def _subsets(df: pd.DataFrame) -> dict[str, pd.DataFrame]:
     return {"focal": df[df["is_focal"]], "all scored": df}
 
 
+def variant_references(schedule_label: str) -> dict[str, str]:
+    """Each variant family and the variant its others are compared with: the spec's own schedule
+    (e.g. ``[1, 2, 6]``) for the schedules, the full model for the ablations."""
+    return {"schedules": schedule_label, "ablations": "full"}
+
+
 def _record(comparison: str, subset: str, h: float, a: str, b: str, res: dict[str, PairedDifference]):
     return [
         {"comparison": comparison, "subset": subset, "horizon_s": h, "a": a, "b": b, "metric": m} | asdict(d)
@@ -94,7 +100,7 @@ def paired_table(rows: dict[tuple[str, str, float], pd.DataFrame], reference: st
                 b = theirs[theirs["is_focal"]]
                 res = paired_differences(a, b, PAIRED_METRICS)
                 recs += _record("by behaviour", group, h, "pctp", base, res)
-    for family, ref in (("schedules", reference), ("ablations", "full")):
+    for family, ref in variant_references(reference).items():
         fam = {(lb, h): df for (f, lb, h), df in rows.items() if f == family}
         for (label, h), a in fam.items():
             rivals = {ref: fam.get((ref, h)), "qcnet": methods.get(("qcnet", h))}
@@ -326,12 +332,17 @@ def convergence_sections(
 
 
 def reading(
-    table: pd.DataFrame, gaps: pd.DataFrame | None = None, metric: str = "brier_minFDE_6"
+    table: pd.DataFrame,
+    gaps: pd.DataFrame | None = None,
+    metric: str = "brier_minFDE_6",
+    references: dict[str, str] | None = None,
 ) -> list[str]:
     """Plain statements read off the focal-agent CIs of PCTP − QCNet-style: a difference is called
     only where its CI excludes zero; the issue's target (PCTP ahead by ≥ 3 % at 6 s and by more at
     12 s, CIs excluding 0) is checked as stated; whether the gap changes with the horizon is read
-    off the paired gap-change CI (``gap_change_table``) where there is one."""
+    off the paired gap-change CIs (``gap_change_table``, one sentence per longer horizon) where there
+    are any. ``references`` maps a variant family (``schedules``, ``ablations``) to the variant its
+    others are compared with; each family gets one sentence against it and one against QCNet-style."""
     if table.empty:
         return []
     main = table[
@@ -360,7 +371,7 @@ def reading(
         )
     trend = _trend_reading(gaps, metric)
     if trend:
-        out.append(trend)
+        out += trend
     elif 6.0 in by_h and 12.0 in by_h:  # no paired gap change: only whether the two CIs overlap
         six, twelve = by_h[6.0], by_h[12.0]
         overlap = not (twelve.pct_high < six.pct_low or six.pct_high < twelve.pct_low)
@@ -372,25 +383,46 @@ def reading(
                 else "do not overlap."
             )
         )
+    for family, ref in (references or {}).items():
+        out += _family_reading(table, family, ref, metric)
     return out
 
 
-def _trend_reading(gaps: pd.DataFrame | None, metric: str) -> str:
-    """One sentence on the gap change from the shortest to the longest horizon against QCNet-style."""
+def _trend_reading(gaps: pd.DataFrame | None, metric: str) -> list[str]:
+    """One sentence per longer horizon on the gap change from the shortest one, against QCNet-style."""
     if gaps is None or gaps.empty:
-        return ""
-    g = gaps[(gaps["b"] == "qcnet") & (gaps["metric"] == metric)]
-    if g.empty or not np.isfinite(g["change"]).any():
-        return ""
-    d = g.sort_values("far_s").iloc[-1]
-    ci = f"{d['change']:+.1f} points [{d['ci_low']:+.1f}, {d['ci_high']:+.1f}]"
-    if d["ci_high"] < 0:
-        verdict = "PCTP gains on the QCNet-style decoder as the horizon grows"
-    elif d["ci_low"] > 0:
-        verdict = "PCTP falls further behind the QCNet-style decoder as the horizon grows"
-    else:
-        verdict = "the CI includes 0: no change of the gap with the horizon is resolved"
-    return (
-        f"From {d['near_s']:g} s to {d['far_s']:g} s (paired on the same agents), PCTP's gap moves from "
-        f"{d['near_pct']:+.1f} % to {d['far_pct']:+.1f} %, a change of {ci}: {verdict}."
-    )
+        return []
+    g = gaps[(gaps["b"] == "qcnet") & (gaps["metric"] == metric) & np.isfinite(gaps["change"])]
+    out = []
+    for d in g.sort_values("far_s").to_dict("records"):
+        ci = f"{d['change']:+.1f} points [{d['ci_low']:+.1f}, {d['ci_high']:+.1f}]"
+        if d["ci_high"] < 0:
+            verdict = "PCTP gains on the QCNet-style decoder as the horizon grows"
+        elif d["ci_low"] > 0:
+            verdict = "PCTP falls further behind the QCNet-style decoder as the horizon grows"
+        else:
+            verdict = "the CI includes 0: no change of the gap with the horizon is resolved"
+        out.append(
+            f"From {d['near_s']:g} s to {d['far_s']:g} s (paired on the same agents), PCTP's gap moves "
+            f"from {d['near_pct']:+.1f} % to {d['far_pct']:+.1f} %, a change of {ci}: {verdict}."
+        )
+    return out
+
+
+def _family_reading(table: pd.DataFrame, family: str, ref: str, metric: str) -> list[str]:
+    """Which variants of a family are lower / higher than ``ref`` and than QCNet-style, by CIs that
+    exclude 0 (focal agents, ``metric``); the rest are listed as not resolved."""
+    fam = table[(table["comparison"] == family) & (table["subset"] == "focal") & (table["metric"] == metric)]
+    out = []
+    for b, name in ((ref, f"`{ref}`"), ("qcnet", "QCNet-style")):
+        rows = fam[(fam["b"] == b) & (fam["a"] != ref)].sort_values("pct")
+        if rows.empty:
+            continue
+        h = ", ".join(f"{x:g} s" for x in sorted(set(rows["horizon_s"])))
+        groups: dict[str, list[str]] = {"lower error": [], "higher error": [], "not resolved": []}
+        for d in rows.itertuples():
+            key = "lower error" if d.ci_high < 0 else "higher error" if d.ci_low > 0 else "not resolved"
+            groups[key].append(f"`{d.a}` {d.pct:+.1f} % [{d.pct_low:+.1f}, {d.pct_high:+.1f}]")
+        said = "; ".join(f"{k}: {', '.join(v)}" for k, v in groups.items() if v)
+        out.append(f"{family.capitalize()} at {h} against {name} ({metric}, focal agents): {said}.")
+    return out
