@@ -96,8 +96,8 @@ class ModelConfig:
     are better at 6 s (seed 0) and move both ways at 3 s (better on seed 1, level in minFDE₆ and
     worse at 1 s on seed 0), but on the horizon study's budget (``eval/train/uniform2_beta16_6s.toml``,
     paired with the study's β = 4 cells by ``eval/compare_with_study.py``) it is no better: focal
-    brier-minFDE₆ +2.5 % [−0.3, +5.3] at 6 s (3 seeds) and +4.1 % [+1.1, +7.4] at 12 s (seeds 0–1),
-    the error at 1 s 1.40× and 1.23× β = 4's; the default stays 4. The
+    brier-minFDE₆ +2.5 % [−0.3, +5.3] at 6 s and +6.7 % [+2.0, +11.9] at 12 s (3 seeds each), the
+    error at 1 s 1.40× and 1.45× β = 4's; the default stays 4. The
     × Δ_l gain let the endpoint term set the clip on every step; the metric gradient removes
     that, after which the trajectory term dominates unless the pivot terms are scaled up. With the
     paper's Δ_l/T_f the three levels' encoder gradients come out within 1.5× of each other (the finer
