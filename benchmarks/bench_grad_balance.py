@@ -24,14 +24,13 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch.utils.data import DataLoader, Subset
 
 from pctp_sumo.config import load_dataclass, to_dict
 from pctp_sumo.data.batch import Batch
 from pctp_sumo.data.cache import open_split
 from pctp_sumo.model import ModelConfig, build_model
-from pctp_sumo.model.losses import laplace_nll, loss_terms
+from pctp_sumo.model.losses import loss_terms, mixture_nll
 from pctp_sumo.training.config import preset
 from pctp_sumo.training.loop import cosine_lambda, param_groups
 
@@ -45,16 +44,20 @@ def _overrides(items: list[str]) -> dict:
 
 
 def classification_residual(pred, batch: Batch) -> float:
-    """Mean over agents of ‖softmax(π) − posterior‖₁, the mixture NLL's gradient on one agent's logits
-    (0: the mode probabilities already match the detached endpoints' posterior; at most 2).
+    """Mean over agents of ‖softmax(π) − posterior‖₁, the gradient of one agent's mixture NLL on its
+    logits (0: the mode probabilities already match the detached endpoints' posterior; at most 2).
 
     A small classification gradient on the encoder with a small residual means the term is nearly
     satisfied; with a large one, that little of it reaches the encoder."""
     valid = batch.target_valid[:, -1]
-    nll = laplace_nll(pred.loc[:, :, -1].detach(), pred.scale[:, :, -1].detach(), batch.target[:, -1, None])
-    log_prior = F.log_softmax(pred.pi.detach(), dim=-1)
-    residual = (log_prior.exp() - F.softmax(log_prior - nll, dim=-1)).abs().sum(-1)
-    return float(residual[valid].mean()) if valid.any() else 0.0
+    if not valid.any():
+        return 0.0
+    logits = pred.pi.detach().requires_grad_()
+    nll = mixture_nll(
+        pred.loc[:, :, -1].detach(), pred.scale[:, :, -1].detach(), logits, batch.target[:, -1], valid
+    )
+    (grad,) = torch.autograd.grad(nll, logits)  # per agent (softmax − posterior) / number of valid agents
+    return float(grad.abs().sum(-1)[valid].sum())
 
 
 def encoder_grad_norms(model, batch: Batch) -> tuple[dict[str, float], float]:
