@@ -205,7 +205,7 @@ def test_schedule_and_ablation_readings_call_only_what_the_cis_exclude() -> None
     # At 12 s, [1] is 10 % below [1, 2, 6] on every agent, [1, 2] is 10 % above on half the scenes
     # and 10 % below on the other half (a zero mean difference), and the ablation pp is 20 % above
     # the full model and QCNet-style alike; the reading sorts each family's variants by its CIs
-    from pctp_sumo.evaluation.paired_report import PAIRED_METRICS, paired_table, reading, variant_references
+    from pctp_sumo.evaluation.paired_report import PAIRED_METRICS, paired_table, reading
 
     def frame(scale_of) -> pd.DataFrame:
         agent = {"track_id": "1", "is_focal": True, "focal_behaviour": "straight"}
@@ -222,7 +222,7 @@ def test_schedule_and_ablation_readings_call_only_what_the_cis_exclude() -> None
     rows |= {("schedules", "[1, 2, 6]", 12.0): same, ("schedules", "[1]", 12.0): frame(lambda c: 0.9)}
     rows |= {("schedules", "[1, 2]", 12.0): frame(lambda c: 1.1 if c % 2 else 0.9)}
     rows |= {("ablations", "full", 12.0): same, ("ablations", "pp", 12.0): frame(lambda c: 1.2)}
-    lines = reading(paired_table(rows, "[1, 2, 6]"), references=variant_references("[1, 2, 6]"))
+    lines = reading(paired_table(rows, "[1, 2, 6]"))
     sched = next(x for x in lines if x.startswith("Schedules at 12 s against `[1, 2, 6]`"))
     assert "lower error: `[1]` -10.0 % [-10.0, -10.0]" in sched
     assert "not resolved: `[1, 2]`" in sched and "higher error" not in sched

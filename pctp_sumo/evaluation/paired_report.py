@@ -57,12 +57,6 @@ def _subsets(df: pd.DataFrame) -> dict[str, pd.DataFrame]:
     return {"focal": df[df["is_focal"]], "all scored": df}
 
 
-def variant_references(schedule_label: str) -> dict[str, str]:
-    """Each variant family and the variant its others are compared with: the spec's own schedule
-    (e.g. ``[1, 2, 6]``) for the schedules, the full model for the ablations."""
-    return {"schedules": schedule_label, "ablations": "full"}
-
-
 def _record(comparison: str, subset: str, h: float, a: str, b: str, res: dict[str, PairedDifference]):
     return [
         {"comparison": comparison, "subset": subset, "horizon_s": h, "a": a, "b": b, "metric": m} | asdict(d)
@@ -100,7 +94,7 @@ def paired_table(rows: dict[tuple[str, str, float], pd.DataFrame], reference: st
                 b = theirs[theirs["is_focal"]]
                 res = paired_differences(a, b, PAIRED_METRICS)
                 recs += _record("by behaviour", group, h, "pctp", base, res)
-    for family, ref in variant_references(reference).items():
+    for family, ref in (("schedules", reference), ("ablations", "full")):
         fam = {(lb, h): df for (f, lb, h), df in rows.items() if f == family}
         for (label, h), a in fam.items():
             rivals = {ref: fam.get((ref, h)), "qcnet": methods.get(("qcnet", h))}
@@ -332,17 +326,14 @@ def convergence_sections(
 
 
 def reading(
-    table: pd.DataFrame,
-    gaps: pd.DataFrame | None = None,
-    metric: str = "brier_minFDE_6",
-    references: dict[str, str] | None = None,
+    table: pd.DataFrame, gaps: pd.DataFrame | None = None, metric: str = "brier_minFDE_6"
 ) -> list[str]:
     """Plain statements read off the focal-agent CIs of PCTP − QCNet-style: a difference is called
     only where its CI excludes zero; the issue's target (PCTP ahead by ≥ 3 % at 6 s and by more at
     12 s, CIs excluding 0) is checked as stated; whether the gap changes with the horizon is read
     off the paired gap-change CIs (``gap_change_table``, one sentence per longer horizon) where there
-    are any. ``references`` maps a variant family (``schedules``, ``ablations``) to the variant its
-    others are compared with; each family gets one sentence against it and one against QCNet-style."""
+    are any. Each variant family in the table (schedules, ablations) gets one sentence against its
+    reference variant and one against QCNet-style."""
     if table.empty:
         return []
     main = table[
@@ -383,8 +374,8 @@ def reading(
                 else "do not overlap."
             )
         )
-    for family, ref in (references or {}).items():
-        out += _family_reading(table, family, ref, metric)
+    for family in ("schedules", "ablations"):
+        out += _family_reading(table, family, metric)
     return out
 
 
@@ -409,11 +400,15 @@ def _trend_reading(gaps: pd.DataFrame | None, metric: str) -> list[str]:
     return out
 
 
-def _family_reading(table: pd.DataFrame, family: str, ref: str, metric: str) -> list[str]:
-    """Which variants of a family are lower / higher than ``ref`` and than QCNet-style, by CIs that
-    exclude 0 (focal agents, ``metric``); the rest are listed as not resolved."""
+def _family_reading(table: pd.DataFrame, family: str, metric: str) -> list[str]:
+    """Which variants of a family are lower / higher than its reference variant (the one its others
+    are compared with in ``paired_table``) and than QCNet-style, by CIs that exclude 0 (focal agents,
+    ``metric``); the rest are listed as not resolved."""
     fam = table[(table["comparison"] == family) & (table["subset"] == "focal") & (table["metric"] == metric)]
-    out = []
+    refs = [b for b in dict.fromkeys(fam["b"]) if b != "qcnet"]
+    if not refs:
+        return []
+    ref, out = refs[0], []
     for b, name in ((ref, f"`{ref}`"), ("qcnet", "QCNet-style")):
         rows = fam[(fam["b"] == b) & (fam["a"] != ref)].sort_values("pct")
         if rows.empty:

@@ -28,12 +28,7 @@ import pandas as pd
 
 from pctp_sumo.constants import STEP_HZ
 from pctp_sumo.evaluation import plots
-from pctp_sumo.evaluation.paired_report import (
-    convergence_sections,
-    paired_sections,
-    reading,
-    variant_references,
-)
+from pctp_sumo.evaluation.paired_report import convergence_sections, paired_sections, reading
 from pctp_sumo.evaluation.run_eval import CONVENTIONS
 from pctp_sumo.evaluation.spec import PlanItem, SweepSpec, schedule_label
 from pctp_sumo.fileio import atomic_path, atomic_write
@@ -296,7 +291,7 @@ def write_report(
     for build in (
         _header_section,
         _failed_section,
-        lambda r: _reading_section(paired, gaps, variant_references(_reference_label(spec))),
+        lambda r: _reading_section(paired, gaps),
         lambda r: paired_lines,
         _convergence_section,
         _methods_section,
@@ -319,10 +314,8 @@ def _reference_label(spec: SweepSpec) -> str:
     return "[" + ", ".join(map(str, spec.schedule)) + "]"
 
 
-def _reading_section(
-    paired: pd.DataFrame | None, gaps: pd.DataFrame | None, references: dict[str, str] | None = None
-) -> list[str]:
-    lines = reading(paired, gaps, references=references) if paired is not None else []
+def _reading_section(paired: pd.DataFrame | None, gaps: pd.DataFrame | None) -> list[str]:
+    lines = reading(paired, gaps) if paired is not None else []
     if not lines:
         return []
     return ["## Reading (only what the 95 % CIs support)", "", *[f"- {x}" for x in lines], ""]
