@@ -91,13 +91,14 @@ class ModelConfig:
     agent (the benchmark prints it) is still 1.29 of 2 at 3 s, seed 1, while the finest level, whose
     pivots are 0.5 s apart with the sharpest Laplace scales, has the largest gradient and keeps the
     total norm at 25 (clipped to 5 on every step). β = 16 lifts the 3 s classification gradient 34×
-    (5.4× and 7.2× largest/smallest, still not within 5×), but at 6 s makes it the largest, 32× the smallest
-    term: one classification weight does not balance every horizon. Its val errors after 100 steps
-    are better at 6 s (seed 0) and move both ways at 3 s (better on seed 1, level in minFDE₆ and
-    worse at 1 s on seed 0), but on the horizon study's budget (``eval/train/uniform2_beta16_6s.toml``,
-    paired with the study's β = 4 cells by ``eval/compare_with_study.py``) it is no better: focal
-    brier-minFDE₆ +2.5 % [−0.3, +5.3] at 6 s and +6.7 % [+2.0, +11.9] at 12 s (3 seeds each), the
-    error at 1 s 1.40× and 1.45× β = 4's; the default stays 4. The
+    (5.4× and 7.2× largest/smallest, still not within 5×), but at 6 s makes it the largest term, 32×
+    the smallest: one classification weight does not balance every horizon. Its val errors after
+    100 steps are better at 6 s (seed 0) and move both ways at 3 s (better on seed 1, level in
+    minFDE₆ and worse at 1 s on seed 0), but on the horizon study's budget
+    (``eval/train/uniform2_beta16_6s.toml``, paired with the study's β = 4 cells by
+    ``eval/compare_with_study.py``) it is no better: focal brier-minFDE₆ +2.5 % [−0.3, +5.3] at 6 s
+    and +6.7 % [+2.0, +11.9] at 12 s (3 seeds each), the error at 1 s 1.40× and 1.45× β = 4's; the
+    default stays 4. The
     × Δ_l gain let the endpoint term set the clip on every step; the metric gradient removes
     that, after which the trajectory term dominates unless the pivot terms are scaled up. With the
     paper's Δ_l/T_f the three levels' encoder gradients come out within 1.5× of each other (the finer
