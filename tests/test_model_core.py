@@ -214,6 +214,21 @@ def test_classification_weight_is_per_decoder(method, batch):
     assert math.isclose(cls(**{own: 1.0, other: 3.0}), base, rel_tol=1e-6)
 
 
+def test_scale_power_reweights_every_regression_term_not_classification(batch):
+    """``nll_scale_power`` reaches each pivot level and the trajectory (their values change) and
+    leaves the classification term alone (its NLL is on detached endpoints, a target, not a loss on
+    the scales)."""
+    torch.manual_seed(0)
+    model = build_model(tiny(method="pctp"), 50, 60)
+    pred = model(batch)
+    plain = loss_terms(model.cfg, model.layout, batch, pred)
+    beta_nll = loss_terms(dataclasses.replace(model.cfg, nll_scale_power=1.0), model.layout, batch, pred)
+    assert set(plain) == set(beta_nll)
+    for name in plain:
+        same = math.isclose(float(plain[name]), float(beta_nll[name]), rel_tol=1e-6)
+        assert same == (name == "cls"), name
+
+
 @pytest.mark.parametrize("name", ["beta", "pivot_beta"])
 def test_negative_classification_weight_is_refused(name):
     with pytest.raises(PctpError) as e:

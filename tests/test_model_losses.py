@@ -26,6 +26,29 @@ def test_laplace_scale_clamp_keeps_gradient():
     assert scale.grad[0, 0] != 0  # straight-through clamp
 
 
+@pytest.mark.parametrize("scale", [0.1, 1.0, 10.0])
+def test_scale_power_one_gives_l1_location_gradient(scale):
+    """β-NLL with p = 1: the location gradient is sign(μ − y) whatever the scale (plain NLL: 1/b),
+    while the value is the NLL times the detached scale."""
+    loc = torch.zeros(1, 2, requires_grad=True)
+    b = torch.full((1, 2), scale)
+    y = torch.tensor([[1.0, -2.0]])
+    laplace_nll(loc, b, y, scale_power=1.0).sum().backward()
+    assert torch.allclose(loc.grad, torch.tensor([[-1.0, 1.0]]))
+    plain = laplace_nll(loc.detach(), b, y)
+    assert math.isclose(float(laplace_nll(loc.detach(), b, y, 1.0)), scale * float(plain), rel_tol=1e-6)
+    loc.grad = None
+    laplace_nll(loc, b, y).sum().backward()
+    assert torch.allclose(loc.grad, torch.tensor([[-1.0, 1.0]]) / scale)
+
+
+@pytest.mark.parametrize("power", [-0.5, 1.5])
+def test_impossible_scale_power_is_refused(power):
+    with pytest.raises(PctpError) as e:
+        load_dataclass(ModelConfig, {"nll_scale_power": power}, "cfg.toml", "model")
+    assert "model.nll_scale_power" in str(e.value) and "cfg.toml" in str(e.value)
+
+
 def test_index_mean_per_index_then_mean():
     values = torch.tensor([[1.0, 10.0], [3.0, 20.0], [100.0, 30.0]])
     mask = torch.tensor([[True, True], [True, False], [False, False]])

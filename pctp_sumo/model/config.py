@@ -225,6 +225,7 @@ class ModelConfig:
     pivot_loss_scale: float = 2.0  # multiplies every level's weight (see "Loss balance" above)
     pivot_beta: float = 4.0  # weight of PCTP's mode-classification loss (see "Loss balance" above)
     beta: float = 1.0  # weight of the other decoders' mode-classification (mixture NLL) loss
+    nll_scale_power: float = 0.0  # regression NLLs weighted by detached scale^p (β-NLL; 1 = L1 gradients)
     # constant velocity: K identical copies, or K speed factors spread over [0.5, 1.5]
     cv_modes: Literal["copies", "speed_scaled"] = "copies"
 
@@ -257,6 +258,11 @@ class ModelConfig:
         for name in ("beta", "pivot_beta"):
             if getattr(self, name) < 0:
                 raise ValueError(f"model.{name} must not be negative, got {getattr(self, name)}")
+        if not 0.0 <= self.nll_scale_power <= 1.0:
+            raise ValueError(
+                f"model.nll_scale_power must be in [0, 1] (0 = plain NLL, 1 = L1 location gradients), "
+                f"got {self.nll_scale_power}"
+            )
         if not self.pivot_loss_scale > 0:
             raise ValueError(
                 f"model.pivot_loss_scale must be positive, got {self.pivot_loss_scale} "

@@ -6,6 +6,7 @@
   The same k* selects the mode of every regression term.
 - **Regression.** Laplace NLL ``log 2b + |y − μ|/b`` summed over x, y; reduced per index (time step or
   pivot) as a mean over the agents valid there, then a mean over indices (QCNet).
+  With ``nll_scale_power`` p > 0 each coordinate's NLL is weighted by its detached scale^p (β-NLL).
 - **Pivot weights.** ``paper``: level l weighted Δ_l/T_f (1, ½, ⅙ for (1, 2, 6)); ``reference``:
   0.75·P_l/P_max (what the reference code hard-codes: 0.75·[1/6, 1/3, 1] for (1, 2, 6), so every
   pivot weighs the same whatever its level); ``uniform``: 1 per level; each times ``pivot_loss_scale``.
@@ -27,11 +28,21 @@ from pctp_sumo.model.prediction import Prediction
 EPS_SCALE = 1e-6
 
 
-def laplace_nll(loc: torch.Tensor, scale: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+def laplace_nll(
+    loc: torch.Tensor, scale: torch.Tensor, target: torch.Tensor, scale_power: float = 0.0
+) -> torch.Tensor:
     """(..., 2) → (...): NLL summed over coordinates; scales clamped at 1e-6 without cutting the
-    gradient (straight-through clamp, as QCNet)."""
+    gradient (straight-through clamp, as QCNet).
+
+    ``scale_power`` p > 0 weights each coordinate's NLL by its detached scale to the power p (the
+    β-NLL of Seitzer et al., ICLR 2022, for a Laplace): its location gradient is then
+    sign(μ − y)·b^(p−1), so p = 1 gives every term an L1 gradient in metres, whatever its scales,
+    instead of one that grows as 1/b where the predictions are sharp."""
     b = scale + (scale.clamp(min=EPS_SCALE) - scale).detach()
-    return (torch.log(2 * b) + (target - loc).abs() / b).sum(-1)
+    nll = torch.log(2 * b) + (target - loc).abs() / b
+    if scale_power:
+        nll = nll * b.detach().pow(scale_power)
+    return nll.sum(-1)
 
 
 def index_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -83,6 +94,7 @@ def loss_terms(
     refinement, if any), ``traj`` (final trajectory), ``cls`` (weighted mixture NLL)."""
     y, valid = batch.target, batch.target_valid
     terms: dict[str, torch.Tensor] = {}
+    power = cfg.nll_scale_power
     if pred.pivots:
         idx = [layout.index_tensor(level, y.device) for level in range(layout.num_levels)]
         ys = [y[:, i] for i in idx]
@@ -90,7 +102,7 @@ def loss_terms(
         best = wta_mode([loc for loc, _ in pred.pivots], ys, ms)
         weights = pivot_level_weights(layout, cfg.pivot_loss_weights, cfg.pivot_loss_scale)
         for level, ((loc, scale), yl, ml, w) in enumerate(zip(pred.pivots, ys, ms, weights)):
-            nll = laplace_nll(take_mode(loc, best), take_mode(scale, best), yl)
+            nll = laplace_nll(take_mode(loc, best), take_mode(scale, best), yl, power)
             terms[f"pivot_{level + 1}"] = w * index_mean(nll, ml)
     else:
         first = pred.propose[0] if pred.propose is not None else pred.loc
@@ -98,9 +110,11 @@ def loss_terms(
     if pred.propose is not None:
         loc, scale = pred.propose
         terms["traj_propose"] = index_mean(
-            laplace_nll(take_mode(loc, best), take_mode(scale, best), y), valid
+            laplace_nll(take_mode(loc, best), take_mode(scale, best), y, power), valid
         )
-    terms["traj"] = index_mean(laplace_nll(take_mode(pred.loc, best), take_mode(pred.scale, best), y), valid)
+    terms["traj"] = index_mean(
+        laplace_nll(take_mode(pred.loc, best), take_mode(pred.scale, best), y, power), valid
+    )
     # PCTP has a classification weight of its own: the value that balances its gradients (4) makes
     # the QCNet-style decoder worse (see ModelConfig, "Loss balance").
     cls_weight = cfg.pivot_beta if pred.pivots else cfg.beta
