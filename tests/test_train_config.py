@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import pytest
 
 from pctp_sumo.config import to_dict
 from pctp_sumo.errors import PctpError
-from pctp_sumo.model import PRESETS
+from pctp_sumo.model import PRESETS, build_model
 from pctp_sumo.training.config import TRAIN_PRESETS, RunConfig, resolve_config, run_config_from_dict
 
 
@@ -62,3 +63,16 @@ def test_objects_and_bad_names():
         resolve_config("missing.toml")
     with pytest.raises(PctpError, match="horizon"):
         resolve_config("tiny", horizon=0)
+
+
+EVAL_TRAIN = sorted((Path(__file__).parents[1] / "eval" / "train").glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", EVAL_TRAIN, ids=[p.stem for p in EVAL_TRAIN])
+def test_every_shipped_cell_config_loads_at_each_study_horizon(path):
+    """The configs that README and ModelConfig numbers cite must stay loadable, at every horizon
+    of the study (their pivot schedules must divide each)."""
+    for horizon in (30, 60, 90, 120):
+        run = resolve_config(path, horizon=horizon, seed=0)
+        if run.model.method != "cv":
+            build_model(run.model, 50, horizon)
