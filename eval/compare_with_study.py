@@ -3,13 +3,14 @@ scenes: focal brier-minFDE6 and minFDE6 with bootstrap 95 % CIs over scenes and 
 min-over-modes error at 1 s.
 
     python eval/compare_with_study.py --runs 'RUNS/run{h}_s{s}' --against pctp qcnet \\
-        [--horizons 30 60 90 120] [--seeds 0 1 2] [--data data/long12s]
+        [--vs NAME='OTHER/run{h}_s{s}' ...] [--horizons 30 60 90 120] [--seeds 0 1 2] [--data data/long12s]
 
 ``--runs`` is a folder pattern with ``{h}`` (horizon in steps) and ``{s}`` (seed): runs made with
 ``pctp-sumo train --data data/long12s --config eval/train/<cell settings>.toml --horizon H --seed S``
 and scored with ``pctp-sumo eval --run RUN --split test --data data/long12s``. Each is compared with
 the cells of the methods in ``--against`` in the study's main grid (``--spec``'s "methods" family,
-in its own runs folder). A run's per-agent rows are computed once and kept as ``rows.parquet``
+in its own runs folder), and with each ``--vs`` set of runs made the same way (e.g. the baseline
+trained with the same loss change). A run's per-agent rows are computed once and kept as ``rows.parquet``
 beside it (the sweep's ``cell_rows``).
 """
 
@@ -48,6 +49,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", required=True, help="run folder pattern with {h} and {s}")
     ap.add_argument("--against", nargs="+", default=["pctp", "qcnet"])
+    ap.add_argument(
+        "--vs", action="append", default=[], metavar="NAME=PATTERN", help="another run set to pair with"
+    )
     ap.add_argument("--horizons", nargs="+", type=int, default=[30, 60, 90, 120])
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     ap.add_argument("--data", type=Path, default=Path("data/long12s"))
@@ -63,6 +67,10 @@ def main() -> None:
         raise SystemExit(
             f"{args.spec}: no main-grid cells of {', '.join(missing)}; its methods: {', '.join(spec.methods)}"
         )
+    bad = [item for item in args.vs if "=" not in item or "{h}" not in item or "{s}" not in item]
+    if bad:
+        raise SystemExit(f"--vs {bad[0]!r}: expected NAME=PATTERN, the pattern with {{h}} and {{s}}")
+    others = dict(item.split("=", 1) for item in args.vs)
     for h in args.horizons:
         runs = {s: Path(args.runs.format(h=h, s=s)) for s in args.seeds}
         runs = {s: r for s, r in runs.items() if (r / "eval" / "test" / "metrics.json").is_file()}
@@ -76,16 +84,26 @@ def main() -> None:
             ]
         }
         print(f"== horizon {h} steps, seeds {list(runs)}")
+        rivals = {}
         for method in args.against:
             cells = [cells_dir / main_grid[(method, h, s)] for s in runs]
-            theirs = focal([(s, pd.read_parquet(c / "rows.parquet")) for s, c in zip(runs, cells)])
+            frames = [(s, pd.read_parquet(c / "rows.parquet")) for s, c in zip(runs, cells)]
+            rivals[f"study {method}"] = focal(frames)
             first_s[method] = [
                 json.loads((c / "metrics.json").read_text())["by_cut"]["10"]["minFDE_6"] for c in cells
             ]
+        for name, pattern in others.items():
+            theirs_runs = [Path(pattern.format(h=h, s=s)) for s in runs]
+            rivals[name] = focal([(s, run_rows(r, args.data)) for s, r in zip(runs, theirs_runs)])
+            first_s[name] = [
+                json.loads((r / "eval/test/metrics.json").read_text())["by_horizon_s"]["1"]["minFDE_6"]
+                for r in theirs_runs
+            ]
+        for rival, theirs in rivals.items():
             for m in METRICS:
                 r = paired_differences(mine, theirs, [m])[m]
                 print(
-                    f"  runs vs study {method:<6} {m:<15} {r.mean_a:7.3f} vs {r.mean_b:7.3f} m  "
+                    f"  runs vs {rival:<14} {m:<15} {r.mean_a:7.3f} vs {r.mean_b:7.3f} m  "
                     f"{r.pct:+6.1f} % [{r.pct_low:+6.1f}, {r.pct_high:+6.1f}]"
                 )
         for name, values in first_s.items():
