@@ -221,7 +221,7 @@ def test_scale_power_reweights_every_regression_term_not_classification(batch):
     torch.manual_seed(0)
     model = build_model(tiny(method="pctp"), 50, 60)
     pred = model(batch)
-    plain = loss_terms(model.cfg, model.layout, batch, pred)
+    plain = loss_terms(dataclasses.replace(model.cfg, nll_scale_power=0.0), model.layout, batch, pred)
     beta_nll = loss_terms(dataclasses.replace(model.cfg, nll_scale_power=1.0), model.layout, batch, pred)
     assert set(plain) == set(beta_nll)
     for name in plain:

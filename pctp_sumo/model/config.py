@@ -81,7 +81,9 @@ class ModelConfig:
     β = 16, seed 0, 20 batches (*)          60    32× (pivot_1)  100 %     1.11 / 10.1 m
     ======================================  ====  =============  ========  ===============
 
-    Every row from "uniform × 2, β = 4" down, except the three β = 16 rows, is the default (β here
+    All rows of the table above use the plain NLL (``nll_scale_power = 0``; see "β-NLL" below for
+    the default since). Every row from "uniform × 2, β = 4" down, except the three β = 16 rows, is
+    the then default (β here
     is PCTP's classification weight, ``pivot_beta``); the rows marked (*) ran on 17 Dec on another
     machine (an AVX2 CPU) with the horizon study's 2,000 train scenes (the first 3 and 9 s rows with
     ``--threads 2``, the others with ``--threads 1``): within 5× at 6 and 12 s (the coarsest level
@@ -157,6 +159,47 @@ class ModelConfig:
     (``eval/train/qcnet_beta4_6s.toml``, same seeds and budget) it is +16.8 % [+12.0, +22.6] worse in
     brier-minFDE₆ at 6 s and +2.6 % [−1.0, +6.1] at 12 s than with 1.
 
+    **β-NLL** (``nll_scale_power`` p: each coordinate's Laplace NLL × its detached scale^p; Seitzer
+    et al., ICLR 2022). The plain NLL's location gradient is 1/b, so its terms weigh where the model is
+    already sharp: the first steps, the finest pivots, short horizons. With p = 1 every regression
+    term has an L1 gradient in metres. Gradient balance, as the (*) rows, seed 0 (p = 1: ``python
+    benchmarks/bench_grad_balance.py --data data/long12s --horizon H --warmup 100 --measure 20 --val
+    200 --threads 2 --seed 0``; ``--set nll_scale_power=0`` for the plain NLL):
+
+    ====  =====================  =====================  ========  ==========================
+    H     plain NLL (*)          p = 1: largest/least   clipped   val 1 s / FDE₆, plain → p = 1
+    ====  =====================  =====================  ========  ==========================
+    30    15.5× (cls least)      9.5× (cls / traj)      100 %     0.83 / 3.32 → 0.54 / 2.35 m
+    60    3.5× (pivot_1 least)   16× (pivot_3 / cls)    100 %     1.34 / 11.6 → 0.77 / 7.38 m
+    120   2.9× (pivot_1 least)   24× (traj / cls)       100 %     1.01 / 29.1 → 0.94 / 25.0 m
+    ====  =====================  =====================  ========  ==========================
+
+    So it does not balance the terms either (at 6 and 12 s the classification term, whose gradient
+    reaches the encoder only through the mode logits, is now the least, its residual 1.1–1.3 of 2),
+    but every val error after 100 steps is lower. **The default since 17 Dec (late): p = 1, for every
+    decoder**, from the horizon study's budget (``eval/train/betanll_6s.toml`` and
+    ``eval/train/qcnet_betanll_6s.toml`` with ``--horizon`` 60 and 120, seeds 0–2, the study's 1,000
+    test scenes; paired with the study's plain-NLL cells, and with each other, by ``python
+    eval/compare_with_study.py --runs 'RUNS/run{h}_s{s}' --vs qcnet_bnll='QRUNS/run{h}_s{s}'``; focal
+    brier-minFDE₆, 95 % CI over scenes and seeds):
+
+    =============================================  ========================  ========================
+    paired comparison                              6 s                       12 s
+    =============================================  ========================  ========================
+    PCTP, p = 1 against PCTP, p = 0                −26.7 % [−33.7, −19.4]    −31.9 % [−35.9, −27.8]
+    QCNet-style, p = 1 against QCNet-style, p = 0  −3.1 % [−6.4, +0.0]       −24.1 % [−28.6, −19.3]
+    PCTP, p = 1 against QCNet-style, p = 0         −21.5 % [−30.8, −13.2]    −30.7 % [−35.2, −25.8]
+    **PCTP against QCNet-style, both p = 1**       **−19.0 % [−28.3, −8.7]**  **−8.7 % [−13.5, −3.8]**
+    =============================================  ========================  ========================
+
+    The price is the first second: the min-over-modes error at 1 s rises 1.22× (6 s) and 1.17× (12 s)
+    for PCTP and 1.26× and 1.68× for QCNet-style. With both on p = 1, PCTP's first second is 1.03× and
+    0.87× QCNet-style's and its mode spread at 1 s 1.16–1.40 m. The val curves' change over the last
+    20 % of training: −6.1, −1.7, −3.2 % at 6 s and −2.1, +1.2, +2.3 % at 12 s (PCTP, seeds 0–2).
+    p = 0.5 (``eval/train/betanll05_6s.toml``, PCTP, 6 s, seeds 0–1 only) keeps part of the first
+    second (0.88× p = 1's error at 1 s) but loses most of the gain: +23.0 % [+8.0, +45.4] in
+    brier-minFDE₆ against p = 1, −7.6 % [−11.9, −3.5] against p = 0.
+
     Two more defaults keep its cost near QCNet's: the pivot block has ``num_pivot_layers = 1``
     cross-attention layer per pass (reference: 2) and the trajectory is decoded ``one_shot`` (the
     reference's shipped config; its compiled config uses ``recurrent``).
@@ -225,7 +268,7 @@ class ModelConfig:
     pivot_loss_scale: float = 2.0  # multiplies every level's weight (see "Loss balance" above)
     pivot_beta: float = 4.0  # weight of PCTP's mode-classification loss (see "Loss balance" above)
     beta: float = 1.0  # weight of the other decoders' mode-classification (mixture NLL) loss
-    nll_scale_power: float = 0.0  # regression NLLs weighted by detached scale^p (β-NLL; 1 = L1 gradients)
+    nll_scale_power: float = 1.0  # regression NLLs × detached scale^p (β-NLL; 0 = plain NLL, see above)
     # constant velocity: K identical copies, or K speed factors spread over [0.5, 1.5]
     cv_modes: Literal["copies", "speed_scaled"] = "copies"
 

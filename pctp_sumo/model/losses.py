@@ -6,7 +6,8 @@
   The same k* selects the mode of every regression term.
 - **Regression.** Laplace NLL ``log 2b + |y − μ|/b`` summed over x, y; reduced per index (time step or
   pivot) as a mean over the agents valid there, then a mean over indices (QCNet).
-  With ``nll_scale_power`` p > 0 each coordinate's NLL is weighted by its detached scale^p (β-NLL).
+  With ``nll_scale_power`` p > 0 (default 1) each coordinate's NLL is weighted by its detached
+  scale^p (β-NLL).
 - **Pivot weights.** ``paper``: level l weighted Δ_l/T_f (1, ½, ⅙ for (1, 2, 6)); ``reference``:
   0.75·P_l/P_max (what the reference code hard-codes: 0.75·[1/6, 1/3, 1] for (1, 2, 6), so every
   pivot weighs the same whatever its level); ``uniform``: 1 per level; each times ``pivot_loss_scale``.
