@@ -146,7 +146,7 @@ class ModelConfig:
     ``--horizon`` 30, 60, 90 or 120, the cells' settings, and were taken into the study's cache);
     ``paper`` × 3 is its ``paper_weights`` ablation.
 
-    **The default since 17 Dec: balanced** (``uniform`` × 2, ``pivot_beta`` = 4;
+    **The default since 17 Dec: balanced** (``uniform`` × 2, ``pivot_beta`` = 4, with the plain NLL;
     ``eval/train/uniform2_beta4_6s.toml`` with ``--horizon`` 30–120, seeds 0–2, the study's budget and
     test scenes, paired by ``python eval/compare_with_study.py --runs 'RUNS/run{h}_s{s}'``) is no less
     accurate than finest-heaviest at any horizon. Focal brier-minFDE₆ against those cells, paired, 95 %
