@@ -178,24 +178,25 @@ class ModelConfig:
     reaches the encoder only through the mode logits, is now the least, its residual 1.1–1.3 of 2),
     but every val error after 100 steps is lower. **The default since 17 Dec (late): p = 1, for every
     decoder**, from the horizon study's budget (``eval/train/betanll_6s.toml`` and
-    ``eval/train/qcnet_betanll_6s.toml`` with ``--horizon`` 60 and 120, seeds 0–2, the study's 1,000
+    ``eval/train/qcnet_betanll_6s.toml`` with ``--horizon`` 30, 60 and 120, seeds 0–2, the study's 1,000
     test scenes; paired with the study's plain-NLL cells, and with each other, by ``python
     eval/compare_with_study.py --runs 'RUNS/run{h}_s{s}' --vs qcnet_bnll='QRUNS/run{h}_s{s}'``; focal
     brier-minFDE₆, 95 % CI over scenes and seeds):
 
-    =============================================  ========================  ========================
-    paired comparison                              6 s                       12 s
-    =============================================  ========================  ========================
-    PCTP, p = 1 against PCTP, p = 0                −26.7 % [−33.7, −19.4]    −31.9 % [−35.9, −27.8]
-    QCNet-style, p = 1 against QCNet-style, p = 0  −3.1 % [−6.4, +0.0]       −24.1 % [−28.6, −19.3]
-    PCTP, p = 1 against QCNet-style, p = 0         −21.5 % [−30.8, −13.2]    −30.7 % [−35.2, −25.8]
-    **PCTP against QCNet-style, both p = 1**       **−19.0 % [−28.3, −8.7]**  **−8.7 % [−13.5, −3.8]**
-    =============================================  ========================  ========================
+    ================================  ====================  =====================  ====================
+    paired (A against B)              3 s                   6 s                    12 s
+    ================================  ====================  =====================  ====================
+    PCTP p = 1 / PCTP p = 0           −7.0 [−9.9, −4.3]     −26.7 [−33.7, −19.4]   −31.9 [−35.9, −27.8]
+    QCNet-style p = 1 / p = 0         −12.7 [−19.1, −4.9]   −3.1 [−6.4, +0.0]      −24.1 [−28.6, −19.3]
+    PCTP p = 1 / QCNet-style p = 0    −12.2 [−18.9, −1.8]   −21.5 [−30.8, −13.2]   −30.7 [−35.2, −25.8]
+    PCTP p = 1 / QCNet-style p = 1    +0.5 [−2.7, +3.6]     −19.0 [−28.3, −8.7]    −8.7 [−13.5, −3.8]
+    ================================  ====================  =====================  ====================
 
-    The price is the first second: the min-over-modes error at 1 s rises 1.22× (6 s) and 1.17× (12 s)
-    for PCTP and 1.26× and 1.68× for QCNet-style. With both on p = 1, PCTP's first second is 1.03× and
-    0.87× QCNet-style's and its mode spread at 1 s 1.16–1.40 m. The val curves' change over the last
-    20 % of training: −6.1, −1.7, −3.2 % at 6 s and −2.1, +1.2, +2.3 % at 12 s (PCTP, seeds 0–2).
+    (%, A − B over B.) The price is the first second: the min-over-modes error at 1 s rises 1.04×,
+    1.22× and 1.17× (3, 6, 12 s) for PCTP and 1.11×, 1.26× and 1.68× for QCNet-style. With both on
+    p = 1, PCTP's first second is 0.90×, 1.03× and 0.87× QCNet-style's and its mode spread at 1 s
+    1.16–1.40 m (6 and 12 s). The val curves' change over the last 20 % of training: −6.1, −1.7 and
+    −3.2 % at 6 s, −2.1, +1.2 and +2.3 % at 12 s (PCTP, seeds 0–2).
     p = 0.5 (``eval/train/betanll05_6s.toml``, PCTP, 6 s, seeds 0–1 only) keeps part of the first
     second (0.88× p = 1's error at 1 s) but loses most of the gain: +23.0 % [+8.0, +45.4] in
     brier-minFDE₆ against p = 1, −7.6 % [−11.9, −3.5] against p = 0.
