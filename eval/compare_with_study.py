@@ -45,6 +45,16 @@ def focal(frames: list[tuple[int, pd.DataFrame]]) -> pd.DataFrame:
     return rows[rows["is_focal"]]
 
 
+def scored_runs(runs: dict[int, Path], data: Path) -> tuple[pd.DataFrame, list[float]]:
+    """Seed → scored run folder: the focal rows of all seeds, and each run's min-over-modes error at
+    1 s (from its ``pctp-sumo eval`` metrics)."""
+    first_s = [
+        json.loads((r / "eval/test/metrics.json").read_text())["by_horizon_s"]["1"]["minFDE_6"]
+        for r in runs.values()
+    ]
+    return focal([(s, run_rows(r, data)) for s, r in runs.items()]), first_s
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", required=True, help="run folder pattern with {h} and {s}")
@@ -76,13 +86,8 @@ def main() -> None:
         runs = {s: r for s, r in runs.items() if (r / "eval" / "test" / "metrics.json").is_file()}
         if not runs:
             continue
-        mine = focal([(s, run_rows(r, args.data)) for s, r in runs.items()])
-        first_s = {
-            "runs": [
-                json.loads((r / "eval/test/metrics.json").read_text())["by_horizon_s"]["1"]["minFDE_6"]
-                for r in runs.values()
-            ]
-        }
+        mine, first_s = scored_runs(runs, args.data)
+        first_s = {"runs": first_s}
         print(f"== horizon {h} steps, seeds {list(runs)}")
         rivals = {}
         for method in args.against:
@@ -93,12 +98,11 @@ def main() -> None:
                 json.loads((c / "metrics.json").read_text())["by_cut"]["10"]["minFDE_6"] for c in cells
             ]
         for name, pattern in others.items():
-            theirs_runs = [Path(pattern.format(h=h, s=s)) for s in runs]
-            rivals[name] = focal([(s, run_rows(r, args.data)) for s, r in zip(runs, theirs_runs)])
-            first_s[name] = [
-                json.loads((r / "eval/test/metrics.json").read_text())["by_horizon_s"]["1"]["minFDE_6"]
-                for r in theirs_runs
-            ]
+            theirs = {s: Path(pattern.format(h=h, s=s)) for s in runs}
+            unscored = [r for r in theirs.values() if not (r / "eval/test/metrics.json").is_file()]
+            if unscored:
+                raise SystemExit(f"--vs {name}: {unscored[0]} has no eval/test/metrics.json (not scored)")
+            rivals[name], first_s[name] = scored_runs(theirs, args.data)
         for rival, theirs in rivals.items():
             for m in METRICS:
                 r = paired_differences(mine, theirs, [m])[m]
