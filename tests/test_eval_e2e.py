@@ -124,6 +124,26 @@ def test_existing_dataset_is_not_regenerated(swept: dict[str, Path], monkeypatch
     assert ensure_data(load_spec(swept["spec"]), swept["spec"], progress=False) == swept["data"]
 
 
+def test_a_changed_default_is_not_silently_reused(
+    swept: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The spec is unchanged, so every cell's settings.json still matches; the preset's default is not
+    what the cells were trained with, and their run's config.json says so."""
+    import dataclasses
+
+    from pctp_sumo.evaluation import run_sweep
+    from pctp_sumo.training.config import TRAIN_PRESETS
+
+    tiny = TRAIN_PRESETS["tiny"]
+    monkeypatch.setitem(
+        TRAIN_PRESETS, "tiny", dataclasses.replace(tiny, weight_decay=tiny.weight_decay + 0.5)
+    )
+    with pytest.raises(
+        PctpError, match=r"5 of 5 cells failed .*made with other settings than the cell's config"
+    ):
+        run_sweep(swept["spec"], out=tmp_path / "r", progress=False)
+
+
 def test_changed_spec_settings_are_not_silently_reused(swept: dict[str, Path], tmp_path: Path) -> None:
     spec = tmp_path / "changed.toml"
     spec.write_text(swept["spec"].read_text().replace("epochs = 1", "epochs = 2"))

@@ -76,3 +76,11 @@ def test_every_shipped_cell_config_loads_at_each_study_horizon(path):
         run = resolve_config(path, horizon=horizon, seed=0)
         if run.model.method != "cv":
             build_model(run.model, 50, horizon)
+
+
+def test_a_record_from_before_a_setting_existed_reads_as_what_it_did() -> None:
+    """config.json written before the β-NLL lacks ``nll_scale_power``: those runs used the plain NLL."""
+    saved = to_dict(resolve_config("small"))
+    del saved["model"]["nll_scale_power"]
+    assert resolve_config("small").model.nll_scale_power == 1.0
+    assert run_config_from_dict(saved, "old config.json").model.nll_scale_power == 0.0

@@ -145,6 +145,28 @@ def _check_settings(cell_dir: Path, settings: dict[str, Any]) -> None:
     _write_json(path, settings)
 
 
+def _check_run_config(spec: SweepSpec, cell: Cell, cell_dir: Path) -> None:
+    """PctpError if a cell's run was trained under other model or train settings than the cell's
+    config resolves to now. ``settings.json`` records only the spec's overrides, so without this a
+    changed model or preset default would reuse cells trained under the old one."""
+    from pctp_sumo.training.config import config_diff, resolve_config
+    from pctp_sumo.training.runinfo import read_run_info
+
+    run_dir = cell_dir / "run"
+    if not (run_dir / "config.json").is_file():
+        return
+    saved = read_run_info(run_dir).run
+    given = resolve_config(cell_config(spec, cell), horizon=cell.horizon, seed=cell.seed)
+    given = dataclasses.replace(given, train=dataclasses.replace(given.train, horizon=saved.train.horizon))
+    diff = config_diff(saved, given)
+    if diff:
+        raise PctpError(
+            f"{cell_dir}: its run was made with other settings than the cell's config resolves to now "
+            f"({'; '.join(diff[:3])}{'; …' if len(diff) > 3 else ''}); delete that cell folder to redo "
+            "it, or set another `runs` folder in the spec"
+        )
+
+
 def _focal_tracks(data: Path, split: str) -> dict[str, str]:
     """scenario id → focal track id: from the manifest, or (real AV2 data, no manifest) from the
     scenario files' ``focal_track_id`` column."""
@@ -207,6 +229,7 @@ def run_cell(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path, progress: 
 
     done = cell_dir / "metrics.json"
     _check_settings(cell_dir, cell_settings(spec, cell, data))
+    _check_run_config(spec, cell, cell_dir)
     if done.is_file():
         return _read_json(done)
     run_dir = cell_dir / "run"

@@ -150,6 +150,29 @@ def resolve_config(
     return run
 
 
+# Model settings added after runs were made, whose default does something else than those runs did:
+# a config.json without the key reads as the value that reproduces the run. A new setting whose
+# default changes what existing runs did must be added here; otherwise resuming an older run, or a
+# sweep reusing an older cell, would silently train or count it under the new behaviour.
+LEGACY_MODEL_VALUES: dict[str, Any] = {
+    "nll_scale_power": 0.0,  # the plain Laplace NLL, before the β-NLL (17 Dec 2026)
+}
+
+
 def run_config_from_dict(data: dict[str, Any], source: str) -> RunConfig:
-    """Inverse of ``to_dict(run_config)`` (reading ``config.json``)."""
+    """Inverse of ``to_dict(run_config)`` (reading ``config.json``); model settings the record lacks
+    take their ``LEGACY_MODEL_VALUES``."""
+    if isinstance(data.get("model"), dict):
+        data = {**data, "model": {**LEGACY_MODEL_VALUES, **data["model"]}}
     return load_dataclass(RunConfig, data, source)
+
+
+def config_diff(saved: RunConfig, given: RunConfig) -> list[str]:
+    """'table.key saved → given' for each model/train setting that differs."""
+    a, b = to_dict(saved), to_dict(given)
+    return [
+        f"{table}.{key} {a[table][key]!r} → {b[table].get(key)!r}"
+        for table in ("model", "train")
+        for key in a[table]
+        if a[table][key] != b[table].get(key)
+    ]

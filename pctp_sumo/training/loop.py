@@ -51,7 +51,7 @@ from pctp_sumo.training.checkpoint import (
     write_json,
     write_log_csv,
 )
-from pctp_sumo.training.config import PRECISIONS, RunConfig, TrainConfig, resolve_config
+from pctp_sumo.training.config import PRECISIONS, RunConfig, TrainConfig, config_diff, resolve_config
 from pctp_sumo.training.predict import collect_predictions
 from pctp_sumo.training.runinfo import read_run_info
 
@@ -171,7 +171,7 @@ def _resume_config(out: Path, config: str | Path | RunConfig | None, horizon: in
     if config is not None:
         given = resolve_config(config, seed=seed)
         given = dataclasses.replace(given, train=dataclasses.replace(given.train, horizon=run.train.horizon))
-        diff = _config_diff(to_dict(run), to_dict(given))
+        diff = config_diff(run, given)
         if diff:
             raise PctpError(
                 f"{saved.path}: --resume with a --config that differs from the run's ({'; '.join(diff[:3])}"
@@ -179,16 +179,6 @@ def _resume_config(out: Path, config: str | Path | RunConfig | None, horizon: in
                 "or use a new --out"
             )
     return dataclasses.replace(run, train=dataclasses.replace(run.train, horizon=saved.horizon))
-
-
-def _config_diff(saved: dict[str, Any], given: dict[str, Any]) -> list[str]:
-    """'table.key saved → given' for each model/train setting that differs."""
-    out = []
-    for table in ("model", "train"):
-        for key in saved[table]:
-            if saved[table][key] != given[table].get(key):
-                out.append(f"{table}.{key} {saved[table][key]!r} → {given[table].get(key)!r}")
-    return out
 
 
 def train(
