@@ -8,7 +8,8 @@ linear warm-up then cosine over the warm-up steps, gradient clipping), counting 
 clipping was active (total gradient norm above ``grad_clip``). Then, on ``--measure`` further train
 batches, each term of ``model.loss`` is backpropagated alone and the L2 norm of its gradient over the
 encoder's parameters is recorded. Prints the mean norm per term, the largest/smallest ratio (aim: at
-most 5x), the classification residual (how far the mode probabilities are from their target) and,
+most 5x), the classification residual (how far the mode probabilities are from their target), its
+coherence (how much of what reaches the encoder through the K logits cancels in their sum) and,
 on the first ``--val`` val scenes, the min-over-modes error at 1 s and minFDE_6 at the
 horizon, so that settings (e.g. level weights) can be compared on the same runs. ``--set`` overrides
 ``ModelConfig`` fields (``key=value``, values parsed as TOML, e.g. ``--set 'pivot_schedule=[1,3,6]'``).
@@ -60,17 +61,43 @@ def classification_residual(pred, batch: Batch) -> float:
     return float(grad.abs().sum(-1)[valid].sum())
 
 
-def encoder_grad_norms(model, batch: Batch) -> tuple[dict[str, float], float]:
+def _norm(grads) -> float:
+    return math.sqrt(sum(float(g.pow(2).sum()) for g in grads if g is not None))
+
+
+def logit_coherence(logits: torch.Tensor, logit_grad: torch.Tensor, params: list[torch.Tensor]) -> float:
+    """‖Σ_k G_k‖ / Σ_k ‖G_k‖ for (N, K) ``logits`` and the loss's gradient on them, where G_k is the
+    gradient on ``params`` that reaches them through logit k alone.
+
+    A mixture NLL's logit gradients (softmax − posterior) sum to zero per agent, so whatever the K
+    logits share in how they depend on the parameters cancels in the sum: near 0, a small gradient
+    on the parameters is that cancellation, not a weak or missing signal; near 1, the modes push the
+    parameters the same way."""
+    per_mode = 0.0
+    for k in range(logits.shape[1]):
+        per_mode += _norm(
+            torch.autograd.grad(
+                (logits[:, k] * logit_grad[:, k]).sum(), params, retain_graph=True, allow_unused=True
+            )
+        )
+    whole = _norm(
+        torch.autograd.grad((logits * logit_grad).sum(), params, retain_graph=True, allow_unused=True)
+    )
+    return whole / per_mode if per_mode > 0 else float("nan")
+
+
+def encoder_grad_norms(model, batch: Batch) -> tuple[dict[str, float], float, float]:
     """L2 norm over the encoder's parameters of each loss term's gradient (one batch), and the
-    classification residual of that batch."""
+    classification residual and coherence of that batch."""
     params = [p for p in model.encoder.parameters() if p.requires_grad]
     pred = model(batch)
     terms = loss_terms(model.cfg, model.layout, batch, pred)
     out = {}
     for name, value in terms.items():
-        grads = torch.autograd.grad(value, params, retain_graph=True, allow_unused=True)
-        out[name] = math.sqrt(sum(float(g.pow(2).sum()) for g in grads if g is not None))
-    return out, classification_residual(pred, batch)
+        out[name] = _norm(torch.autograd.grad(value, params, retain_graph=True, allow_unused=True))
+    (logit_grad,) = torch.autograd.grad(terms["cls"], pred.pi, retain_graph=True)
+    coherence = logit_coherence(pred.pi, logit_grad, params)
+    return out, classification_residual(pred, batch), coherence
 
 
 @torch.no_grad()
@@ -140,15 +167,17 @@ def main() -> None:
         steps += 1
     per_term: dict[str, list[float]] = {}
     residuals: list[float] = []
+    coherences: list[float] = []
     for _ in range(args.measure):
         batch = next(batches, None)
         if batch is None:
             batches = iter(loader)
             batch = next(batches)
-        term_norms, residual = encoder_grad_norms(model, batch)
+        term_norms, residual, coherence = encoder_grad_norms(model, batch)
         for k, v in term_norms.items():
             per_term.setdefault(k, []).append(v)
         residuals.append(residual)
+        coherences.append(coherence)
     changed = {k: v for k, v in _overrides(args.set).items()}
     print(
         f"{cfg.method} {args.preset} horizon {args.horizon} seed {args.seed} {changed or ''}: "
@@ -163,6 +192,10 @@ def main() -> None:
     nonzero = [v for v in means.values() if v > 0]
     print(f"  largest / smallest term: {max(nonzero) / min(nonzero):.2f}x (aim <= 5x)")
     print(f"  classification residual |softmax(pi) - posterior|_1 per agent: {np.mean(residuals):.3f} (of 2)")
+    print(
+        "  classification coherence |sum_k G_k| / sum_k |G_k| over the K logits' encoder gradients: "
+        f"{np.nanmean(coherences):.3f} (0: they cancel, 1: they add up)"
+    )
     if args.val:
         val = open_split(args.data, "val")
         err1, fde = first_second_errors(model, Subset(val, range(min(args.val, len(val)))), args.horizon)
