@@ -149,21 +149,17 @@ def _check_run_config(spec: SweepSpec, cell: Cell, cell_dir: Path) -> None:
     """PctpError if a cell's run was trained under other model or train settings than the cell's
     config resolves to now. ``settings.json`` records only the spec's overrides, so without this a
     changed model or preset default would reuse cells trained under the old one."""
-    from pctp_sumo.training.config import config_diff, resolve_config
+    from pctp_sumo.training.config import config_changes
     from pctp_sumo.training.runinfo import read_run_info
 
     run_dir = cell_dir / "run"
     if not (run_dir / "config.json").is_file():
         return
-    saved = read_run_info(run_dir).run
-    given = resolve_config(cell_config(spec, cell), horizon=cell.horizon, seed=cell.seed)
-    given = dataclasses.replace(given, train=dataclasses.replace(given.train, horizon=saved.train.horizon))
-    diff = config_diff(saved, given)
+    diff = config_changes(read_run_info(run_dir).run, cell_config(spec, cell), cell.seed)
     if diff:
         raise PctpError(
             f"{cell_dir}: its run was made with other settings than the cell's config resolves to now "
-            f"({'; '.join(diff[:3])}{'; …' if len(diff) > 3 else ''}); delete that cell folder to redo "
-            "it, or set another `runs` folder in the spec"
+            f"({diff}); delete that cell folder to redo it, or set another `runs` folder in the spec"
         )
 
 

@@ -167,12 +167,18 @@ def run_config_from_dict(data: dict[str, Any], source: str) -> RunConfig:
     return load_dataclass(RunConfig, data, source)
 
 
-def config_diff(saved: RunConfig, given: RunConfig) -> list[str]:
-    """'table.key saved → given' for each model/train setting that differs."""
+def config_changes(
+    saved: RunConfig, config: str | Path | RunConfig | dict[str, Any], seed: int | None
+) -> str:
+    """How ``config`` (resolved with ``seed``, at ``saved``'s horizon) differs from a run's saved
+    config: 'table.key saved → given' for up to three model/train settings, '' if none."""
+    given = resolve_config(config, seed=seed)
+    given = dataclasses.replace(given, train=dataclasses.replace(given.train, horizon=saved.train.horizon))
     a, b = to_dict(saved), to_dict(given)
-    return [
+    diff = [
         f"{table}.{key} {a[table][key]!r} → {b[table].get(key)!r}"
         for table in ("model", "train")
         for key in a[table]
         if a[table][key] != b[table].get(key)
     ]
+    return "; ".join(diff[:3]) + ("; …" if len(diff) > 3 else "")

@@ -51,7 +51,7 @@ from pctp_sumo.training.checkpoint import (
     write_json,
     write_log_csv,
 )
-from pctp_sumo.training.config import PRECISIONS, RunConfig, TrainConfig, config_diff, resolve_config
+from pctp_sumo.training.config import PRECISIONS, RunConfig, TrainConfig, config_changes, resolve_config
 from pctp_sumo.training.predict import collect_predictions
 from pctp_sumo.training.runinfo import read_run_info
 
@@ -169,14 +169,11 @@ def _resume_config(out: Path, config: str | Path | RunConfig | None, horizon: in
             raise PctpError(f"{saved.path}: --resume with {name} {given_value}, the run has {saved_value}")
     run = saved.run
     if config is not None:
-        given = resolve_config(config, seed=seed)
-        given = dataclasses.replace(given, train=dataclasses.replace(given.train, horizon=run.train.horizon))
-        diff = config_diff(run, given)
+        diff = config_changes(run, config, seed)
         if diff:
             raise PctpError(
-                f"{saved.path}: --resume with a --config that differs from the run's ({'; '.join(diff[:3])}"
-                f"{'; …' if len(diff) > 3 else ''}); leave out --config to continue as saved, "
-                "or use a new --out"
+                f"{saved.path}: --resume with a --config that differs from the run's ({diff}); leave out "
+                "--config to continue as saved, or use a new --out"
             )
     return dataclasses.replace(run, train=dataclasses.replace(run.train, horizon=saved.horizon))
 
