@@ -174,12 +174,20 @@ class ModelConfig:
     120   2.9× (pivot_1 least)   24× (traj / cls)       100 %     1.01 / 29.1 → 0.94 / 25.0 m
     ====  =====================  =====================  ========  ==========================
 
-    So it does not balance the terms either (at 6 and 12 s the classification term, whose gradient
-    reaches the encoder only through the mode logits, is now the least, its residual 1.1–1.3 of 2),
-    but every val error after 100 steps is lower. **The default since 17 Dec (late): p = 1, for every
-    decoder**, from the horizon study's budget (``eval/train/betanll_6s.toml`` and
-    ``eval/train/qcnet_betanll_6s.toml`` with ``--horizon`` 30, 60 and 120, seeds 0–2, the study's 1,000
-    test scenes; paired with the study's plain-NLL cells, and with each other, by ``python
+    So it does not balance the terms either (at 6 and 12 s the classification term, whose gradient reaches the
+    encoder only through the mode logits, is now the least, its residual 1.1–1.3 of 2), but every val error
+    after 100 steps is lower. Why the classification term is small: the K logits' gradients (softmax −
+    posterior) sum to zero per agent, so what the logits share in how they depend on the encoder cancels. The
+    benchmark's coherence ‖Σ_k G_k‖ / Σ_k ‖G_k‖ (G_k: the encoder gradient through logit k alone) is 0.33,
+    0.12 and 0.07 at 3, 6 and 12 s (p = 1, seed 0, ``--threads 1``, where the same runs give 13×, 20× and 32×
+    largest/least); what reaches the encoder through each logit, Σ_k ‖G_k‖, is 0.46, 0.28 and 0.18, within
+    2.3× of the largest term. A weight large enough to lift the sum to within 5× would multiply that per-logit
+    push by 2.6–6× at 6–12 s and overweight it at 3 s (the earlier ``pivot_beta = 16`` finding). The other
+    small term is ``traj`` at 3 and 6 s (0.05, 0.09 against 0.63–0.68 for the finest pivots, 7–13×), whose
+    segments are offsets from detached pivots (a likely reason, not measured). **The default since 17 Dec
+    (late): p = 1, for every decoder**, from the horizon study's budget (``eval/train/betanll_6s.toml`` and
+    ``eval/train/qcnet_betanll_6s.toml`` with ``--horizon`` 30, 60 and 120, seeds 0–2, the study's 1,000 test
+    scenes; paired with the study's plain-NLL cells, and with each other, by ``python
     eval/compare_with_study.py --runs 'RUNS/run{h}_s{s}' --vs qcnet_bnll='QRUNS/run{h}_s{s}'``; focal
     brier-minFDE₆, 95 % CI over scenes and seeds):
 
