@@ -138,10 +138,11 @@ def test_a_changed_default_is_not_silently_reused(
     monkeypatch.setitem(
         TRAIN_PRESETS, "tiny", dataclasses.replace(tiny, weight_decay=tiny.weight_decay + 0.5)
     )
-    with pytest.raises(
-        PctpError, match=r"5 of 5 cells failed .*made with other settings than the cell's config"
-    ):
-        run_sweep(swept["spec"], out=tmp_path / "r", progress=False)
+    for workers in (1, 2):  # cells run one by one here, or finished cells checked beside a pool
+        spec = tmp_path / f"workers{workers}.toml"
+        spec.write_text(f"workers = {workers}\n" + swept["spec"].read_text())
+        with pytest.raises(PctpError, match=r"5 of 5 cells failed .*made with other settings than the cell"):
+            run_sweep(spec, out=tmp_path / f"r{workers}", progress=False)
 
 
 def test_changed_spec_settings_are_not_silently_reused(swept: dict[str, Path], tmp_path: Path) -> None:

@@ -314,7 +314,10 @@ def _run_pool(
     todo = {}
     for key, cell in cells.items():
         if (runs / key / "metrics.json").is_file():
-            results[key] = run_cell(spec, cell, runs / key, data, progress=False)
+            try:  # a finished cell made under other settings is listed, as a crashed one is
+                results[key] = run_cell(spec, cell, runs / key, data, progress=False)
+            except PctpError as e:
+                failed[key] = str(e)
         else:
             todo[key] = cell
     if progress:
