@@ -207,7 +207,9 @@ class ModelConfig:
     −3.2 % at 6 s, −2.1, +1.2 and +2.3 % at 12 s (PCTP, seeds 0–2).
     p = 0.5 (``eval/train/betanll05_6s.toml``, PCTP, 6 s, seeds 0–1 only) keeps part of the first
     second (0.88× p = 1's error at 1 s) but loses most of the gain: +23.0 % [+8.0, +45.4] in
-    brier-minFDE₆ against p = 1, −7.6 % [−11.9, −3.5] against p = 0.
+    brier-minFDE₆ against p = 1, −7.6 % [−11.9, −3.5] against p = 0. The horizon study has been
+    rerun with p = 1 (18 Dec; these 18 runs are its 3, 6 and 12 s main-grid cells): at 9 s too PCTP
+    is ahead of QCNet-style, −5.9 % [−10.5, −0.9] (``eval/reports/horizon_sweep``).
 
     Two more defaults keep its cost near QCNet's: the pivot block has ``num_pivot_layers = 1``
     cross-attention layer per pass (reference: 2) and the trajectory is decoded ``one_shot`` (the
