@@ -44,21 +44,29 @@ def _overrides(items: list[str]) -> dict:
     return out
 
 
-def classification_residual(pred, batch: Batch) -> float:
-    """Mean over agents of ‖softmax(π) − posterior‖₁, the gradient of one agent's mixture NLL on its
-    logits (0: the mode probabilities already match the detached endpoints' posterior; at most 2).
+def classification_logit_grad(pred, batch: Batch) -> torch.Tensor:
+    """(N, K) gradient of the mixture NLL on the logits: per valid agent (softmax(π) − posterior)
+    over the number of valid agents, 0 for the others. The classification term's own logit gradient
+    is this times its weight."""
+    logits = pred.pi.detach().requires_grad_()
+    nll = mixture_nll(
+        pred.loc[:, :, -1].detach(),
+        pred.scale[:, :, -1].detach(),
+        logits,
+        batch.target[:, -1],
+        batch.target_valid[:, -1],
+    )
+    (grad,) = torch.autograd.grad(nll, logits)
+    return grad
+
+
+def classification_residual(logit_grad: torch.Tensor) -> float:
+    """Mean over agents of ‖softmax(π) − posterior‖₁, from ``classification_logit_grad`` (0: the mode
+    probabilities already match the detached endpoints' posterior; at most 2).
 
     A small classification gradient on the encoder with a small residual means the term is nearly
     satisfied; with a large one, that little of it reaches the encoder."""
-    valid = batch.target_valid[:, -1]
-    if not valid.any():
-        return 0.0
-    logits = pred.pi.detach().requires_grad_()
-    nll = mixture_nll(
-        pred.loc[:, :, -1].detach(), pred.scale[:, :, -1].detach(), logits, batch.target[:, -1], valid
-    )
-    (grad,) = torch.autograd.grad(nll, logits)  # per agent (softmax − posterior) / number of valid agents
-    return float(grad.abs().sum(-1)[valid].sum())
+    return float(logit_grad.abs().sum())
 
 
 def _norm(grads) -> float:
@@ -95,9 +103,8 @@ def encoder_grad_norms(model, batch: Batch) -> tuple[dict[str, float], float, fl
     out = {}
     for name, value in terms.items():
         out[name] = _norm(torch.autograd.grad(value, params, retain_graph=True, allow_unused=True))
-    (logit_grad,) = torch.autograd.grad(terms["cls"], pred.pi, retain_graph=True)
-    coherence = logit_coherence(pred.pi, logit_grad, params)
-    return out, classification_residual(pred, batch), coherence
+    logit_grad = classification_logit_grad(pred, batch)  # coherence does not depend on its scale
+    return out, classification_residual(logit_grad), logit_coherence(pred.pi, logit_grad, params)
 
 
 @torch.no_grad()
