@@ -5,7 +5,8 @@
 
 Trains ``--warmup`` optimizer steps exactly as ``pctp-sumo train`` does (AdamW, the preset's lr,
 linear warm-up then cosine over the warm-up steps, gradient clipping), counting the steps on which
-clipping was active (total gradient norm above ``grad_clip``). Then, on ``--measure`` further train
+clipping was active (total gradient norm above ``grad_clip``, or above the ``--clip-quantile`` of the
+norms so far). Then, on ``--measure`` further train
 batches, each term of ``model.loss`` is backpropagated alone and the L2 norm of its gradient over the
 encoder's parameters is recorded. Prints the mean norm per term, the largest/smallest ratio (aim: at
 most 5x), the classification residual (how far the mode probabilities are from their target), its
@@ -18,8 +19,8 @@ horizon, so that settings (e.g. level weights) can be compared on the same runs.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
-import math
 import tomllib
 from pathlib import Path
 
@@ -31,9 +32,10 @@ from pctp_sumo.config import load_dataclass, to_dict
 from pctp_sumo.data.batch import Batch
 from pctp_sumo.data.cache import open_split
 from pctp_sumo.model import ModelConfig, build_model
-from pctp_sumo.model.losses import loss_terms, mixture_nll
+from pctp_sumo.model.losses import mixture_nll
+from pctp_sumo.training.balance import LossBalance, encoder_grad_norms, encoder_params, grad_norm
 from pctp_sumo.training.config import preset
-from pctp_sumo.training.loop import cosine_lambda, param_groups
+from pctp_sumo.training.loop import clip_gradients, cosine_lambda, param_groups
 
 
 def _overrides(items: list[str]) -> dict:
@@ -69,10 +71,6 @@ def classification_residual(logit_grad: torch.Tensor) -> float:
     return float(logit_grad.abs().sum())
 
 
-def _norm(grads) -> float:
-    return math.sqrt(sum(float(g.pow(2).sum()) for g in grads if g is not None))
-
-
 def logit_coherence(logits: torch.Tensor, logit_grad: torch.Tensor, params: list[torch.Tensor]) -> float:
     """‖Σ_k G_k‖ / Σ_k ‖G_k‖ for (N, K) ``logits`` and the loss's gradient on them, where G_k is the
     gradient on ``params`` that reaches them through logit k alone.
@@ -83,28 +81,29 @@ def logit_coherence(logits: torch.Tensor, logit_grad: torch.Tensor, params: list
     parameters the same way."""
     per_mode = 0.0
     for k in range(logits.shape[1]):
-        per_mode += _norm(
+        per_mode += grad_norm(
             torch.autograd.grad(
                 (logits[:, k] * logit_grad[:, k]).sum(), params, retain_graph=True, allow_unused=True
             )
         )
-    whole = _norm(
+    whole = grad_norm(
         torch.autograd.grad((logits * logit_grad).sum(), params, retain_graph=True, allow_unused=True)
     )
     return whole / per_mode if per_mode > 0 else float("nan")
 
 
-def encoder_grad_norms(model, batch: Batch) -> tuple[dict[str, float], float, float]:
-    """L2 norm over the encoder's parameters of each loss term's gradient (one batch), and the
+def measure_batch(
+    model, batch: Batch, multipliers: dict[str, float]
+) -> tuple[dict[str, float], float, float]:
+    """L2 norm over the encoder's parameters of each loss term's gradient (one batch; each term at
+    its fixed weight times its balance multiplier, as the training step has it), and the
     classification residual and coherence of that batch."""
-    params = [p for p in model.encoder.parameters() if p.requires_grad]
     pred = model(batch)
-    terms = loss_terms(model.cfg, model.layout, batch, pred)
-    out = {}
-    for name, value in terms.items():
-        out[name] = _norm(torch.autograd.grad(value, params, retain_graph=True, allow_unused=True))
+    terms = model.loss_terms(batch, pred)
+    out = {k: v * multipliers.get(k, 1.0) for k, v in encoder_grad_norms(model, terms).items()}
     logit_grad = classification_logit_grad(pred, batch)  # coherence does not depend on its scale
-    return out, classification_residual(logit_grad), logit_coherence(pred.pi, logit_grad, params)
+    coherence = logit_coherence(pred.pi, logit_grad, encoder_params(model))
+    return out, classification_residual(logit_grad), coherence
 
 
 @torch.no_grad()
@@ -137,10 +136,23 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument(
+        "--balance",
+        action="store_true",
+        help='train as [train] loss_balance = "grad_norm" does (multipliers re-measured every '
+        "--balance-every steps), and measure the terms with those multipliers",
+    )
+    ap.add_argument("--balance-every", type=int, default=50)
+    ap.add_argument("--grad-clip", type=float, default=None, help="override the preset's grad_clip")
+    ap.add_argument("--clip-quantile", type=float, default=0.0, help="as [train] grad_clip_quantile")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     run = preset(args.preset)
     t = run.train
+    if args.grad_clip is not None:
+        t = dataclasses.replace(t, grad_clip=args.grad_clip)
+    if args.clip_quantile:
+        t = dataclasses.replace(t, grad_clip_quantile=args.clip_quantile)
     cfg = load_dataclass(ModelConfig, {**to_dict(run.model), **_overrides(args.set)}, "--set", "model")
     scenes = open_split(args.data, "train")
     torch.manual_seed(args.seed)
@@ -156,19 +168,25 @@ def main() -> None:
     )
     batches = iter(())
     clipped = steps = 0
+    balance = LossBalance() if args.balance else None
     norms: list[float] = []
+    was_clipped: list[bool] = []
+    history: list[float] = []  # for --clip-quantile, as the training loop keeps it
     model.train()
     while steps < args.warmup:
         batch = next(batches, None)
         if batch is None:
             batches = iter(loader)
             continue
-        loss, _ = model.loss(batch, model(batch))
+        if balance is not None and steps % args.balance_every == 0:
+            balance.update(encoder_grad_norms(model, model.loss_terms(batch, model(batch))))
+        loss, _ = model.loss(batch, model(batch), balance.weights() if balance is not None else None)
         opt.zero_grad(set_to_none=True)
         loss.backward()
-        norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), t.grad_clip or math.inf))
-        clipped += bool(t.grad_clip > 0 and norm > t.grad_clip)
+        norm, limit = clip_gradients(model, t, history)
+        clipped += bool(norm > limit)
         norms.append(norm)
+        was_clipped.append(norm > limit)
         opt.step()
         sched.step()
         steps += 1
@@ -180,22 +198,27 @@ def main() -> None:
         if batch is None:
             batches = iter(loader)
             batch = next(batches)
-        term_norms, residual, coherence = encoder_grad_norms(model, batch)
+        term_norms, residual, coherence = measure_batch(model, batch, balance.weights() if balance else {})
         for k, v in term_norms.items():
             per_term.setdefault(k, []).append(v)
         residuals.append(residual)
         coherences.append(coherence)
     changed = {k: v for k, v in _overrides(args.set).items()}
+    if balance is not None:
+        changed["loss_balance"] = f"grad_norm every {args.balance_every}"
+    q = t.grad_clip_quantile
+    clip = f"grad_clip_quantile = {q}" if q else f"grad_clip = {t.grad_clip}"
     print(
         f"{cfg.method} {args.preset} horizon {args.horizon} seed {args.seed} {changed or ''}: "
-        f"{args.warmup} warm-up steps, clipping (grad_clip = {t.grad_clip}) active on {clipped} of them "
+        f"{args.warmup} warm-up steps, clipping ({clip}) active on {clipped} of them "
         f"({100 * clipped / max(1, steps):.0f} %; last 50: "
-        f"{100 * np.mean(np.array(norms[-50:]) > (t.grad_clip or math.inf)):.0f} %); median total norm "
+        f"{100 * np.mean(was_clipped[-50:]):.0f} %); median total norm "
         f"{np.median(norms[-50:]):.2f}"
     )
     means = {k: float(np.mean(v)) for k, v in per_term.items()}
     for k, v in means.items():
-        print(f"  {k:14s} encoder grad norm {v:9.4f}")
+        mult = f"  (balance multiplier {balance.multipliers.get(k, 1.0):.3f})" if balance else ""
+        print(f"  {k:14s} encoder grad norm {v:9.4f}{mult}")
     nonzero = [v for v in means.values() if v > 0]
     print(f"  largest / smallest term: {max(nonzero) / min(nonzero):.2f}x (aim <= 5x)")
     print(f"  classification residual |softmax(pi) - posterior|_1 per agent: {np.mean(residuals):.3f} (of 2)")

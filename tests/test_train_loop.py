@@ -19,10 +19,10 @@ from pctp_sumo.training.config import TRAIN_PRESETS, RunConfig
 from pctp_sumo.training.loop import param_groups
 
 
-def _cfg(epochs=3, **model):
+def _cfg(epochs=3, train=None, **model):
     return RunConfig(
         model=dataclasses.replace(PRESETS["tiny"], **model),
-        train=dataclasses.replace(TRAIN_PRESETS["tiny"], epochs=epochs),
+        train=dataclasses.replace(TRAIN_PRESETS["tiny"], epochs=epochs, **(train or {})),
         preset="tiny",
     )
 
@@ -63,25 +63,31 @@ def test_run_folder_and_repeatable(data, tmp_path):
     assert _rows(c)[0]["train_loss"] != rows[0]["train_loss"]
 
 
-def test_resume_continues_the_same_curve(data, tmp_path, monkeypatch):
-    full = train(data, _cfg(epochs=3, dropout=0.2), tmp_path / "full", progress=False)
+# the loss balance and the quantile clip carry state across steps (multipliers, the norm history)
+BALANCED = {"loss_balance": "grad_norm", "balance_every": 1, "grad_clip_quantile": 0.5}
+
+
+@pytest.mark.parametrize("train_settings", [{}, BALANCED], ids=["fixed", "balanced"])
+def test_resume_continues_the_same_curve(data, tmp_path, monkeypatch, train_settings):
+    cfg = _cfg(epochs=3, dropout=0.2, train=train_settings)
+    full = train(data, cfg, tmp_path / "full", progress=False)
     calls = {"n": 0}
     original = Predictor.loss
 
-    def interrupted(self, batch, pred):
+    def interrupted(self, *args):
         calls["n"] += 1
         if calls["n"] > 2:  # 2 steps per epoch: stop in the second epoch
             raise KeyboardInterrupt
-        return original(self, batch, pred)
+        return original(self, *args)
 
     monkeypatch.setattr(Predictor, "loss", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        train(data, _cfg(epochs=3, dropout=0.2), tmp_path / "part", progress=False)
+        train(data, cfg, tmp_path / "part", progress=False)
     monkeypatch.setattr(Predictor, "loss", original)
     part = tmp_path / "part"
     assert len(_rows(part)) == 1
     with pytest.raises(PctpError, match="already has checkpoints"):
-        train(data, _cfg(epochs=3, dropout=0.2), part, progress=False)
+        train(data, cfg, part, progress=False)
     with pytest.raises(PctpError, match="horizon 30, the run has 60"):
         train(data, None, part, horizon=30, resume=True, progress=False)
     # a contradicting config is refused, naming what differs; without one the run keeps its own
@@ -90,6 +96,12 @@ def test_resume_continues_the_same_curve(data, tmp_path, monkeypatch):
     ):
         train(data, "tiny", part, resume=True, progress=False)
     train(data, None, part, resume=True, progress=False)
+    if train_settings:
+        rows = _rows(full)
+        assert {"balance_cls", "balance_traj", "balance_spread", "train_clipped", "train_grad_norm"} <= set(
+            rows[0]
+        )
+        assert float(rows[-1]["balance_cls"]) != 1.0
     assert _rows(part) == _rows(full)
     wf, wp = _weights(full), _weights(part)
     for k, v in wf.items():

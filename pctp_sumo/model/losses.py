@@ -18,6 +18,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import torch
 import torch.nn.functional as F
 
@@ -126,9 +128,15 @@ def loss_terms(
 
 
 def compute_loss(
-    cfg: ModelConfig, layout: PivotLayout | None, batch: Batch, pred: Prediction
+    cfg: ModelConfig,
+    layout: PivotLayout | None,
+    batch: Batch,
+    pred: Prediction,
+    multipliers: Mapping[str, float] | None = None,
 ) -> tuple[torch.Tensor, dict[str, float]]:
-    """Total loss (sum of ``loss_terms``) and each term as a float for logging."""
+    """Total loss (sum of ``loss_terms``, each times its ``multipliers`` entry if any: the training
+    loop's loss balance) and each term before that multiplier as a float for logging."""
     terms = loss_terms(cfg, layout, batch, pred)
-    total = sum(terms.values())
+    m = multipliers or {}
+    total = sum(v * m.get(k, 1.0) for k, v in terms.items())
     return total, {name: float(v.detach()) for name, v in terms.items()}

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import torch
 from torch import nn
 
@@ -15,7 +17,7 @@ from pctp_sumo.model.decoders.pctp import PctpDecoder
 from pctp_sumo.model.decoders.qcnet import QCNetDecoder
 from pctp_sumo.model.encoder import SceneEncoder
 from pctp_sumo.model.layers.mlp import init_weights
-from pctp_sumo.model.losses import compute_loss
+from pctp_sumo.model.losses import compute_loss, loss_terms
 from pctp_sumo.model.pivots import PivotLayout, pivot_layout
 from pctp_sumo.model.prediction import Prediction
 
@@ -62,10 +64,20 @@ class Predictor(nn.Module):
             return self.decoder(batch)
         return self.decoder(batch, self.encoder(batch))
 
-    def loss(self, batch: Batch, pred: Prediction) -> tuple[torch.Tensor, dict[str, float]]:
+    def loss(
+        self, batch: Batch, pred: Prediction, multipliers: Mapping[str, float] | None = None
+    ) -> tuple[torch.Tensor, dict[str, float]]:
+        self._check_horizon(batch)
+        return compute_loss(self.cfg, self.layout, batch, pred, multipliers)
+
+    def loss_terms(self, batch: Batch, pred: Prediction) -> dict[str, torch.Tensor]:
+        """The named loss terms at their fixed weights (what ``loss`` sums)."""
+        self._check_horizon(batch)
+        return loss_terms(self.cfg, self.layout, batch, pred)
+
+    def _check_horizon(self, batch: Batch) -> None:
         if batch.horizon != self.horizon:
             raise PctpError(f"batch horizon {batch.horizon} differs from the model's horizon {self.horizon}")
-        return compute_loss(self.cfg, self.layout, batch, pred)
 
 
 def build_model(cfg: ModelConfig, num_history: int, horizon: int) -> Predictor:

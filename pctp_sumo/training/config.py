@@ -24,6 +24,8 @@ from pctp_sumo.model import ModelConfig
 
 Precision = Literal["fp32", "bf16", "fp16"]
 PRECISIONS: tuple[str, ...] = get_args(Precision)
+LossBalanceKind = Literal["fixed", "grad_norm"]
+LOSS_BALANCES: tuple[str, ...] = get_args(LossBalanceKind)
 
 
 @dataclass(frozen=True)
@@ -37,6 +39,10 @@ class TrainConfig:
     weight_decay: float = 1e-4  # on Linear/GRU weights only (not biases, norms, embeddings)
     warmup_steps: int = 0  # linear warm-up, then cosine to 0 over the remaining steps
     grad_clip: float = 0.0  # max global gradient norm; 0 = off (QCNet has none)
+    # q in (0, 1): clip instead at the q-quantile of the global gradient norms of all steps so far, this
+    # one included (AutoClip, Seetharaman et al. 2020), so that clipping cuts the spikes of the run's
+    # own norm scale, whatever the horizon and loss weights make it; grad_clip is then not used.
+    grad_clip_quantile: float = 0.0
     seed: int = 2023
     horizon: int | None = None  # future steps to predict; None = all recorded (60 for AV2)
     num_history: int = 50  # observed steps (AV2: 50); the feature cache is per history length
@@ -54,9 +60,14 @@ class TrainConfig:
     # runs on CPU (AMX/AVX-512 bf16) and CUDA; "fp16" on CUDA only, with a gradient scaler.
     precision: Precision = "fp32"
     compile: bool = False  # torch.compile the model (dynamic shapes); eager with a log line if it cannot
+    # "fixed": the loss terms at their ModelConfig weights. "grad_norm": each term's weight also times a
+    # multiplier that equalises the terms' gradients on the encoder, re-measured every balance_every
+    # steps (pctp_sumo.training.balance).
+    loss_balance: LossBalanceKind = "fixed"
+    balance_every: int = 50
 
     def __post_init__(self) -> None:
-        for name in ("epochs", "batch_size", "val_batch_size", "val_every", "num_history"):
+        for name in ("epochs", "batch_size", "val_batch_size", "val_every", "num_history", "balance_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"train.{name} must be at least 1, got {getattr(self, name)}")
         for name in ("num_workers", "cache_workers", "threads", "warmup_steps", "steps_per_epoch"):
@@ -67,6 +78,15 @@ class TrainConfig:
         if self.precision not in PRECISIONS:
             raise ValueError(
                 f"train.precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}"
+            )
+        if not 0.0 <= self.grad_clip_quantile < 1.0:
+            raise ValueError(
+                "train.grad_clip_quantile must be in [0, 1) (0 = clip at grad_clip), "
+                f"got {self.grad_clip_quantile}"
+            )
+        if self.loss_balance not in LOSS_BALANCES:
+            raise ValueError(
+                f"train.loss_balance must be one of {', '.join(LOSS_BALANCES)}, got {self.loss_balance!r}"
             )
         if self.horizon is not None and self.horizon < 1:
             raise ValueError(f"train.horizon must be at least 1 step, got {self.horizon}")

@@ -43,6 +43,7 @@ from pctp_sumo.fileio import writable_dir
 from pctp_sumo.metrics import compute_metrics
 from pctp_sumo.metrics.av2 import check_predictions
 from pctp_sumo.training import distributed as D
+from pctp_sumo.training.balance import LossBalance, encoder_grad_norms
 from pctp_sumo.training.checkpoint import (
     BEST,
     LAST,
@@ -212,6 +213,7 @@ class _Progress:
     step: int = 0
     best: float = math.inf
     rows: list[dict[str, Any]] = field(default_factory=list)
+    grad_norms: list[float] = field(default_factory=list)  # each step's, for train.grad_clip_quantile
 
 
 @dataclass
@@ -226,6 +228,7 @@ class _Fit:
     loader: DataLoader
     sampler: DistributedSampler
     steps_per_epoch: int  # optimizer steps in one epoch (train.steps_per_epoch, or a full pass)
+    balance: LossBalance | None  # train.loss_balance = "grad_norm": the loss terms' multipliers
 
 
 def _train(
@@ -375,7 +378,10 @@ def _setup_fit(
     net: Any = DistributedDataParallel(model) if info.enabled else model
     if t.compile:
         net = compiled(net, log.info)
-    return _Fit(model, net, optimizer, scheduler, scaler, loader, sampler, epoch_steps(t, len(loader)))
+    balance = LossBalance() if t.loss_balance == "grad_norm" else None
+    return _Fit(
+        model, net, optimizer, scheduler, scaler, loader, sampler, epoch_steps(t, len(loader)), balance
+    )
 
 
 def epoch_steps(t: TrainConfig, batches_per_pass: int) -> int:
@@ -397,7 +403,11 @@ def _restore(path: Path, fit: _Fit, info: D.DistInfo) -> _Progress:
     if "scaler" in ckpt:
         fit.scaler.load_state_dict(ckpt["scaler"])
     _set_rng_state(info, ckpt["rng"][info.rank] if info.rank < len(ckpt["rng"]) else ckpt["rng"][0])
-    return _Progress(ckpt["epoch"], ckpt["step"], ckpt["best"], list(ckpt["log"]))
+    if fit.balance is not None and "loss_balance" in ckpt:
+        fit.balance.load_state_dict(ckpt["loss_balance"])
+    return _Progress(
+        ckpt["epoch"], ckpt["step"], ckpt["best"], list(ckpt["log"]), list(ckpt.get("grad_norms", []))
+    )
 
 
 def _epoch_batches(fit: _Fit, epoch: int) -> Iterator[Batch]:
@@ -434,9 +444,13 @@ def _train_epoch(
     n_batches = 0
     for i, batch in enumerate(_epoch_batches(fit, epoch)):
         batch = batch.to(info.device)
+        if fit.balance is not None and state.step % t.balance_every == 0:
+            _measure_balance(fit, batch, t, info)
         with autocast(info.device, t.precision):
             pred = fit.net(batch)
-        loss, parts = fit.model.loss(batch, to_float32(pred))
+        loss, parts = fit.model.loss(
+            batch, to_float32(pred), fit.balance.weights() if fit.balance is not None else None
+        )
         if D.any_flag(info, not bool(torch.isfinite(loss))):
             bar.close()
             kept = (
@@ -452,10 +466,12 @@ def _train_epoch(
             raise PctpError(msg)
         fit.optimizer.zero_grad(set_to_none=True)
         fit.scaler.scale(loss).backward()
-        if t.grad_clip > 0:  # train_clipped in log.csv: the share of steps clipping was active on
+        if t.grad_clip > 0 or t.grad_clip_quantile > 0:
             fit.scaler.unscale_(fit.optimizer)
-            norm = torch.nn.utils.clip_grad_norm_(fit.model.parameters(), t.grad_clip)
-            sums["clipped"] = sums.get("clipped", 0.0) + float(norm > t.grad_clip)
+            norm, limit = clip_gradients(fit.model, t, state.grad_norms)
+            # train_clipped in log.csv: the share of steps clipping was active on
+            sums["clipped"] = sums.get("clipped", 0.0) + float(norm > limit)
+            sums["grad_norm"] = sums.get("grad_norm", 0.0) + norm
         fit.scaler.step(fit.optimizer)
         fit.scaler.update()
         fit.scheduler.step()
@@ -468,7 +484,39 @@ def _train_epoch(
         bar.set_postfix(epoch=epoch + 1, loss=f"{loss_value:.3f}", lr=f"{fit.scheduler.get_last_lr()[0]:.2e}")
     keys = sorted(sums)
     totals = D.all_reduce_sum(info, torch.tensor([sums[k] for k in keys] + [n_batches], dtype=torch.float64))
-    return {f"train_{k}": float(v / totals[-1]) for k, v in zip(keys, totals[:-1])}
+    means = {f"train_{k}": float(v / totals[-1]) for k, v in zip(keys, totals[:-1])}
+    if fit.balance is not None:  # where the balance stands at the end of the epoch
+        means.update({f"balance_{k}": v for k, v in sorted(fit.balance.multipliers.items())})
+        means["balance_spread"] = fit.balance.spread()
+    return means
+
+
+def clip_gradients(model: torch.nn.Module, t: TrainConfig, history: list[float]) -> tuple[float, float]:
+    """Clip the global gradient norm at ``grad_clip``, or at the ``grad_clip_quantile`` of the finite
+    norms in ``history`` (the run's steps so far; this step's is appended); returns (norm, limit)."""
+    params = [p for p in model.parameters() if p.grad is not None]
+    total = torch.nn.utils.get_total_norm([p.grad for p in params])
+    norm = float(total)
+    if t.grad_clip_quantile > 0:
+        if math.isfinite(norm):  # an fp16 overflow step (skipped by the scaler) is no scale to keep
+            history.append(norm)
+        limit = float(np.quantile(history, t.grad_clip_quantile)) if history else math.inf
+    else:
+        limit = t.grad_clip
+    torch.nn.utils.clip_grads_with_norm_(params, limit, total)
+    return norm, limit
+
+
+def _measure_balance(fit: _Fit, batch: Batch, t: TrainConfig, info: D.DistInfo) -> None:
+    """Each loss term's encoder gradient norm on this batch (its own forward, outside DDP and
+    compilation, so that no gradient is accumulated or synchronised), averaged over processes so that
+    every process applies the same update."""
+    with autocast(info.device, t.precision):
+        pred = fit.model(batch)
+    norms = encoder_grad_norms(fit.model, fit.model.loss_terms(batch, to_float32(pred)))
+    keys = sorted(norms)
+    mean = D.all_reduce_sum(info, torch.tensor([norms[k] for k in keys], dtype=torch.float64))
+    fit.balance.update({k: float(v) / info.world_size for k, v in zip(keys, mean)})
 
 
 def _end_of_epoch(
@@ -513,9 +561,12 @@ def _end_of_epoch(
             "best": state.best,
             "rng": rng,
             "log": state.rows,
+            "grad_norms": state.grad_norms,
         }
         if fit.scaler.is_enabled():
             ckpt["scaler"] = fit.scaler.state_dict()
+        if fit.balance is not None:
+            ckpt["loss_balance"] = fit.balance.state_dict()
         ckpt_dir = out / "checkpoints"
         save_checkpoint(ckpt_dir / LAST, ckpt)
         if improved:
