@@ -15,11 +15,15 @@ import pytest
 from pctp_sumo.training import train
 from pctp_sumo.training.checkpoint import read_log_csv
 
+# the loss balance measures each process's half batch and averages the norms over processes
+BALANCED = 'loss_balance = "grad_norm"\nbalance_every = 1\ngrad_clip_quantile = 0.5\n'
 
-def test_two_process_torchrun_matches_one_process(tmp_path, write_dataset):
+
+@pytest.mark.parametrize("train_settings", ["", BALANCED], ids=["fixed", "balanced"])
+def test_two_process_torchrun_matches_one_process(tmp_path, write_dataset, train_settings):
     data = write_dataset(tmp_path / "ds", {"train": 8, "val": 4})
     cfg = tmp_path / "tiny2.toml"
-    cfg.write_text('preset = "tiny"\n[train]\nepochs = 2\n')
+    cfg.write_text('preset = "tiny"\n[train]\nepochs = 2\n' + train_settings)
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--standalone"]
     cmd += ["-m", "pctp_sumo.cli", "train", "--data", str(data), "--config", str(cfg)]
     cmd += ["--out", str(tmp_path / "ddp"), "--quiet"]
@@ -31,6 +35,12 @@ def test_two_process_torchrun_matches_one_process(tmp_path, write_dataset):
     assert [r["step"] for r in two] == [r["step"] for r in one] == ["2", "4"]
     for a, b in zip(one, two):
         for key in ("train_loss", "val_minFDE_6", "val_brier_minFDE_6"):
-            assert float(b[key]) == pytest.approx(float(a[key]), rel=1e-3), key
+            # the balanced runs part by ~1 % in the second epoch: float rounding of the DDP reduction
+            # enters the classification term's norm, whose six logits' gradients mostly cancel
+            assert float(b[key]) == pytest.approx(float(a[key]), rel=2e-2 if train_settings else 1e-3), key
+    if train_settings:  # the first epoch's multipliers are the whole batch's (a mean of the two
+        # processes' norms instead of the norm of their mean gradient is 7 % off)
+        for key in ("balance_cls", "balance_traj", "balance_pivot_1", "train_loss"):
+            assert float(two[0][key]) == pytest.approx(float(one[0][key]), rel=1e-4), key
     # only rank 0 writes: one log line per epoch
     assert (tmp_path / "ddp" / "train.log").read_text().count("epoch=") == 2

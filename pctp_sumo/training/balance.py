@@ -35,14 +35,23 @@ def encoder_params(model: torch.nn.Module) -> list[torch.nn.Parameter]:
     return [p for p in model.encoder.parameters() if p.requires_grad]
 
 
+def encoder_grads(model: torch.nn.Module, terms: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """Each term's gradient on ``model.encoder``'s parameters, flattened into one vector (the graph
+    is kept for the caller)."""
+    params = encoder_params(model)
+    out = {}
+    for name, value in terms.items():
+        if value.requires_grad:
+            grads = torch.autograd.grad(value, params, retain_graph=True, allow_unused=True)
+            out[name] = torch.cat(
+                [(g if g is not None else torch.zeros_like(p)).reshape(-1) for g, p in zip(grads, params)]
+            )
+    return out
+
+
 def encoder_grad_norms(model: torch.nn.Module, terms: Mapping[str, torch.Tensor]) -> dict[str, float]:
     """Each term's gradient norm on ``model.encoder``'s parameters (the graph is kept for the caller)."""
-    params = encoder_params(model)
-    return {
-        name: grad_norm(torch.autograd.grad(value, params, retain_graph=True, allow_unused=True))
-        for name, value in terms.items()
-        if value.requires_grad
-    }
+    return {name: float(torch.linalg.vector_norm(g)) for name, g in encoder_grads(model, terms).items()}
 
 
 @dataclass

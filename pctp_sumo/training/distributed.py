@@ -61,7 +61,7 @@ def barrier(info: DistInfo) -> None:
 
 
 def all_reduce_sum(info: DistInfo, values: torch.Tensor) -> torch.Tensor:
-    """Sum a float64 vector over processes (on the collective's device)."""
+    """Sum a tensor over processes (on the collective's device); returned on the CPU."""
     if not info.enabled:
         return values
     dev = info.device if info.device.type == "cuda" else torch.device("cpu")

@@ -43,7 +43,7 @@ from pctp_sumo.fileio import writable_dir
 from pctp_sumo.metrics import compute_metrics
 from pctp_sumo.metrics.av2 import check_predictions
 from pctp_sumo.training import distributed as D
-from pctp_sumo.training.balance import LossBalance, encoder_grad_norms
+from pctp_sumo.training.balance import LossBalance, encoder_grads
 from pctp_sumo.training.checkpoint import (
     BEST,
     LAST,
@@ -509,14 +509,15 @@ def clip_gradients(model: torch.nn.Module, t: TrainConfig, history: list[float])
 
 def _measure_balance(fit: _Fit, batch: Batch, t: TrainConfig, info: D.DistInfo) -> None:
     """Each loss term's encoder gradient norm on this batch (its own forward, outside DDP and
-    compilation, so that no gradient is accumulated or synchronised), averaged over processes so that
-    every process applies the same update."""
+    compilation, so that no gradient is accumulated or synchronised). With several processes the
+    gradients are averaged before the norm is taken, as DDP averages the step's: the norm is then
+    the whole batch's, and every process applies the same update."""
     with autocast(info.device, t.precision):
         pred = fit.model(batch)
-    norms = encoder_grad_norms(fit.model, fit.model.loss_terms(batch, to_float32(pred)))
-    keys = sorted(norms)
-    mean = D.all_reduce_sum(info, torch.tensor([norms[k] for k in keys], dtype=torch.float64))
-    fit.balance.update({k: float(v) / info.world_size for k, v in zip(keys, mean)})
+    grads = encoder_grads(fit.model, fit.model.loss_terms(batch, to_float32(pred)))
+    keys = sorted(grads)
+    mean = D.all_reduce_sum(info, torch.stack([grads[k] for k in keys])) / info.world_size
+    fit.balance.update({k: float(torch.linalg.vector_norm(g)) for k, g in zip(keys, mean)})
 
 
 def _end_of_epoch(
