@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import functools
+import math
 import tomllib
 from pathlib import Path
 
@@ -33,7 +34,13 @@ from pctp_sumo.data.batch import Batch
 from pctp_sumo.data.cache import open_split
 from pctp_sumo.model import ModelConfig, build_model
 from pctp_sumo.model.losses import mixture_nll
-from pctp_sumo.training.balance import LossBalance, encoder_grad_norms, encoder_params, grad_norm
+from pctp_sumo.training.balance import (
+    LossBalance,
+    encoder_grad_norms,
+    encoder_grads,
+    encoder_params,
+    grad_norm,
+)
 from pctp_sumo.training.config import preset
 from pctp_sumo.training.loop import clip_gradients, cosine_lambda, param_groups
 
@@ -94,16 +101,30 @@ def logit_coherence(logits: torch.Tensor, logit_grad: torch.Tensor, params: list
 
 def measure_batch(
     model, batch: Batch, multipliers: dict[str, float]
-) -> tuple[dict[str, float], float, float]:
-    """L2 norm over the encoder's parameters of each loss term's gradient (one batch; each term at
-    its fixed weight times its balance multiplier, as the training step has it), and the
-    classification residual and coherence of that batch."""
+) -> tuple[dict[str, torch.Tensor], float, float]:
+    """Each loss term's gradient on the encoder's parameters (one batch, flattened; each term at its
+    fixed weight times its balance multiplier, as the training step has it), and the classification
+    residual and coherence of that batch."""
     pred = model(batch)
     terms = model.loss_terms(batch, pred)
-    out = {k: v * multipliers.get(k, 1.0) for k, v in encoder_grad_norms(model, terms).items()}
+    grads = {k: g * multipliers.get(k, 1.0) for k, g in encoder_grads(model, terms).items()}
     logit_grad = classification_logit_grad(pred, batch)  # coherence does not depend on its scale
     coherence = logit_coherence(pred.pi, logit_grad, encoder_params(model))
-    return out, classification_residual(logit_grad), coherence
+    return grads, classification_residual(logit_grad), coherence
+
+
+def signal_norm(grad_sum: torch.Tensor, sq_norm_sum: float, n: int) -> float:
+    """‖E g‖ estimated from n batch gradients g_i drawn at the same weights: the mean of ⟨g_i, g_j⟩
+    over pairs i ≠ j, (‖Σ g_i‖² − Σ ‖g_i‖²) / (n (n − 1)), is unbiased for ‖E g‖² because the batches'
+    noises are independent; 0 where the estimate is negative (the noise hides the signal).
+
+    One batch's norm ‖g_i‖ mixes that signal with the batch's noise: where the noise dominates (small
+    batches, or the classification term, whose logits' contributions mostly cancel), equal batch
+    norms are equal noise, not equal pushes on the encoder."""
+    if n < 2:
+        return float("nan")
+    est = (float(grad_sum.pow(2).sum()) - sq_norm_sum) / (n * (n - 1))
+    return math.sqrt(max(est, 0.0))
 
 
 @torch.no_grad()
@@ -144,6 +165,7 @@ def main() -> None:
     )
     ap.add_argument("--balance-every", type=int, default=50)
     ap.add_argument("--grad-clip", type=float, default=None, help="override the preset's grad_clip")
+    ap.add_argument("--batch", type=int, default=None, help="override the preset's batch size")
     ap.add_argument("--clip-quantile", type=float, default=0.0, help="as [train] grad_clip_quantile")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -151,6 +173,8 @@ def main() -> None:
     t = run.train
     if args.grad_clip is not None:
         t = dataclasses.replace(t, grad_clip=args.grad_clip)
+    if args.batch is not None:
+        t = dataclasses.replace(t, batch_size=args.batch)
     if args.clip_quantile:
         t = dataclasses.replace(t, grad_clip_quantile=args.clip_quantile)
     cfg = load_dataclass(ModelConfig, {**to_dict(run.model), **_overrides(args.set)}, "--set", "model")
@@ -191,6 +215,7 @@ def main() -> None:
         sched.step()
         steps += 1
     per_term: dict[str, list[float]] = {}
+    grad_sums: dict[str, torch.Tensor] = {}
     residuals: list[float] = []
     coherences: list[float] = []
     for _ in range(args.measure):
@@ -198,14 +223,17 @@ def main() -> None:
         if batch is None:
             batches = iter(loader)
             batch = next(batches)
-        term_norms, residual, coherence = measure_batch(model, batch, balance.weights() if balance else {})
-        for k, v in term_norms.items():
-            per_term.setdefault(k, []).append(v)
+        grads, residual, coherence = measure_batch(model, batch, balance.weights() if balance else {})
+        for k, g in grads.items():
+            per_term.setdefault(k, []).append(float(g.norm()))
+            grad_sums[k] = grad_sums[k] + g if k in grad_sums else g.clone()
         residuals.append(residual)
         coherences.append(coherence)
     changed = {k: v for k, v in _overrides(args.set).items()}
     if balance is not None:
         changed["loss_balance"] = f"grad_norm every {args.balance_every}"
+    if args.batch is not None:
+        changed["batch"] = args.batch
     q = t.grad_clip_quantile
     clip = f"grad_clip_quantile = {q}" if q else f"grad_clip = {t.grad_clip}"
     print(
@@ -216,11 +244,18 @@ def main() -> None:
         f"{np.median(norms[-50:]):.2f}"
     )
     means = {k: float(np.mean(v)) for k, v in per_term.items()}
+    n = args.measure
+    signal = {k: signal_norm(grad_sums[k], float(np.sum(np.square(per_term[k]))), n) for k in per_term}
     for k, v in means.items():
         mult = f"  (balance multiplier {balance.multipliers.get(k, 1.0):.3f})" if balance else ""
-        print(f"  {k:14s} encoder grad norm {v:9.4f}{mult}")
+        print(f"  {k:14s} encoder grad norm {v:9.4f}, signal |E g| {signal[k]:9.4f}{mult}")
     nonzero = [v for v in means.values() if v > 0]
     print(f"  largest / smallest term: {max(nonzero) / min(nonzero):.2f}x (aim <= 5x)")
+    live = [v for v in signal.values() if v > 0]
+    if len(live) == len(signal) and live:
+        print(f"  largest / smallest signal |E g| over the {n} batches: {max(live) / min(live):.2f}x")
+    else:
+        print(f"  signal |E g|: the noise hides it for some term at {n} batches (estimate 0)")
     print(f"  classification residual |softmax(pi) - posterior|_1 per agent: {np.mean(residuals):.3f} (of 2)")
     print(
         "  classification coherence |sum_k G_k| / sum_k |G_k| over the K logits' encoder gradients: "

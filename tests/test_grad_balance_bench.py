@@ -37,3 +37,22 @@ def test_opposite_dependence_adds_up(bench) -> None:
     logits = torch.stack([s, -s], 1)  # logit gradients (a, -a) push w the same way through both
     g = torch.tensor([[1.0, -1.0]]).expand(5, 2) * torch.rand(5, 1)
     assert bench.logit_coherence(logits, g, [w]) == pytest.approx(1.0, rel=1e-6)
+
+
+def test_signal_norm_by_hand(bench) -> None:
+    # two batches pushing opposite ways on the second coordinate: mean <g1, g2> = 1 - 1 = 0
+    g1, g2 = torch.tensor([1.0, 1.0]), torch.tensor([1.0, -1.0])
+    assert bench.signal_norm(g1 + g2, 4.0, 2) == 0.0
+    # two equal batches: no noise, the signal is their norm
+    g = torch.tensor([2.0, 0.0])
+    assert bench.signal_norm(2 * g, 8.0, 2) == pytest.approx(2.0)
+
+
+def test_signal_norm_sees_through_the_noise(bench) -> None:
+    signal = torch.tensor([3.0, 4.0] + [0.0] * 98)  # |E g| = 5, each batch's noise ~ 10 (norm)
+    gen = torch.Generator().manual_seed(0)
+    grads = [signal + torch.randn(100, generator=gen) for _ in range(400)]
+    raw = sum(float(g.norm()) for g in grads) / len(grads)
+    assert raw > 10  # one batch's norm is mostly its noise
+    sq = sum(float(g.pow(2).sum()) for g in grads)
+    assert bench.signal_norm(sum(grads), sq, len(grads)) == pytest.approx(5.0, abs=0.5)
