@@ -211,6 +211,40 @@ class ModelConfig:
     rerun with p = 1 (18 Dec; these 18 runs are its 3, 6 and 12 s main-grid cells): at 9 s too PCTP
     is ahead of QCNet-style, −5.9 % [−10.5, −0.9] (``eval/reports/horizon_sweep``).
 
+    **Balancing by construction, and clipping that rarely acts, both cost accuracy** (18 Dec). Two
+    training options aim at the issue's targets directly: ``[train] loss_balance = "grad_norm"``
+    re-measures every term's encoder gradient every ``balance_every`` steps and moves each term's
+    multiplier halfway (in log space) toward the value that equalises them
+    (``pctp_sumo.training.balance``), and ``[train] grad_clip_quantile = 0.9`` clips at the 0.9
+    quantile of the run's own gradient norms instead of at 5, so that it cuts spikes only. After 100
+    steps at 12 s (``bench_grad_balance.py ... --horizon 120 --balance --balance-every 25
+    --clip-quantile 0.9 --threads 2``, seed 0) the terms are within 5.04× (fixed weights: 24–32×),
+    clipping was active on 2 % of the steps (fixed: 100 %), val 1 s / FDE₆ after 100 steps 0.97 /
+    23.5 m (fixed: 0.94 / 25.0 m). On the study's budget at 12 s (``eval/train/balanced_6s.toml``,
+    ``balance_only_6s.toml``, ``clipq_only_6s.toml`` with ``--horizon 120``, paired with the study's
+    p = 1 PCTP cells, fixed weights and clip 5, by ``compare_with_study.py``; focal brier-minFDE₆):
+
+    ==============================  =======  =========================
+    12 s, against the study's PCTP  seeds    brier-minFDE₆
+    ==============================  =======  =========================
+    balanced, quantile clip         0, 1, 2  +13.6 % [+5.9, +23.0]
+    balanced, clip at 5             0, 1     +12.6 % [+3.3, +22.4]
+    fixed weights, quantile clip    0, 1     +11.9 % [+4.6, +21.0]
+    ==============================  =======  =========================
+
+    Each change alone is worse than the defaults, so both stay off: equal encoder gradients are not
+    what trains this model best, and the fixed clip, active on every step, acts as a per-step
+    normalisation of the gradient (Adam then sees unit-norm gradients) that the run benefits from.
+    The multipliers depend on the batch size: at the study's batch of 4 the classification
+    multiplier ended at 0.38–0.98 in these five runs, where at batch 16 it had risen to 4.8 after 100
+    steps. The benchmark also prints each
+    term's signal ‖E g‖ over its measured batches (unbiased, from the inner products of different
+    batches' gradients), since one batch's norm mixes the mean push with the batch's noise: at 12 s,
+    batch 16, fixed weights, after 100 steps, the trajectory term's batch norm is 0.35 but its signal
+    0.0075 (the classification term: 0.013 and 0.011); at batch 4 (``--batch 4 --measure 40``) the
+    trajectory term's signal is 0.42 of 0.55. So which term is "smallest" depends on the measure and
+    the batch size; by signal the terms are 39× (batch 16) and 8.4× (batch 4) apart.
+
     Two more defaults keep its cost near QCNet's: the pivot block has ``num_pivot_layers = 1``
     cross-attention layer per pass (reference: 2) and the trajectory is decoded ``one_shot`` (the
     reference's shipped config; its compiled config uses ``recurrent``).
