@@ -220,26 +220,29 @@ class ModelConfig:
     steps at 12 s (``bench_grad_balance.py ... --horizon 120 --balance --balance-every 25
     --clip-quantile 0.9 --threads 2``, seed 0) the terms are within 5.04× (fixed weights: 24–32×),
     clipping was active on 2 % of the steps (fixed: 100 %), val 1 s / FDE₆ after 100 steps 0.97 /
-    23.5 m (fixed: 0.94 / 25.0 m). On the study's budget at 12 s (``eval/train/balanced_6s.toml``,
-    ``balance_only_6s.toml``, ``clipq_only_6s.toml`` with ``--horizon 120``, paired with the study's
-    p = 1 PCTP cells, fixed weights and clip 5, by ``compare_with_study.py``; focal brier-minFDE₆):
+    23.5 m (fixed: 0.94 / 25.0 m). On the study's budget at 12 and 6 s
+    (``eval/train/balanced_6s.toml``, ``balance_only_6s.toml``, ``clipq_only_6s.toml`` with
+    ``--horizon 120`` or 60, paired with the study's p = 1 PCTP cells, which have fixed weights and
+    clip 5, by ``compare_with_study.py``; focal brier-minFDE₆):
 
-    ==============================  =======  =========================
-    12 s, against the study's PCTP  seeds    brier-minFDE₆
-    ==============================  =======  =========================
-    balanced, quantile clip         0, 1, 2  +13.6 % [+5.9, +23.0]
-    balanced, clip at 5             0, 1     +12.6 % [+3.3, +22.4]
-    fixed weights, quantile clip    0, 1     +11.9 % [+4.6, +21.0]
-    ==============================  =======  =========================
+    ============================  =======================  =======================
+    against the study's PCTP      12 s                     6 s (seeds 0, 1)
+    ============================  =======================  =======================
+    balanced, quantile clip       +13.6 % [+5.9, +23.0]    not run
+    balanced, clip at 5           +12.6 % [+3.3, +22.4]    +15.6 % [+9.2, +20.6]
+    fixed weights, quantile clip  +11.9 % [+4.6, +21.0]    +11.5 % [+6.7, +18.6]
+    ============================  =======================  =======================
+
+    (12 s: seeds 0–2 for the first row, 0–1 for the others.)
 
     Each change alone is worse than the defaults, so both stay off: equal encoder gradients are not
     what trains this model best, and the fixed clip, active on every step, acts as a per-step
-    normalisation of the gradient (Adam then sees unit-norm gradients) that the run benefits from.
+    normalisation of the gradient (Adam then sees gradients of one norm) that the runs benefit from.
     The multipliers depend on the batch size: at the study's batch of 4 the classification
-    multiplier ended at 0.38–0.98 in these five runs, where at batch 16 it had risen to 4.8 after 100
-    steps. The benchmark also prints each
-    term's signal ‖E g‖ over its measured batches (unbiased, from the inner products of different
-    batches' gradients), since one batch's norm mixes the mean push with the batch's noise: at 12 s,
+    multiplier ended at 0.38–0.98 in the five balanced 12 s runs, where at batch 16 it had risen to
+    4.8 after 100 steps. The benchmark also prints each term's signal ‖E g‖ over its measured
+    batches (unbiased, from the inner products of different batches' gradients), since one batch's
+    norm mixes the mean push with the batch's noise: at 12 s,
     batch 16, fixed weights, after 100 steps, the trajectory term's batch norm is 0.35 but its signal
     0.0075 (the classification term: 0.013 and 0.011); at batch 4 (``--batch 4 --measure 40``) the
     trajectory term's signal is 0.42 of 0.55. So which term is "smallest" depends on the measure and
