@@ -231,8 +231,8 @@ def _nan_loss_at_first_step(c: Ctx) -> None:
 
     original = Predictor.loss
 
-    def poisoned(self, batch, pred):
-        total, parts = original(self, batch, pred)
+    def poisoned(self, *args):
+        total, parts = original(self, *args)
         return total * float("nan"), parts
 
     c.monkeypatch.setattr(Predictor, "loss", poisoned)

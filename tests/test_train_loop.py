@@ -112,9 +112,9 @@ def test_nan_loss_stops_and_keeps_last_good_checkpoint(data, tmp_path, monkeypat
     calls = {"n": 0}
     original = Predictor.loss
 
-    def poisoned(self, batch, pred):
+    def poisoned(self, *args):
         calls["n"] += 1
-        total, parts = original(self, batch, pred)
+        total, parts = original(self, *args)
         return (total * float("nan"), parts) if calls["n"] == 4 else (total, parts)
 
     monkeypatch.setattr(Predictor, "loss", poisoned)
