@@ -220,10 +220,12 @@ class ModelConfig:
     steps at 12 s (``bench_grad_balance.py ... --horizon 120 --balance --balance-every 25
     --clip-quantile 0.9 --threads 2``, seed 0) the terms are within 5.04× (fixed weights: 24–32×),
     clipping was active on 2 % of the steps (fixed: 100 %), val 1 s / FDE₆ after 100 steps 0.97 /
-    23.5 m (fixed: 0.94 / 25.0 m). On the study's budget at 12 and 6 s
-    (``eval/train/balanced_6s.toml``, ``balance_only_6s.toml``, ``clipq_only_6s.toml`` with
-    ``--horizon 120`` or 60, paired with the study's p = 1 PCTP cells, which have fixed weights and
-    clip 5, by ``compare_with_study.py``; focal brier-minFDE₆):
+    23.5 m (fixed: 0.94 / 25.0 m). At 3 s: 4.61×, 0.77 / 3.06 m (fixed: 0.54 / 2.35 m); at 6 s the
+    classification term overshoots (multiplier 5.1, its norm 7.7× the least), 0.71 / 7.59 m (fixed:
+    0.77 / 7.38 m): re-measured every 25 steps, the multipliers lag a balance that keeps moving.
+    On the study's budget at 12 and 6 s (``eval/train/balanced_6s.toml``, ``balance_only_6s.toml``,
+    ``clipq_only_6s.toml`` with ``--horizon 120`` or 60, paired with the study's p = 1 PCTP cells,
+    which have fixed weights and clip 5, by ``compare_with_study.py``; focal brier-minFDE₆):
 
     ============================  =======================  =======================
     against the study's PCTP      12 s                     6 s (seeds 0, 1)
