@@ -34,13 +34,7 @@ from pctp_sumo.data.batch import Batch
 from pctp_sumo.data.cache import open_split
 from pctp_sumo.model import ModelConfig, build_model
 from pctp_sumo.model.losses import mixture_nll
-from pctp_sumo.training.balance import (
-    LossBalance,
-    encoder_grad_norms,
-    encoder_grads,
-    encoder_params,
-    grad_norm,
-)
+from pctp_sumo.training.balance import LossBalance, encoder_grad_norms, encoder_grads, encoder_params
 from pctp_sumo.training.config import preset
 from pctp_sumo.training.loop import clip_gradients, cosine_lambda, param_groups
 
@@ -78,6 +72,11 @@ def classification_residual(logit_grad: torch.Tensor) -> float:
     return float(logit_grad.abs().sum())
 
 
+def _norm(grads) -> float:
+    """L2 norm over a sequence of gradient tensors (``None`` = no gradient)."""
+    return float(torch.nn.utils.get_total_norm([g for g in grads if g is not None]))
+
+
 def logit_coherence(logits: torch.Tensor, logit_grad: torch.Tensor, params: list[torch.Tensor]) -> float:
     """‖Σ_k G_k‖ / Σ_k ‖G_k‖ for (N, K) ``logits`` and the loss's gradient on them, where G_k is the
     gradient on ``params`` that reaches them through logit k alone.
@@ -88,12 +87,12 @@ def logit_coherence(logits: torch.Tensor, logit_grad: torch.Tensor, params: list
     parameters the same way."""
     per_mode = 0.0
     for k in range(logits.shape[1]):
-        per_mode += grad_norm(
+        per_mode += _norm(
             torch.autograd.grad(
                 (logits[:, k] * logit_grad[:, k]).sum(), params, retain_graph=True, allow_unused=True
             )
         )
-    whole = grad_norm(
+    whole = _norm(
         torch.autograd.grad((logits * logit_grad).sum(), params, retain_graph=True, allow_unused=True)
     )
     return whole / per_mode if per_mode > 0 else float("nan")
@@ -191,7 +190,7 @@ def main() -> None:
         collate_fn=functools.partial(Batch.collate, horizon=args.horizon),
     )
     batches = iter(())
-    clipped = steps = 0
+    steps = 0
     balance = LossBalance() if args.balance else None
     norms: list[float] = []
     was_clipped: list[bool] = []
@@ -208,7 +207,6 @@ def main() -> None:
         opt.zero_grad(set_to_none=True)
         loss.backward()
         norm, limit = clip_gradients(model, t, history)
-        clipped += bool(norm > limit)
         norms.append(norm)
         was_clipped.append(norm > limit)
         opt.step()
@@ -234,6 +232,7 @@ def main() -> None:
         changed["loss_balance"] = f"grad_norm every {args.balance_every}"
     if args.batch is not None:
         changed["batch"] = args.batch
+    clipped = sum(was_clipped)
     q = t.grad_clip_quantile
     clip = f"grad_clip_quantile = {q}" if q else f"grad_clip = {t.grad_clip}"
     print(

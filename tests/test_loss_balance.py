@@ -81,6 +81,11 @@ def test_fixed_clip_and_quantile_clip() -> None:
     assert norm == pytest.approx(math.sqrt(8)) and limit == 1.0
     assert float(torch.nn.utils.get_total_norm([p.grad for p in net.parameters()])) == pytest.approx(1.0)
 
+    off = dataclasses.replace(fixed, grad_clip=0.0)  # neither limit set: nothing is clipped
+    net = _model_with_grads(1.0)
+    assert clip_gradients(net, off, []) == (pytest.approx(math.sqrt(8)), math.inf)
+    assert float(net.weight.grad[0, 0]) == 1.0
+
     quantile = dataclasses.replace(fixed, grad_clip_quantile=0.5)
     history = [1.0, 2.0, 3.0, 4.0]
     net = _model_with_grads(1.0)

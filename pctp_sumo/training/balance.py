@@ -26,11 +26,6 @@ BALANCE_RATE = 0.5  # share of log(m*_t / m_t) applied per measurement
 MAX_MULTIPLIER = 100.0  # a term whose gradient vanishes (e.g. nothing valid) cannot take the loss over
 
 
-def grad_norm(grads) -> float:
-    """L2 norm over a sequence of gradient tensors (``None`` = no gradient)."""
-    return math.sqrt(sum(float(g.pow(2).sum()) for g in grads if g is not None))
-
-
 def encoder_params(model: torch.nn.Module) -> list[torch.nn.Parameter]:
     return [p for p in model.encoder.parameters() if p.requires_grad]
 

@@ -493,7 +493,8 @@ def _train_epoch(
 
 def clip_gradients(model: torch.nn.Module, t: TrainConfig, history: list[float]) -> tuple[float, float]:
     """Clip the global gradient norm at ``grad_clip``, or at the ``grad_clip_quantile`` of the finite
-    norms in ``history`` (the run's steps so far; this step's is appended); returns (norm, limit)."""
+    norms in ``history`` (the run's steps so far; this step's is appended); neither set: no clip
+    (limit inf). Returns (norm, limit)."""
     params = [p for p in model.parameters() if p.grad is not None]
     total = torch.nn.utils.get_total_norm([p.grad for p in params])
     norm = float(total)
@@ -502,8 +503,9 @@ def clip_gradients(model: torch.nn.Module, t: TrainConfig, history: list[float])
             history.append(norm)
         limit = float(np.quantile(history, t.grad_clip_quantile)) if history else math.inf
     else:
-        limit = t.grad_clip
-    torch.nn.utils.clip_grads_with_norm_(params, limit, total)
+        limit = t.grad_clip if t.grad_clip > 0 else math.inf
+    if limit < math.inf:
+        torch.nn.utils.clip_grads_with_norm_(params, limit, total)
     return norm, limit
 
 
