@@ -168,3 +168,72 @@ def test_edge_slots_number_each_destinations_edges():
     assert slot.tolist() == [0, 0, 1, 2, 1] and counts.tolist() == [2, 0, 3, 0] and width == 3
     slot, counts, width = edge_slots(torch.zeros(0, dtype=torch.long), 4)
     assert slot.numel() == 0 and counts.tolist() == [0, 0, 0, 0] and width == 1
+
+
+def test_fourier_embedding_matches_its_formula_on_any_leading_shape():
+    """The embedding runs input-major on a 2-D view; the result is QCNet's formula, per input
+    ``[cos 2πf x, sin 2πf x, x]`` → its own MLP, summed, then LN → ReLU → Linear, for (E, D) and
+    (N, Q, D) inputs alike, and so are the gradients."""
+    import math
+
+    torch.manual_seed(0)
+    emb = FourierEmbedding(3, 16, 4)
+    x = torch.randn(5, 7, 3, requires_grad=True)
+    cat = torch.randn(5, 7, 16)
+
+    def formula(c, categorical):
+        f = c.unsqueeze(-1) * emb.freqs.weight * (2 * math.pi)
+        f = torch.cat([f.cos(), f.sin(), c.unsqueeze(-1)], dim=-1)
+        return emb.to_out(sum(mlp(f[..., i, :]) for i, mlp in enumerate(emb.mlps)) + categorical)
+
+    out = emb(x, [cat])
+    assert out.shape == (5, 7, 16)
+    want = formula(x, cat)
+    torch.testing.assert_close(out, want, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(emb(x.reshape(35, 3), [cat.reshape(35, 16)]), want.reshape(35, 16))
+    (g,) = torch.autograd.grad(out.sum(), x)
+    (g_want,) = torch.autograd.grad(want.sum(), x)
+    torch.testing.assert_close(g, g_want, rtol=1e-5, atol=1e-5)
+    with pytest.raises(ValueError, match="continuous or categorical"):
+        emb(None, None)
+
+
+def test_tokenwise_layers_equal_their_per_row_form():
+    """A 3-D input runs through a 2-D view (no autograd copy-back for the in-place ReLU); the
+    outputs and input gradients are those of the rows one by one."""
+    from pctp_sumo.model.layers.mlp import MLPLayer
+
+    torch.manual_seed(0)
+    layer = AttentionLayer(32, 4, 0.0, bipartite=True, has_pos_emb=True)
+    mlp = MLPLayer(32, 32, 10)
+    n_src, n_dst, n_q, e = 30, 9, 5, 60
+    edges = torch.stack([torch.randint(0, n_src, (e,)), torch.randint(0, n_dst, (e,))])
+    x_src, r = torch.randn(n_src, 32), torch.randn(e, 32)
+    x_dst = torch.randn(n_dst, n_q, 32, requires_grad=True)
+    out = mlp(layer(x_dst, x_src, r, edges))
+    assert out.shape == (n_dst, n_q, 10)
+    # query j of every destination alone (Q = 1) sees the same edges: the same rows
+    for j in range(n_q):
+        torch.testing.assert_close(out[:, j], mlp(layer(x_dst[:, j], x_src, r, edges)), rtol=1e-5, atol=1e-5)
+    (g,) = torch.autograd.grad(out.square().sum(), x_dst)
+    rows = torch.stack([mlp(layer(x_dst[:, j], x_src, r, edges)) for j in range(n_q)], dim=1)
+    (g_rows,) = torch.autograd.grad(rows.square().sum(), x_dst)
+    torch.testing.assert_close(g, g_rows, rtol=1e-4, atol=1e-5)
+
+
+def test_fused_attention_stays_float32_under_cpu_bf16_autocast():
+    """On CPU the fused attention kernel runs in float32 inside bf16 autocast (its bf16 backward
+    is several times slower there): the result is float32 and equals the plain float32 call."""
+    import torch.nn.functional as F
+
+    from pctp_sumo.model.layers.attention import fused_attention
+
+    torch.manual_seed(0)
+    q, k, v = (torch.randn(3, 2, 5, 8) for _ in range(3))
+    mask = torch.zeros(3, 1, 1, 5).masked_fill(torch.rand(3, 1, 1, 5) < 0.3, float("-inf"))
+    mask[..., 0] = 0.0
+    with torch.autocast("cpu", torch.bfloat16):
+        out = fused_attention(q.bfloat16(), k, v, mask, 0.0)
+    assert out.dtype == torch.float32
+    want = F.scaled_dot_product_attention(q.bfloat16().float(), k, v, attn_mask=mask)
+    torch.testing.assert_close(out, want)

@@ -44,6 +44,21 @@ def edge_slots(dst: torch.Tensor, n_dst: int) -> tuple[torch.Tensor, torch.Tenso
     return slot, counts, max(int(counts.max()), 1)
 
 
+def fused_attention(
+    q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, mask: torch.Tensor | None, dropout_p: float
+) -> torch.Tensor:
+    """``F.scaled_dot_product_attention``, in float32 on CPU even under bf16 autocast: the CPU
+    kernel's bf16 backward is ~6× slower than its float32 one at the decoder's shapes (762 × 4 heads
+    × 36 × 16: 177 against 28 ms forward + backward on 2 cores), and these products are a small part
+    of the FLOPs."""
+    if q.device.type == "cpu" and torch.is_autocast_enabled("cpu"):
+        with torch.autocast("cpu", enabled=False):
+            return F.scaled_dot_product_attention(
+                q.float(), k.float(), v.float(), attn_mask=mask, dropout_p=dropout_p
+            )
+    return F.scaled_dot_product_attention(q, k, v, attn_mask=mask, dropout_p=dropout_p)
+
+
 class AttentionLayer(nn.Module):
     def __init__(
         self, hidden_dim: int, num_heads: int, dropout: float, bipartite: bool, has_pos_emb: bool
@@ -124,8 +139,8 @@ class AttentionLayer(nn.Module):
             ~has.view(n_dst, 1, 1, width), float("-inf")
         )
         p = self.attn_drop.p if self.training else 0.0
-        out = F.scaled_dot_product_attention(
-            q.transpose(1, 2), k_pad.transpose(1, 2), v_pad.transpose(1, 2), attn_mask=mask, dropout_p=p
+        out = fused_attention(
+            q.transpose(1, 2), k_pad.transpose(1, 2), v_pad.transpose(1, 2), mask, p
         )  # (N_dst, h, Q, d)
         return out.transpose(1, 2)
 
@@ -142,34 +157,33 @@ class AttentionLayer(nn.Module):
         ``kv``: keys/values from ``keys_values`` for these sources and edges (then ``x_src`` and
         ``r`` are not used)."""
         squeeze = x_dst.dim() == 2
-        if squeeze:
-            x_dst = x_dst.unsqueeze(1)
-        n_dst, n_q, hidden = x_dst.shape
+        n_dst, hidden = x_dst.shape[0], x_dst.shape[-1]
+        n_q = 1 if squeeze else x_dst.shape[1]
         h, d = self.num_heads, self.head_dim
-        xd = self.norm_dst(x_dst)
+        # every token-wise op runs on a 2-D (N_dst·Q, H) view: a Linear on a 3-D input returns a
+        # view, and the in-place ReLU on it makes autograd copy the whole 4H gradient back (+40 %
+        # on the feed-forward of the per-pivot queries)
+        x = x_dst.reshape(n_dst * n_q, hidden)
+        xd = self.norm_dst(x)
         if edge_index is None:  # dense self-attention among the Q queries of each destination
             # one fused kernel (scale 1/sqrt(d), softmax, dropout on the weights) instead of einsums
             q, k, v = (
                 f(xd).view(n_dst, n_q, h, d).transpose(1, 2) for f in (self.to_q, self.to_k, self.to_v)
             )
             p = self.attn_drop.p if self.training else 0.0
-            agg = (
-                F.scaled_dot_product_attention(q, k, v, dropout_p=p)
-                .transpose(1, 2)
-                .reshape(n_dst, n_q, h * d)
-            )
+            agg = fused_attention(q, k, v, None, p).transpose(1, 2)
         else:
             if kv is None:
-                kv = self.keys_values(x_dst[:, 0] if x_src is None else x_src, r, edge_index)
+                kv = self.keys_values(x if x_src is None else x_src, r, edge_index)
             k, v = kv
             q = self.to_q(xd).float().view(n_dst, n_q, h, d)
             if n_q > 1:
                 agg = self._padded_attention(q, k, v, edge_index[1], n_dst)
             else:
                 agg = self._edge_attention(q, k, v, edge_index[1], n_dst)
-            agg = agg.reshape(n_dst, n_q, h * d)
+        agg = agg.reshape(n_dst * n_q, h * d)
         g = torch.sigmoid(self.to_g(torch.cat([agg, xd], dim=-1)))
         out = self.to_out(agg + g * (self.to_s(xd) - agg))
-        x = x_dst + self.attn_postnorm(out)
+        x = x + self.attn_postnorm(out)
         x = x + self.ff_postnorm(self.ff_mlp(self.ff_prenorm(x)))
-        return x.squeeze(1) if squeeze else x
+        return x.view_as(x_dst)

@@ -34,14 +34,25 @@ class FourierEmbedding(nn.Module):
         self, continuous: torch.Tensor | None = None, categorical: list[torch.Tensor] | None = None
     ) -> torch.Tensor:
         """``continuous``: (..., input_dim); ``categorical``: embeddings (..., H) to add."""
-        if continuous is None or self.input_dim == 0:
-            if not categorical:
-                raise ValueError("FourierEmbedding needs continuous or categorical inputs")
+        if continuous is not None and self.input_dim == 0:
+            continuous = None
+        first = continuous if continuous is not None else (categorical[0] if categorical else None)
+        if first is None:
+            raise ValueError("FourierEmbedding needs continuous or categorical inputs")
+        if first.dim() != 2:  # 2-D throughout (see ``tokenwise``)
+            flat = None if continuous is None else continuous.reshape(-1, self.input_dim)
+            cats = [c.reshape(-1, c.shape[-1]) for c in categorical] if categorical else None
+            out = self.forward(flat, cats)
+            return out.view(*first.shape[:-1], out.shape[-1])
+        if continuous is None:
             x = torch.stack(categorical).sum(0)
         else:
-            x = continuous.unsqueeze(-1) * self.freqs.weight * (2 * math.pi)
-            x = torch.cat([x.cos(), x.sin(), continuous.unsqueeze(-1)], dim=-1)
-            x = sum(mlp(x[..., i, :]) for i, mlp in enumerate(self.mlps))
+            # input-major (input_dim, rows, 2F + 1): each input's features are one contiguous matrix
+            c = continuous.t().unsqueeze(-1)
+            x = c * self.freqs.weight.unsqueeze(1) * (2 * math.pi)
+            x = torch.cat([x.cos(), x.sin(), c], dim=-1)
+            # unbind: one stacked gradient in the backward, not one zero-filled copy of x per input
+            x = sum(mlp(xi) for xi, mlp in zip(x.unbind(0), self.mlps))
             if categorical:
                 x = x + torch.stack(categorical).sum(0)
         return self.to_out(x)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import torch
 from torch import nn
 
 
@@ -15,8 +16,19 @@ class MLPLayer(nn.Module):
             nn.Linear(hidden_dim, output_dim),
         )
 
-    def forward(self, x):
-        return self.mlp(x)
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``x`` (..., input_dim) → (..., output_dim), run as one 2-D matrix (see ``tokenwise``)."""
+        return tokenwise(self.mlp, x)
+
+
+def tokenwise(f: nn.Module, x: torch.Tensor) -> torch.Tensor:
+    """``f`` applied to the last axis of ``x`` through a 2-D (rows, features) view. A ``Linear`` on a
+    3-D input returns a view, and an in-place ReLU on that view makes autograd copy the whole
+    gradient back in the backward pass; on 2-D inputs neither happens."""
+    if x.dim() == 2:
+        return f(x)
+    y = f(x.reshape(-1, x.shape[-1]))
+    return y.view(*x.shape[:-1], y.shape[-1])
 
 
 def init_weights(m: nn.Module) -> None:
