@@ -5,13 +5,14 @@ counts of PCTP and the QCNet-style baseline at the same preset, PCTP's step time
     python benchmarks/bench_train.py --data DIR [--presets tiny small paper] [--steps 8] [--threads 2]
     python benchmarks/bench_train.py --data DIR --presets small paper --against 51bf36d
     python benchmarks/bench_train.py --data DIR --presets small --compile   # torch.compile, this tree
-    python benchmarks/bench_train.py --data DIR --presets paper --precision bf16   # override the preset's
+    python benchmarks/bench_train.py --data DIR --presets paper --precision bf16   # override the presets'
 
 A step is what ``pctp-sumo train`` does per batch: forward (under the preset's ``train.precision``
-autocast when the revision has one), the float32 loss, backward, gradient clipping when the preset
-clips, AdamW. Batches are the preset's batch size of this tree (``--batch`` overrides; the other
-revision gets the same size), shuffled with a fixed seed from the train split's feature cache, so
-both revisions see the same scenes; the first ``--warmup`` steps are not timed.
+autocast when the revision has one; ``auto`` as this machine resolves it), the float32 loss,
+backward, gradient clipping when the preset clips, AdamW. Batches are the preset's batch size of
+this tree (``--batch`` overrides; the other revision gets the same size), shuffled with a fixed
+seed from the train split's feature cache, so both revisions see the same scenes; the first
+``--warmup`` steps are not timed.
 
 ``--against REV`` checks ``REV`` out in a temporary ``git worktree`` and times it in a subprocess
 with that tree's package first on ``sys.path``; this tree is timed the same way, alternately, and
@@ -124,13 +125,13 @@ def worker(args: argparse.Namespace) -> None:
     print("RESULT " + json.dumps(out), flush=True)
 
 
-def run_worker(tree: Path, args: argparse.Namespace, name: str, batch: int) -> dict:
+def run_worker(tree: Path, args: argparse.Namespace, name: str, batch: int, precision: str | None) -> dict:
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--data", str(args.data)]
     cmd += ["--presets", name, "--methods", *args.methods, "--steps", str(args.steps)]
     cmd += ["--warmup", str(args.warmup), "--batch", str(batch), "--horizon", str(args.horizon)]
     cmd += ["--threads", str(args.threads)] + (["--params-only"] if args.params_only else [])
     cmd += ["--compile"] if args.compile else []
-    cmd += ["--precision", args.precision] if args.precision else []
+    cmd += ["--precision", precision] if precision else []
     env = {**os.environ, "PYTHONPATH": str(tree)}
     res = subprocess.run(cmd, env=env, cwd=tree, capture_output=True, text=True)
     lines = [line for line in res.stdout.splitlines() if line.startswith("RESULT ")]
@@ -176,13 +177,20 @@ def main() -> None:
     ap.add_argument(
         "--compile", action="store_true", help="torch.compile this model (dynamic shapes); no --against"
     )
-    ap.add_argument("--precision", choices=["fp32", "bf16"], help="forward autocast (default: the preset's)")
+    ap.add_argument(
+        "--precision",
+        choices=["auto", "fp32", "bf16"],
+        help="forward autocast of both trees (default: each tree's preset's; auto as this tree resolves it)",
+    )
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
         return worker(args)
 
+    import torch
+
     from pctp_sumo.training.config import preset
+    from pctp_sumo.training.loop import resolve_precision
 
     tmp = None
     if args.data is None:
@@ -208,11 +216,15 @@ def main() -> None:
     with worktree(args.against) if rev else contextlib.nullcontext() as old_tree:
         for name in args.presets:
             batch = args.batch or preset(name).train.batch_size
-            sides = {"this": (ROOT, None)} | ({rev: (old_tree, None)} if rev else {})
+            # "auto" is resolved here, so that a revision without it gets the same concrete precision;
+            # without --precision the other revision keeps its own preset's (the defaults compared)
+            mine = resolve_precision(args.precision or preset(name).train.precision, torch.device("cpu"))
+            theirs = resolve_precision(args.precision, torch.device("cpu")) if args.precision else None
+            sides = {"this": (ROOT, mine)} | ({rev: (old_tree, theirs)} if rev else {})
             results: dict[str, dict | None] = {k: None for k in sides}
             for _ in range(args.repeat if rev else 1):
-                for side, (tree, _) in sides.items():
-                    results[side] = fastest(results[side], run_worker(tree, args, name, batch))
+                for side, (tree, precision) in sides.items():
+                    results[side] = fastest(results[side], run_worker(tree, args, name, batch, precision))
             for side, res in results.items():
                 for method, r in res["methods"].items():
                     if not r["params"]:

@@ -112,6 +112,40 @@ def test_precision_is_checked():
     check_precision("fp32", torch.device("cpu"))
 
 
+@pytest.mark.parametrize("amx", [True, False])
+def test_auto_precision_is_bf16_only_with_native_bf16_matmuls(monkeypatch, amx):
+    from pctp_sumo.training.loop import autocast, resolve_precision
+
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: amx, raising=False)
+    cpu = torch.device("cpu")
+    assert resolve_precision("auto", cpu) == ("bf16" if amx else "fp32")
+    for fixed in ("fp32", "bf16", "fp16"):
+        assert resolve_precision(fixed, cpu) == fixed
+    check_precision("auto", cpu)
+    with autocast(cpu, "auto"):
+        y = torch.nn.functional.linear(torch.randn(3, 4), torch.randn(5, 4))
+    assert y.dtype == (torch.bfloat16 if amx else torch.float32)
+    # a torch without the (private) probe counts as no AMX
+    monkeypatch.delattr(torch.cpu, "_is_amx_tile_supported", raising=False)
+    assert resolve_precision("auto", cpu) == "fp32"
+
+
+def test_a_run_records_the_precision_auto_resolved_to(tmp_path, write_dataset):
+    import json
+
+    from pctp_sumo.training.loop import resolve_precision
+
+    data = write_dataset(tmp_path / "ds", {"train": 2, "val": 1})
+    cfg = tmp_path / "auto.toml"
+    cfg.write_text('preset = "tiny"\n[train]\nepochs = 1\nprecision = "auto"\n')
+    out = tmp_path / "run"
+    assert main(["train", "--data", str(data), "--config", str(cfg), "--out", str(out), "--quiet"]) == 0
+    info = json.loads((out / "config.json").read_text())
+    assert info["train"]["precision"] == "auto"  # the config as written: resumable on another machine
+    assert info["precision_used"] == resolve_precision("auto", torch.device("cpu"))
+    assert f"cpu, {info['precision_used']} (precision auto)" in (out / "train.log").read_text()
+
+
 def test_cli_refuses_precision_and_device_in_one_line(tmp_path, capsys, write_dataset):
     data = write_dataset(tmp_path / "ds", {"train": 2, "val": 1})
     for i, (text, match) in enumerate(

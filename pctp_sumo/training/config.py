@@ -22,7 +22,7 @@ from pctp_sumo.errors import PctpError
 from pctp_sumo.model import PRESETS as MODEL_PRESETS
 from pctp_sumo.model import ModelConfig
 
-Precision = Literal["fp32", "bf16", "fp16"]
+Precision = Literal["auto", "fp32", "bf16", "fp16"]
 PRECISIONS: tuple[str, ...] = get_args(Precision)
 LossBalanceKind = Literal["fixed", "grad_norm"]
 LOSS_BALANCES: tuple[str, ...] = get_args(LossBalanceKind)
@@ -57,7 +57,9 @@ class TrainConfig:
     cache_workers: int = 0  # feature-building processes (0 = CPU count)
     threads: int = 0  # torch intra-op threads per process (0 = CPU count // processes)
     # Autocast dtype of the forward pass; weights, optimizer state and the loss stay float32. "bf16"
-    # runs on CPU (AMX/AVX-512 bf16) and CUDA; "fp16" on CUDA only, with a gradient scaler.
+    # runs on CPU and CUDA; "fp16" on CUDA only, with a gradient scaler. "auto": bf16 where matmuls
+    # have native bf16 (a CUDA card with bf16, a CPU with AMX), fp32 elsewhere: without AMX the CPU
+    # emulates bf16 and the step is slower (training.loop.resolve_precision has the measurements).
     precision: Precision = "fp32"
     compile: bool = False  # torch.compile the model (dynamic shapes); eager with a log line if it cannot
     # "fixed": the loss terms at their ModelConfig weights. "grad_norm": each term's weight also times a

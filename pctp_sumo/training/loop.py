@@ -255,7 +255,8 @@ def _train(
     log.info(
         f"{'resume' if resume else 'start'}: {run.preset} {run.model.method}, {n_params} parameters, "
         f"horizon {horizon}, {len(train_set)} train / {len(val_set)} val scenes, "
-        f"{info.world_size} process(es) on {info.device}, {t.precision}"
+        f"{info.world_size} process(es) on {info.device}, {resolve_precision(t.precision, info.device)}"
+        + (" (precision auto)" if t.precision == "auto" else "")
     )
     if not (bool(getattr(model, "trainable", True)) and n_params > 0):
         return _evaluate_only(model, val_set, horizon, run, out, info, log)
@@ -301,9 +302,29 @@ def check_precision(precision: str, device: torch.device) -> None:
         raise PctpError(f"train.precision = 'bf16': {torch.cuda.get_device_name(device)} has no bf16")
 
 
+def native_bf16(device: torch.device) -> bool:
+    """Whether ``device`` multiplies bf16 matrices natively: a CUDA card with bf16, or a CPU with AMX
+    tiles (AVX-512 or AVX2 alone convert to float32 inside the kernel)."""
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    amx = getattr(torch.cpu, "_is_amx_tile_supported", None)  # private in torch 2.x: guarded
+    return device.type == "cpu" and amx is not None and bool(amx())
+
+
+def resolve_precision(precision: str, device: torch.device) -> str:
+    """The precision a run trains in: ``"auto"`` is bf16 where the device has native bf16 matmuls and
+    fp32 elsewhere. Measured with ``benchmarks/bench_train.py --precision``, 2 CPU cores: with AMX
+    (Intel Xeon) bf16 made the step 1.3× faster at ``small`` batch 32 and 1.7–2.0× at ``paper``; on
+    an AVX2-only AMD EPYC the same bf16 step was 1.4× slower than fp32."""
+    if precision != "auto":
+        return precision
+    return "bf16" if native_bf16(device) else "fp32"
+
+
 def autocast(device: torch.device, precision: str):
     """The forward pass's autocast context (none for fp32): matmuls in the low precision, weights
     and their gradients stay float32 (the master copy AdamW updates)."""
+    precision = resolve_precision(precision, device)
     if precision == "fp32":
         return contextlib.nullcontext()
     return torch.autocast(device.type, dtype=torch.bfloat16 if precision == "bf16" else torch.float16)
@@ -345,6 +366,7 @@ def _write_config(out, data, run, horizon, train_set, val_set, info, n_params) -
             "seed": run.train.seed,
             "world_size": info.world_size,
             "device": str(info.device.type),
+            "precision_used": resolve_precision(run.train.precision, info.device),
             "num_parameters": n_params,
             "versions": _versions(),
             "command": " ".join(sys.argv),
