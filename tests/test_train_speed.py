@@ -271,3 +271,45 @@ def test_fused_attention_stays_float32_under_cpu_bf16_autocast():
     assert out.dtype == torch.float32
     want = F.scaled_dot_product_attention(q.bfloat16().float(), k, v, attn_mask=mask)
     torch.testing.assert_close(out, want)
+
+
+def test_padded_rows_take_four_sizes_per_octave_and_never_shrink():
+    from pctp_sumo.model.layers.linear import UNPADDED_ROWS, padded_rows
+
+    sizes = {padded_rows(m) for m in range(1, 1 << 17)}
+    for m in (1, 7, UNPADDED_ROWS, UNPADDED_ROWS + 1, 1000, 27432, 100_000):
+        assert m <= padded_rows(m) <= max(m, 1.25 * m + 1)
+    big = {s for s in sizes if s > UNPADDED_ROWS}
+    assert len(big) == 4 * 9  # 2^8 .. 2^17: 9 octaves, 4 sizes each
+    assert padded_rows(27432) == 28672
+
+
+def test_linear_pads_rows_under_cpu_bf16_autocast_without_changing_them():
+    """Under CPU bf16 autocast the layer multiplies a padded matrix (so oneDNN reuses its kernels)
+    and returns exactly the rows of the unpadded product; outside it, it is ``nn.Linear``."""
+    from pctp_sumo.model.layers import linear as L
+
+    torch.manual_seed(0)
+    layer = L.Linear(8, 5)
+    plain = torch.nn.Linear(8, 5)
+    plain.load_state_dict(layer.state_dict())
+    x = torch.randn(300, 8, requires_grad=True)
+    seen = []
+    real = torch.nn.functional.linear
+
+    def spy(inp, w, b=None):
+        seen.append(inp.shape[0])
+        return real(inp, w, b)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(L.nn.functional, "linear", spy)
+        with torch.autocast("cpu", torch.bfloat16):
+            y = layer(x)
+    assert seen == [L.padded_rows(300)] == [320] and y.shape == (300, 5) and y.dtype == torch.bfloat16
+    with torch.autocast("cpu", torch.bfloat16):
+        want = plain(x)
+    torch.testing.assert_close(y, want)
+    (g,) = torch.autograd.grad(y.float().sum(), x)
+    (g_want,) = torch.autograd.grad(want.float().sum(), x)
+    torch.testing.assert_close(g, g_want)
+    torch.testing.assert_close(layer(x), plain(x))  # fp32: no padding

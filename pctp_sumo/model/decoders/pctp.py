@@ -47,6 +47,7 @@ from pctp_sumo.model.decoders.common import (
 )
 from pctp_sumo.model.encoder import SceneEncoding
 from pctp_sumo.model.layers.fourier import FourierEmbedding
+from pctp_sumo.model.layers.linear import Linear
 from pctp_sumo.model.layers.mlp import MLPLayer
 from pctp_sumo.model.pivots import PivotLayout
 from pctp_sumo.model.prediction import Prediction
@@ -81,7 +82,7 @@ class PctpDecoder(nn.Module):
         if self.per_pivot:
             # (x_i, y_i, Δx to p_{i+1}, Δy to p_{i+1}, start time in s) of each segment's start pivot
             self.pivot_query_emb = FourierEmbedding(5, h, cfg.num_freq_bands)
-            self.mode_to_pivot = nn.Linear(h, h)
+            self.mode_to_pivot = Linear(h, h)
             out_steps = layout.segment_length
         else:
             out_steps = layout.horizon // self.num_chunks

@@ -20,6 +20,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from pctp_sumo.model.layers.linear import Linear
+
 
 def segment_softmax(scores: torch.Tensor, index: torch.Tensor, num_segments: int) -> torch.Tensor:
     """Softmax of ``scores`` (E, ...) over the edges sharing the same ``index`` (E,)."""
@@ -69,21 +71,21 @@ class AttentionLayer(nn.Module):
         self.has_pos_emb = has_pos_emb
         self.scale = self.head_dim**-0.5
         inner = self.head_dim * num_heads
-        self.to_q = nn.Linear(hidden_dim, inner)
-        self.to_k = nn.Linear(hidden_dim, inner, bias=False)
-        self.to_v = nn.Linear(hidden_dim, inner)
+        self.to_q = Linear(hidden_dim, inner)
+        self.to_k = Linear(hidden_dim, inner, bias=False)
+        self.to_v = Linear(hidden_dim, inner)
         if has_pos_emb:
-            self.to_k_r = nn.Linear(hidden_dim, inner, bias=False)
-            self.to_v_r = nn.Linear(hidden_dim, inner)
-        self.to_s = nn.Linear(hidden_dim, inner)
-        self.to_g = nn.Linear(inner + hidden_dim, inner)
-        self.to_out = nn.Linear(inner, hidden_dim)
+            self.to_k_r = Linear(hidden_dim, inner, bias=False)
+            self.to_v_r = Linear(hidden_dim, inner)
+        self.to_s = Linear(hidden_dim, inner)
+        self.to_g = Linear(inner + hidden_dim, inner)
+        self.to_out = Linear(inner, hidden_dim)
         self.attn_drop = nn.Dropout(dropout)
         self.ff_mlp = nn.Sequential(
-            nn.Linear(hidden_dim, hidden_dim * 4),
+            Linear(hidden_dim, hidden_dim * 4),
             nn.ReLU(inplace=True),
             nn.Dropout(dropout),
-            nn.Linear(hidden_dim * 4, hidden_dim),
+            Linear(hidden_dim * 4, hidden_dim),
         )
         self.norm_src = nn.LayerNorm(hidden_dim)
         self.norm_dst = nn.LayerNorm(hidden_dim) if bipartite else self.norm_src

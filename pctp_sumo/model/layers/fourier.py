@@ -11,6 +11,8 @@ import math
 import torch
 from torch import nn
 
+from pctp_sumo.model.layers.linear import Linear
+
 
 class FourierEmbedding(nn.Module):
     def __init__(self, input_dim: int, hidden_dim: int, num_freq_bands: int) -> None:
@@ -19,15 +21,15 @@ class FourierEmbedding(nn.Module):
         self.freqs = nn.Embedding(input_dim, num_freq_bands) if input_dim > 0 else None
         self.mlps = nn.ModuleList(
             nn.Sequential(
-                nn.Linear(num_freq_bands * 2 + 1, hidden_dim),
+                Linear(num_freq_bands * 2 + 1, hidden_dim),
                 nn.LayerNorm(hidden_dim),
                 nn.ReLU(inplace=True),
-                nn.Linear(hidden_dim, hidden_dim),
+                Linear(hidden_dim, hidden_dim),
             )
             for _ in range(input_dim)
         )
         self.to_out = nn.Sequential(
-            nn.LayerNorm(hidden_dim), nn.ReLU(inplace=True), nn.Linear(hidden_dim, hidden_dim)
+            nn.LayerNorm(hidden_dim), nn.ReLU(inplace=True), Linear(hidden_dim, hidden_dim)
         )
 
     def forward(
