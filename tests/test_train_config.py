@@ -19,6 +19,9 @@ def test_presets_pair_model_and_train():
         assert run.model == PRESETS[name] and run.train == TRAIN_PRESETS[name] and run.preset == name
     paper = resolve_config("paper").train
     assert (paper.lr, paper.weight_decay, paper.epochs, paper.batch_size) == (5e-4, 1e-4, 64, 32)
+    # bf16 where native (measured faster at paper width); small and tiny in fp32 everywhere
+    assert paper.precision == "auto"
+    assert resolve_config("small").train.precision == resolve_config("tiny").train.precision == "fp32"
 
 
 def test_toml_overrides_preset_key_by_key(tmp_path):

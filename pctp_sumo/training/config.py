@@ -111,7 +111,10 @@ TRAIN_PRESETS: dict[str, TrainConfig] = {
     # threads = 0: the whole machine (2 intra-op threads on 2 cores); a sweep running cells side by
     # side sets train.threads per cell.
     "small": TrainConfig(epochs=30, batch_size=16, lr=3e-3, warmup_steps=50, grad_clip=5.0),
-    "paper": TrainConfig(),
+    # precision "auto": bf16 on a CPU with AMX or a CUDA card with bf16, where it measured 1.3-1.6x
+    # faster per step (interleaved with fp32 on the same fresh batches) and as accurate; fp32 elsewhere.
+    # `small` stays fp32: at its width (H = 64) the casts cost what the matmuls save (0.91-0.94x).
+    "paper": TrainConfig(precision="auto"),
 }
 PRESET_NAMES = tuple(TRAIN_PRESETS)
 
