@@ -6,6 +6,7 @@ counts of PCTP and the QCNet-style baseline at the same preset, PCTP's step time
     python benchmarks/bench_train.py --data DIR --presets small paper --against 51bf36d
     python benchmarks/bench_train.py --data DIR --presets small --compile   # torch.compile, this tree
     python benchmarks/bench_train.py --data DIR --presets paper --precision bf16   # override the presets'
+    python benchmarks/bench_train.py --data DIR --presets paper --precision bf16 --versus-precision fp32
 
 A step is what ``pctp-sumo train`` does per batch: forward (under the preset's ``train.precision``
 autocast when the revision has one; ``auto`` as this machine resolves it), the float32 loss,
@@ -18,6 +19,9 @@ seed from the train split's feature cache, so both revisions see the same scenes
 with that tree's package first on ``sys.path``; this tree is timed the same way, alternately, and
 each side keeps its fastest of ``--repeat`` rounds (the machine is shared: the minimum is the least
 disturbed). The speed-up is wall time per step (both use ``--threads`` intra-op threads).
+``--versus-precision P`` does the same with this tree at precision ``P`` as the other side: one model
+per process, as in training (two models in one process skewed the comparison: 1.4x for bf16 there,
+1.0x in separate processes, at ``paper`` on an AMX CPU).
 
 PCTP vs QCNet aims: PCTP adds < 27 % parameters over the baseline (the reference code adds ~27 %)
 and takes <= 1.3x its step time.
@@ -182,6 +186,11 @@ def main() -> None:
         choices=["auto", "fp32", "bf16"],
         help="forward autocast of both trees (default: each tree's preset's; auto as this tree resolves it)",
     )
+    ap.add_argument(
+        "--versus-precision",
+        choices=["fp32", "bf16"],
+        help="also time this tree at this precision, in its own processes alternately; no --against",
+    )
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
@@ -204,6 +213,8 @@ def main() -> None:
     rev = None
     if args.compile and args.against:
         sys.exit("bench_train: --compile times this tree only; leave out --against")
+    if args.versus_precision and args.against:
+        sys.exit("bench_train: --versus-precision compares this tree with itself; leave out --against")
     if args.against:
         rev = subprocess.run(
             ["git", "-C", str(ROOT), "rev-parse", "--short", args.against], capture_output=True, text=True
@@ -213,6 +224,7 @@ def main() -> None:
         f"{'preset':7s} {'tree':8s} {'method':7s} {'prec':4s} {'params':>9s} {'batch':>5s} "
         f"{'wall s/step':>11s} {'CPU s/step':>10s} {'samples/s':>9s}"
     )
+    other = rev or (f"@{args.versus_precision}" if args.versus_precision else None)
     with worktree(args.against) if rev else contextlib.nullcontext() as old_tree:
         for name in args.presets:
             batch = args.batch or preset(name).train.batch_size
@@ -221,8 +233,10 @@ def main() -> None:
             mine = resolve_precision(args.precision or preset(name).train.precision, torch.device("cpu"))
             theirs = resolve_precision(args.precision, torch.device("cpu")) if args.precision else None
             sides = {"this": (ROOT, mine)} | ({rev: (old_tree, theirs)} if rev else {})
+            if args.versus_precision:
+                sides[other] = (ROOT, args.versus_precision)
             results: dict[str, dict | None] = {k: None for k in sides}
-            for _ in range(args.repeat if rev else 1):
+            for _ in range(args.repeat if other else 1):
                 for side, (tree, precision) in sides.items():
                     results[side] = fastest(results[side], run_worker(tree, args, name, batch, precision))
             for side, res in results.items():
@@ -242,12 +256,12 @@ def main() -> None:
                     f"{name:7s} pctp/qcnet: parameters {np_ / nq:.3f}x (+{(np_ / nq - 1) * 100:.1f} %; "
                     f"reference +27 %){timing}"
                 )
-            if rev and not args.params_only:
+            if other and not args.params_only:
                 for method, r in this.items():
-                    o = results[rev]["methods"].get(method)
+                    o = results[other]["methods"].get(method)
                     if r["params"] and o and o["params"]:
                         print(
-                            f"{name:7s} {method:7s} speed-up vs {rev}: {o['wall'] / r['wall']:.2f}x "
+                            f"{name:7s} {method:7s} speed-up vs {other}: {o['wall'] / r['wall']:.2f}x "
                             f"({o['wall']:.3f} -> {r['wall']:.3f} s/step, batch {batch})"
                         )
     if tmp is not None:

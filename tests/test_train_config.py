@@ -10,7 +10,13 @@ import pytest
 from pctp_sumo.config import to_dict
 from pctp_sumo.errors import PctpError
 from pctp_sumo.model import PRESETS, build_model
-from pctp_sumo.training.config import TRAIN_PRESETS, RunConfig, resolve_config, run_config_from_dict
+from pctp_sumo.training.config import (
+    PRESET_NAMES,
+    TRAIN_PRESETS,
+    RunConfig,
+    resolve_config,
+    run_config_from_dict,
+)
 
 
 def test_presets_pair_model_and_train():
@@ -19,9 +25,9 @@ def test_presets_pair_model_and_train():
         assert run.model == PRESETS[name] and run.train == TRAIN_PRESETS[name] and run.preset == name
     paper = resolve_config("paper").train
     assert (paper.lr, paper.weight_decay, paper.epochs, paper.batch_size) == (5e-4, 1e-4, 64, 32)
-    # bf16 where native (measured faster at paper width); small and tiny in fp32 everywhere
-    assert paper.precision == "auto"
-    assert resolve_config("small").train.precision == resolve_config("tiny").train.precision == "fp32"
+    # fp32 by default: bf16 ("auto") did not measure faster in training on CPU (README)
+    for name in PRESET_NAMES:
+        assert resolve_config(name).train.precision == "fp32"
 
 
 def test_toml_overrides_preset_key_by_key(tmp_path):

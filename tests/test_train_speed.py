@@ -313,21 +313,3 @@ def test_linear_pads_rows_under_cpu_bf16_autocast_without_changing_them():
     (g_want,) = torch.autograd.grad(want.float().sum(), x)
     torch.testing.assert_close(g, g_want)
     torch.testing.assert_close(layer(x), plain(x))  # fp32: no padding
-
-
-def test_precision_benchmark_runs_and_prints_its_ratios(tmp_path, write_dataset, capsys, monkeypatch):
-    import importlib.util
-    import sys
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_precision.py"
-    spec = importlib.util.spec_from_file_location("bench_precision", path)
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
-    data = write_dataset(tmp_path / "ds", {"train": 4})
-    argv = ["bench_precision.py", "--data", str(data), "--preset", "tiny", "--batch", "2", "--steps", "4"]
-    monkeypatch.setattr(sys, "argv", [*argv, "--threads", "1"])
-    bench.main()
-    out = capsys.readouterr().out
-    assert "fp32 s/step per quarter" in out and "bf16 s/step per quarter" in out
-    assert "bf16 speed-up after the first quarter" in out

@@ -58,8 +58,8 @@ class TrainConfig:
     threads: int = 0  # torch intra-op threads per process (0 = CPU count // processes)
     # Autocast dtype of the forward pass; weights, optimizer state and the loss stay float32. "bf16"
     # runs on CPU and CUDA; "fp16" on CUDA only, with a gradient scaler. "auto": bf16 where matmuls
-    # have native bf16 (a CUDA card with bf16, a CPU with AMX), fp32 elsewhere: without AMX the CPU
-    # emulates bf16 and the step is slower (training.loop.resolve_precision has the measurements).
+    # have native bf16 (a CUDA card with bf16, a CPU with AMX), fp32 elsewhere (without AMX the CPU
+    # emulates bf16 and the step is slower; training.loop.resolve_precision has the measurements).
     precision: Precision = "fp32"
     compile: bool = False  # torch.compile the model (dynamic shapes); eager with a log line if it cannot
     # "fixed": the loss terms at their ModelConfig weights. "grad_norm": each term's weight also times a
@@ -111,10 +111,7 @@ TRAIN_PRESETS: dict[str, TrainConfig] = {
     # threads = 0: the whole machine (2 intra-op threads on 2 cores); a sweep running cells side by
     # side sets train.threads per cell.
     "small": TrainConfig(epochs=30, batch_size=16, lr=3e-3, warmup_steps=50, grad_clip=5.0),
-    # precision "auto": bf16 on a CPU with AMX or a CUDA card with bf16, where it measured 1.3-1.6x
-    # faster per step (interleaved with fp32 on the same fresh batches) and as accurate; fp32 elsewhere.
-    # `small` stays fp32: at its width (H = 64) the casts cost what the matmuls save (0.91-0.94x).
-    "paper": TrainConfig(precision="auto"),
+    "paper": TrainConfig(),
 }
 PRESET_NAMES = tuple(TRAIN_PRESETS)
 

@@ -313,9 +313,11 @@ def native_bf16(device: torch.device) -> bool:
 
 def resolve_precision(precision: str, device: torch.device) -> str:
     """The precision a run trains in: ``"auto"`` is bf16 where the device has native bf16 matmuls and
-    fp32 elsewhere. Measured with ``benchmarks/bench_train.py --precision``, 2 CPU cores: with AMX
-    (Intel Xeon) bf16 made the step 1.3× faster at ``small`` batch 32 and 1.7–2.0× at ``paper``; on
-    an AVX2-only AMD EPYC the same bf16 step was 1.4× slower than fp32."""
+    fp32 elsewhere. No preset uses it by default: on CPU it has not measured faster in training. On
+    an AVX2-only AMD EPYC bf16 made the step 1.4× slower; with AMX (Intel Xeon, 2 cores) bf16 matmuls
+    run 4–10× faster, but in one-model processes the whole ``paper`` step measured 1.0× fp32 and the
+    ``small`` one slower (``benchmarks/bench_train.py --precision bf16 --versus-precision fp32``).
+    On a CUDA card it is the precision to try first."""
     if precision != "auto":
         return precision
     return "bf16" if native_bf16(device) else "fp32"
