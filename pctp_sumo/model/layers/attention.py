@@ -176,7 +176,9 @@ class AttentionLayer(nn.Module):
             agg = fused_attention(q, k, v, None, p).transpose(1, 2)
         else:
             if kv is None:
-                kv = self.keys_values(x if x_src is None else x_src, r, edge_index)
+                # self-attention over edges: the sources are the destinations' first (only) query
+                src = x.view(n_dst, n_q, hidden)[:, 0] if x_src is None else x_src
+                kv = self.keys_values(src, r, edge_index)
             k, v = kv
             q = self.to_q(xd).float().view(n_dst, n_q, h, d)
             if n_q > 1:
