@@ -20,7 +20,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from pctp_sumo.model.layers.linear import Linear
+from pctp_sumo.model.layers.linear import Linear, cpu_bf16_autocast
 
 
 def segment_softmax(scores: torch.Tensor, index: torch.Tensor, num_segments: int) -> torch.Tensor:
@@ -50,10 +50,10 @@ def fused_attention(
     q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, mask: torch.Tensor | None, dropout_p: float
 ) -> torch.Tensor:
     """``F.scaled_dot_product_attention``, in float32 on CPU even under bf16 autocast: the CPU
-    kernel's bf16 backward is ~6× slower than its float32 one at the decoder's shapes (762 × 4 heads
-    × 36 × 16: 177 against 28 ms forward + backward on 2 cores), and these products are a small part
-    of the FLOPs."""
-    if q.device.type == "cpu" and torch.is_autocast_enabled("cpu"):
+    kernel's bf16 forward + backward is ~7× slower than its float32 one at the decoder's shapes
+    (762 × 4 heads × 36 × 16: 192 against 27.5 ms on 2 cores, ``benchmarks/bench_bf16_kernels.py``),
+    and these products are a small part of the FLOPs."""
+    if q.device.type == "cpu" and cpu_bf16_autocast():
         with torch.autocast("cpu", enabled=False):
             return F.scaled_dot_product_attention(
                 q.float(), k.float(), v.float(), attn_mask=mask, dropout_p=dropout_p

@@ -1,9 +1,10 @@
 """``nn.Linear`` with its rows padded to a few sizes under CPU bf16 autocast.
 
 On CPU, bf16 matmuls run in oneDNN, which builds (JIT-compiles) a kernel for every new matrix shape:
-about 3.4 ms for a 27,432 × 64 × 256 product that then runs in 1 ms (fp32 MKL builds nothing). The
-row count of every token-wise layer is the batch's number of agents, edges or queries, new in every
-batch, so without padding a bf16 `paper` step spent ~3 s of its ~7 s building kernels. Padding the
+a 27,432 × 64 × 256 product takes 5.6 ms on a new shape and 1.0 ms on a seen one
+(``benchmarks/bench_bf16_kernels.py``, 2 cores; fp32 MKL builds nothing). The row count of every
+token-wise layer is the batch's number of agents, edges or queries, new in every batch, and a step
+makes ~900 matmuls, so without padding a bf16 step spends seconds building kernels. Padding the
 rows up to one of 4 sizes per octave (at most 25 % more rows) makes the shapes repeat, and the
 kernels are built once per size. Rows are independent, so the real rows' outputs are unchanged.
 """
@@ -26,6 +27,7 @@ def padded_rows(rows: int) -> int:
 
 
 def cpu_bf16_autocast() -> bool:
+    """Whether the code runs inside CPU autocast to bf16 (the only low precision CPU autocast has here)."""
     return torch.is_autocast_enabled("cpu") and torch.get_autocast_dtype("cpu") == torch.bfloat16
 
 
