@@ -1,19 +1,24 @@
 """Loss balance: each loss term's gradient norm on the shared encoder, after a warm-up of real training.
 
-    python benchmarks/bench_grad_balance.py --data DIR [--preset small] [--horizon 60] [--warmup 150]
-        [--measure 8] [--set trajectory_query=reference --set pivot_grad=gain ...] [--seed 0]
+    python benchmarks/bench_grad_balance.py --data DIR [--preset small | --config RUN.toml] [--horizon 60]
+        [--warmup 150 | --at 100 500 1000] [--measure 8] [--set trajectory_query=reference ...] [--seed 0]
 
-Trains ``--warmup`` optimizer steps exactly as ``pctp-sumo train`` does (AdamW, the preset's lr,
-linear warm-up then cosine over the warm-up steps, gradient clipping), counting the steps on which
-clipping was active (total gradient norm above ``grad_clip``, or above the ``--clip-quantile`` of the
-norms so far). Then, on ``--measure`` further train
-batches, each term of ``model.loss`` is backpropagated alone and the L2 norm of its gradient over the
-encoder's parameters is recorded. Prints the mean norm per term, the largest/smallest ratio (aim: at
-most 5x), the classification residual (how far the mode probabilities are from their target), its
-coherence (how much of what reaches the encoder through the K logits cancels in their sum) and,
-on the first ``--val`` val scenes, the min-over-modes error at 1 s and minFDE_6 at the
-horizon, so that settings (e.g. level weights) can be compared on the same runs. ``--set`` overrides
-``ModelConfig`` fields (``key=value``, values parsed as TOML, e.g. ``--set 'pivot_schedule=[1,3,6]'``).
+Trains ``--warmup`` optimizer steps exactly as ``pctp-sumo train`` does (AdamW, the config's lr and
+batch, linear warm-up then cosine over the warm-up steps, gradient clipping), counting the steps on
+which clipping was active (total gradient norm above ``grad_clip``, or above the ``--clip-quantile``
+of the norms so far). Then, on ``--measure`` further train batches, each term of ``model.loss`` is
+backpropagated alone and the L2 norm of its gradient over the encoder's parameters is recorded.
+Prints the mean norm per term, the largest/smallest ratio (aim: at most 5x), the classification
+residual (how far the mode probabilities are from their target), its coherence (how much of what
+reaches the encoder through the K logits cancels in their sum) and, on the first ``--val`` val
+scenes, the min-over-modes error at 1 s and minFDE_6 at the horizon, so that settings (e.g. level
+weights) can be compared on the same runs. ``--set`` overrides ``ModelConfig`` fields
+(``key=value``, values parsed as TOML, e.g. ``--set 'pivot_schedule=[1,3,6]'``).
+
+``--at S1 S2 …`` measures along one run instead, whose schedule spans the largest count (with
+``--config eval/train/betanll_6s.toml --at 100 250 500 1000``: a horizon-study cell's training), and
+ends with one line per point. The measured batches are drawn from the training order, so the run
+after the first point sees its batches later than ``pctp-sumo train`` would.
 """
 
 from __future__ import annotations
@@ -35,7 +40,7 @@ from pctp_sumo.data.cache import open_split
 from pctp_sumo.model import ModelConfig, build_model
 from pctp_sumo.model.losses import mixture_nll
 from pctp_sumo.training.balance import LossBalance, encoder_grad_norms, encoder_grads, encoder_params
-from pctp_sumo.training.config import preset
+from pctp_sumo.training.config import resolve_config
 from pctp_sumo.training.loop import clip_gradients, cosine_lambda, param_groups
 
 
@@ -145,12 +150,56 @@ def first_second_errors(model, scenes, horizon: int, batch_size: int = 32) -> tu
     return float(np.mean(at_1s)), float(np.mean(fde))
 
 
+def _next(batches, loader):
+    """The next batch, starting a new pass over ``loader`` when one ends."""
+    batch = next(batches, None)
+    if batch is None:
+        batches = iter(loader)
+        batch = next(batches)
+    return batch, batches
+
+
+def measure_point(model, batches, loader, n: int, multipliers: dict[str, float]):
+    """Each term's mean encoder gradient norm and signal over ``n`` batches, with the classification
+    residual and coherence: (means, signals, residual, coherence, batches)."""
+    per_term: dict[str, list[float]] = {}
+    grad_sums: dict[str, torch.Tensor] = {}
+    residuals: list[float] = []
+    coherences: list[float] = []
+    for _ in range(n):
+        batch, batches = _next(batches, loader)
+        grads, residual, coherence = measure_batch(model, batch, multipliers)
+        for k, g in grads.items():
+            per_term.setdefault(k, []).append(float(g.norm()))
+            grad_sums[k] = grad_sums[k] + g if k in grad_sums else g.clone()
+        residuals.append(residual)
+        coherences.append(coherence)
+    means = {k: float(np.mean(v)) for k, v in per_term.items()}
+    signal = {k: signal_norm(grad_sums[k], float(np.sum(np.square(per_term[k]))), n) for k in per_term}
+    return means, signal, float(np.mean(residuals)), float(np.nanmean(coherences)), batches
+
+
+def spread(values: dict[str, float]) -> tuple[float, str, str]:
+    """Largest / smallest of the positive values, and which terms those are."""
+    live = {k: v for k, v in values.items() if v > 0}
+    hi, lo = max(live, key=live.get), min(live, key=live.get)
+    return live[hi] / live[lo], hi, lo
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, required=True)
-    ap.add_argument("--preset", default="small")
-    ap.add_argument("--horizon", type=int, default=60)
+    ap.add_argument("--preset", "--config", default="small", help="a preset or a run config TOML")
+    ap.add_argument("--horizon", type=int, default=None, help="future steps (default: the config's)")
     ap.add_argument("--warmup", type=int, default=150, help="optimizer steps before measuring")
+    ap.add_argument(
+        "--at",
+        type=int,
+        nargs="+",
+        default=None,
+        help="measure after each of these step counts of one run (its schedule spans the largest); "
+        "replaces --warmup",
+    )
     ap.add_argument("--measure", type=int, default=8, help="batches whose per-term gradients are measured")
     ap.add_argument("--val", type=int, default=200, help="val scenes for the error check (0 = skip)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
@@ -168,7 +217,10 @@ def main() -> None:
     ap.add_argument("--clip-quantile", type=float, default=0.0, help="as [train] grad_clip_quantile")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    run = preset(args.preset)
+    points = sorted(set(args.at)) if args.at else [args.warmup]
+    total = points[-1]
+    run = resolve_config(args.preset)
+    args.horizon = args.horizon or run.train.horizon or 60
     t = run.train
     if args.grad_clip is not None:
         t = dataclasses.replace(t, grad_clip=args.grad_clip)
@@ -178,10 +230,11 @@ def main() -> None:
         t = dataclasses.replace(t, grad_clip_quantile=args.clip_quantile)
     cfg = load_dataclass(ModelConfig, {**to_dict(run.model), **_overrides(args.set)}, "--set", "model")
     scenes = open_split(args.data, "train")
+    val = open_split(args.data, "val") if args.val else None
     torch.manual_seed(args.seed)
     model = build_model(cfg, num_history=scenes.num_history, horizon=args.horizon)
     opt = torch.optim.AdamW(param_groups(model, t.weight_decay), lr=t.lr)
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, cosine_lambda(args.warmup, t.warmup_steps))
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, cosine_lambda(total, t.warmup_steps))
     loader = DataLoader(
         scenes,
         batch_size=t.batch_size,
@@ -195,78 +248,71 @@ def main() -> None:
     norms: list[float] = []
     was_clipped: list[bool] = []
     history: list[float] = []  # for --clip-quantile, as the training loop keeps it
-    model.train()
-    while steps < args.warmup:
-        batch = next(batches, None)
-        if batch is None:
-            batches = iter(loader)
-            continue
-        if balance is not None and steps % args.balance_every == 0:
-            balance.update(encoder_grad_norms(model, model.loss_terms(batch, model(batch))))
-        loss, _ = model.loss(batch, model(batch), balance.weights() if balance is not None else None)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        norm, limit = clip_gradients(model, t, history)
-        norms.append(norm)
-        was_clipped.append(norm > limit)
-        opt.step()
-        sched.step()
-        steps += 1
-    per_term: dict[str, list[float]] = {}
-    grad_sums: dict[str, torch.Tensor] = {}
-    residuals: list[float] = []
-    coherences: list[float] = []
-    for _ in range(args.measure):
-        batch = next(batches, None)
-        if batch is None:
-            batches = iter(loader)
-            batch = next(batches)
-        grads, residual, coherence = measure_batch(model, batch, balance.weights() if balance else {})
-        for k, g in grads.items():
-            per_term.setdefault(k, []).append(float(g.norm()))
-            grad_sums[k] = grad_sums[k] + g if k in grad_sums else g.clone()
-        residuals.append(residual)
-        coherences.append(coherence)
     changed = {k: v for k, v in _overrides(args.set).items()}
     if balance is not None:
         changed["loss_balance"] = f"grad_norm every {args.balance_every}"
     if args.batch is not None:
         changed["batch"] = args.batch
-    clipped = sum(was_clipped)
     q = t.grad_clip_quantile
     clip = f"grad_clip_quantile = {q}" if q else f"grad_clip = {t.grad_clip}"
     print(
-        f"{cfg.method} {args.preset} horizon {args.horizon} seed {args.seed} {changed or ''}: "
-        f"{args.warmup} warm-up steps, clipping ({clip}) active on {clipped} of them "
-        f"({100 * clipped / max(1, steps):.0f} %; last 50: "
-        f"{100 * np.mean(was_clipped[-50:]):.0f} %); median total norm "
-        f"{np.median(norms[-50:]):.2f}"
+        f"{cfg.method} {args.preset} horizon {args.horizon} seed {args.seed} {changed or ''}: batch "
+        f"{t.batch_size}, lr {t.lr}, warm-up {t.warmup_steps} then cosine over {total} steps, {clip}"
     )
-    means = {k: float(np.mean(v)) for k, v in per_term.items()}
-    n = args.measure
-    signal = {k: signal_norm(grad_sums[k], float(np.sum(np.square(per_term[k]))), n) for k in per_term}
-    for k, v in means.items():
-        mult = f"  (balance multiplier {balance.multipliers.get(k, 1.0):.3f})" if balance else ""
-        print(f"  {k:14s} encoder grad norm {v:9.4f}, signal |E g| {signal[k]:9.4f}{mult}")
-    nonzero = [v for v in means.values() if v > 0]
-    print(f"  largest / smallest term: {max(nonzero) / min(nonzero):.2f}x (aim <= 5x)")
-    live = [v for v in signal.values() if v > 0]
-    if len(live) == len(signal) and live:
-        print(f"  largest / smallest signal |E g| over the {n} batches: {max(live) / min(live):.2f}x")
-    else:
-        print(f"  signal |E g|: the noise hides it for some term at {n} batches (estimate 0)")
-    print(f"  classification residual |softmax(pi) - posterior|_1 per agent: {np.mean(residuals):.3f} (of 2)")
-    print(
-        "  classification coherence |sum_k G_k| / sum_k |G_k| over the K logits' encoder gradients: "
-        f"{np.nanmean(coherences):.3f} (0: they cancel, 1: they add up)"
-    )
-    if args.val:
-        val = open_split(args.data, "val")
-        err1, fde = first_second_errors(model, Subset(val, range(min(args.val, len(val)))), args.horizon)
-        print(
-            f"  val ({min(args.val, len(val))} scenes, focal): min-over-modes error at 1 s {err1:.3f} m, "
-            f"minFDE_6 {fde:.3f} m"
+    summary = []
+    model.train()
+    for point in points:
+        while steps < point:
+            batch, batches = _next(batches, loader)
+            if balance is not None and steps % args.balance_every == 0:
+                balance.update(encoder_grad_norms(model, model.loss_terms(batch, model(batch))))
+            loss, _ = model.loss(batch, model(batch), balance.weights() if balance is not None else None)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            norm, limit = clip_gradients(model, t, history)
+            norms.append(norm)
+            was_clipped.append(norm > limit)
+            opt.step()
+            sched.step()
+            steps += 1
+        n = args.measure
+        means, signal, residual, coherence, batches = measure_point(
+            model, batches, loader, n, balance.weights() if balance else {}
         )
+        clipped = sum(was_clipped)
+        print(
+            f"after {steps} steps: clipping active on {clipped} of them "
+            f"({100 * clipped / max(1, steps):.0f} %; last 50: {100 * np.mean(was_clipped[-50:]):.0f} %); "
+            f"median total norm {np.median(norms[-50:]):.2f}"
+        )
+        for k, v in means.items():
+            mult = f"  (balance multiplier {balance.multipliers.get(k, 1.0):.3f})" if balance else ""
+            print(f"  {k:14s} encoder grad norm {v:9.4f}, signal |E g| {signal[k]:9.4f}{mult}")
+        ratio, hi, lo = spread(means)
+        print(f"  largest / smallest term: {ratio:.2f}x ({hi} / {lo}; aim <= 5x)")
+        live = [v for v in signal.values() if v > 0]
+        if len(live) == len(signal) and live:
+            print(f"  largest / smallest signal |E g| over the {n} batches: {max(live) / min(live):.2f}x")
+        else:
+            print(f"  signal |E g|: the noise hides it for some term at {n} batches (estimate 0)")
+        print(f"  classification residual |softmax(pi) - posterior|_1 per agent: {residual:.3f} (of 2)")
+        print(
+            "  classification coherence |sum_k G_k| / sum_k |G_k| over the K logits' encoder gradients: "
+            f"{coherence:.3f} (0: they cancel, 1: they add up)"
+        )
+        row = [steps, f"{ratio:.1f}x ({hi} / {lo})", f"{100 * np.mean(was_clipped[-50:]):.0f} %"]
+        if val is not None:
+            err1, fde = first_second_errors(model, Subset(val, range(min(args.val, len(val)))), args.horizon)
+            print(
+                f"  val ({min(args.val, len(val))} scenes, focal): min-over-modes error at 1 s {err1:.3f} m, "
+                f"minFDE_6 {fde:.3f} m"
+            )
+            row.append(f"{err1:.2f} / {fde:.2f} m")
+        summary.append(row)
+    if len(points) > 1:
+        print("\nsteps | largest / smallest encoder gradient | clipped (last 50 steps) | val 1 s / minFDE_6")
+        for row in summary:
+            print(" | ".join(str(c) for c in row))
 
 
 if __name__ == "__main__":

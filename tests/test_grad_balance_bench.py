@@ -56,3 +56,8 @@ def test_signal_norm_sees_through_the_noise(bench) -> None:
     assert raw > 10  # one batch's norm is mostly its noise
     sq = sum(float(g.pow(2).sum()) for g in grads)
     assert bench.signal_norm(sum(grads), sq, len(grads)) == pytest.approx(5.0, abs=0.5)
+
+
+def test_spread_names_the_extremes_and_skips_zero_terms(bench) -> None:
+    ratio, hi, lo = bench.spread({"pivot_1": 2.0, "traj": 0.5, "cls": 4.0, "unused": 0.0})
+    assert (ratio, hi, lo) == (8.0, "cls", "traj")
