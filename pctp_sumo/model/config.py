@@ -250,6 +250,12 @@ class ModelConfig:
     trajectory term's signal is 0.42 of 0.55. So which term is "smallest" depends on the measure and
     the batch size; by signal the terms are 39× (batch 16) and 8.4× (batch 4) apart.
 
+    Along a study cell's own 1,000 steps (``bench_grad_balance.py --config eval/train/betanll_6s.toml
+    --at 100 250 500 1000 --measure 20``, seed 0, 18 Dec; the table is in the README) the largest /
+    smallest term is 16.8, 6.2, 11.0, 16.3× at 3 s, 39.8, 6.9, 4.5, 6.5× at 6 s, 13.5, 2.4, 4.3, 3.4×
+    at 9 s and 3.5, 6.4, 2.9, 3.6× at 12 s, with clipping active on every step: the classification
+    term starts as the least and ends as the largest at 3–9 s, the trajectory term then the least.
+
     Two more defaults keep its cost near QCNet's: the pivot block has ``num_pivot_layers = 1``
     cross-attention layer per pass (reference: 2) and the trajectory is decoded ``one_shot`` (the
     reference's shipped config; its compiled config uses ``recurrent``).
