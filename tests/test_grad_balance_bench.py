@@ -61,3 +61,18 @@ def test_signal_norm_sees_through_the_noise(bench) -> None:
 def test_spread_names_the_extremes_and_skips_zero_terms(bench) -> None:
     ratio, hi, lo = bench.spread({"pivot_1": 2.0, "traj": 0.5, "cls": 4.0, "unused": 0.0})
     assert (ratio, hi, lo) == (8.0, "cls", "traj")
+
+
+def test_measures_at_each_point_of_one_run(bench, tmp_path, write_dataset, monkeypatch, capsys) -> None:
+    data = write_dataset(tmp_path / "ds", {"train": 4, "val": 1})
+    cfg = tmp_path / "run.toml"
+    cfg.write_text('preset = "tiny"\n[train]\nbatch_size = 2\nhorizon = 30\n')
+    argv = ["bench", "--data", str(data), "--config", str(cfg), "--at", "2", "1"]
+    argv += ["--measure", "2", "--val", "1"]
+    monkeypatch.setattr("sys.argv", argv)
+    bench.main()
+    out = capsys.readouterr().out
+    assert "horizon 30" in out and "batch 2" in out and "cosine over 2 steps" in out
+    assert out.index("after 1 steps") < out.index("after 2 steps")
+    rows = out.split("steps | largest / smallest")[1].strip().splitlines()[1:]
+    assert [r.split(" | ")[0] for r in rows] == ["1", "2"]
