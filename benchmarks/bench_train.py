@@ -98,6 +98,10 @@ def worker(args: argparse.Namespace) -> None:
     torch.set_num_threads(args.threads)
     scenes = open_split(args.data, "train")
     run = preset(args.presets[0])
+    if getattr(run.train, "keep_freed_memory", False):  # as that tree's training does
+        from pctp_sumo.training.memory import keep_freed_memory
+
+        keep_freed_memory()
     if args.precision and hasattr(run.train, "precision"):  # a revision without it prints fp32
         run = dataclasses.replace(run, train=dataclasses.replace(run.train, precision=args.precision))
     loader = DataLoader(

@@ -3,6 +3,10 @@ model against the eager one, and the one-line refusals of an unsupported precisi
 
 from __future__ import annotations
 
+import platform
+import subprocess
+import sys
+
 import pytest
 import torch
 
@@ -313,3 +317,32 @@ def test_linear_pads_rows_under_cpu_bf16_autocast_without_changing_them():
     (g_want,) = torch.autograd.grad(want.float().sum(), x)
     torch.testing.assert_close(g, g_want)
     torch.testing.assert_close(layer(x), plain(x))  # fp32: no padding
+
+
+_CHURN = """
+import resource
+import numpy as np
+from pctp_sumo.training.memory import keep_freed_memory
+
+def faults_of_churn():
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(5):
+        block = np.ones(64 << 20, dtype=np.uint8)  # 64 MiB: above glibc's largest mmap threshold
+        del block
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+
+default = faults_of_churn()
+assert keep_freed_memory()
+faults_of_churn()  # the first block after the switch is carved from the heap once
+print(default, faults_of_churn())
+"""
+
+
+@pytest.mark.skipif(
+    not sys.platform.startswith("linux") or platform.libc_ver()[0] != "glibc", reason="glibc's mallopt"
+)
+def test_kept_memory_is_reused_without_page_faults():
+    # its own process: the setting is process-wide
+    out = subprocess.run([sys.executable, "-c", _CHURN], capture_output=True, text=True, check=True)
+    default, kept = map(int, out.stdout.split())
+    assert default > 0 and kept * 4 < default, (default, kept)

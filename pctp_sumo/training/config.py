@@ -62,6 +62,10 @@ class TrainConfig:
     # emulates bf16 and the step is slower; training.loop.resolve_precision has the measurements).
     precision: Precision = "fp32"
     compile: bool = False  # torch.compile the model (dynamic shapes); eager with a log line if it cannot
+    # Keep memory a step frees for the next step (glibc malloc: no mmap for large blocks, trim above 2
+    # GiB; pctp_sumo.training.memory): no page faults on every step's large tensors, for a higher peak
+    # resident size; process-wide from the run's start on. False: the C library's defaults.
+    keep_freed_memory: bool = True
     # "fixed": the loss terms at their ModelConfig weights. "grad_norm": each term's weight also times a
     # multiplier that equalises the terms' gradients on the encoder, re-measured every balance_every
     # steps (pctp_sumo.training.balance).
