@@ -96,12 +96,17 @@ def worker(args: argparse.Namespace) -> None:
     from pctp_sumo.training.config import preset
 
     torch.set_num_threads(args.threads)
-    scenes = open_split(args.data, "train")
     run = preset(args.presets[0])
-    if getattr(run.train, "keep_freed_memory", False):  # as that tree's training does
+    # as that tree's training does, before the first large tensor (the allocator reads THP once)
+    if getattr(run.train, "keep_freed_memory", False):
         from pctp_sumo.training.memory import keep_freed_memory
 
         keep_freed_memory()
+    if getattr(run.train, "huge_pages", False):
+        from pctp_sumo.training.memory import use_huge_pages
+
+        use_huge_pages()
+    scenes = open_split(args.data, "train")
     if args.precision and hasattr(run.train, "precision"):  # a revision without it prints fp32
         run = dataclasses.replace(run, train=dataclasses.replace(run.train, precision=args.precision))
     loader = DataLoader(

@@ -3,9 +3,11 @@ model against the eager one, and the one-line refusals of an unsupported precisi
 
 from __future__ import annotations
 
+import os
 import platform
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 import torch
@@ -346,3 +348,38 @@ def test_kept_memory_is_reused_without_page_faults():
     out = subprocess.run([sys.executable, "-c", _CHURN], capture_output=True, text=True, check=True)
     default, kept = map(int, out.stdout.split())
     assert default > 0 and kept * 4 < default, (default, kept)
+
+
+_HUGE = """
+import sys
+import torch
+from pctp_sumo.training.memory import use_huge_pages
+
+def anon_huge_kib():
+    for line in open("/proc/self/smaps_rollup"):
+        if line.startswith("AnonHugePages:"):
+            return int(line.split()[1])
+
+if sys.argv[1] == "on":
+    assert use_huge_pages()
+before = anon_huge_kib()
+x = torch.ones(16 << 20)  # 64 MiB
+print(anon_huge_kib() - before)
+"""
+THP_MODE = Path("/sys/kernel/mm/transparent_hugepage/enabled")
+
+
+@pytest.mark.skipif(
+    not Path("/proc/self/smaps_rollup").exists()
+    or not THP_MODE.exists()
+    or "[madvise]" not in THP_MODE.read_text(),
+    reason="needs transparent huge pages on request (madvise mode)",
+)
+def test_huge_pages_back_large_tensors():
+    def huge_kib(mode: str) -> int:  # each in its own process: PyTorch reads the setting once
+        env = {k: v for k, v in os.environ.items() if k != "THP_MEM_ALLOC_ENABLE"}
+        cmd = [sys.executable, "-c", _HUGE, mode]
+        return int(subprocess.run(cmd, capture_output=True, text=True, check=True, env=env).stdout)
+
+    assert huge_kib("on") >= 32 << 10  # at least half of the 64 MiB tensor on 2 MiB pages
+    assert huge_kib("off") == 0

@@ -66,6 +66,9 @@ class TrainConfig:
     # GiB; pctp_sumo.training.memory): no page faults on every step's large tensors, for a higher peak
     # resident size; process-wide from the run's start on. False: the C library's defaults.
     keep_freed_memory: bool = True
+    # Tensors of 2 MiB and more on transparent huge pages (PyTorch's THP_MEM_ALLOC_ENABLE; the same
+    # module): fewer page faults and TLB misses. False: 4 KiB pages.
+    huge_pages: bool = True
     # "fixed": the loss terms at their ModelConfig weights. "grad_norm": each term's weight also times a
     # multiplier that equalises the terms' gradients on the encoder, re-measured every balance_every
     # steps (pctp_sumo.training.balance).

@@ -53,7 +53,7 @@ from pctp_sumo.training.checkpoint import (
     write_log_csv,
 )
 from pctp_sumo.training.config import PRECISIONS, RunConfig, TrainConfig, config_changes, resolve_config
-from pctp_sumo.training.memory import keep_freed_memory
+from pctp_sumo.training.memory import keep_freed_memory, use_huge_pages
 from pctp_sumo.training.predict import collect_predictions
 from pctp_sumo.training.runinfo import read_run_info
 
@@ -240,6 +240,7 @@ def _train(
     _check_start(run, out, info, resume)
     torch.set_num_threads(t.threads or max(1, (os.cpu_count() or 1) // info.world_size))
     kept = t.keep_freed_memory and keep_freed_memory()
+    huge = t.huge_pages and use_huge_pages()
 
     train_set, val_set = _open_data(data, run, info, progress and info.is_main)
     horizon = _horizon(data, t, train_set, val_set)
@@ -260,6 +261,7 @@ def _train(
         f"{info.world_size} process(es) on {info.device}, {resolve_precision(t.precision, info.device)}"
         + (" (precision auto)" if t.precision == "auto" else "")
         + ("" if kept or not t.keep_freed_memory else "; train.keep_freed_memory: no glibc mallopt here")
+        + ("" if huge or not t.huge_pages else "; train.huge_pages: transparent huge pages are off here")
     )
     if not (bool(getattr(model, "trainable", True)) and n_params > 0):
         return _evaluate_only(model, val_set, horizon, run, out, info, log)

@@ -1,4 +1,5 @@
-"""Keep freed CPU memory in the process, so that a step's tensors do not page-fault every step.
+"""CPU memory settings for training: keep freed memory in the process, and back large tensors with
+huge pages, so that a step's tensors do not page-fault every step.
 
 glibc's malloc serves blocks above its mmap threshold (dynamic, at most 32 MiB) with a fresh
 ``mmap`` and unmaps them on ``free``, and gives the top of the heap back to the kernel once more
@@ -8,16 +9,24 @@ every step, so each step faults their pages in anew: at the ``paper`` preset on 
 With mmap off for large blocks and trimming only above 2 GiB, freed blocks are reused instead.
 The price is a higher peak resident size (``paper``: 8.6 against 7.3 GB), since what a step frees
 stays with the process.
+
+Transparent huge pages (2 MiB instead of 4 KiB) for tensors of 2 MiB and more cut the faults that
+remain, and the TLB misses: at ``paper`` 5.7 → 4.5–4.8 s/step on top of the above, ``small`` about
+1.05× (SPEED_PLAN). PyTorch's CPU allocator does this when ``THP_MEM_ALLOC_ENABLE=1``; it reads the
+variable once, at its first allocation of that size, so it must be set before the model is built.
 """
 
 from __future__ import annotations
 
 import ctypes
+import os
 import sys
+from pathlib import Path
 
 M_TRIM_THRESHOLD = -1  # glibc's mallopt parameter numbers (malloc.h)
 M_MMAP_MAX = -4
 TRIM_THRESHOLD = 2**31 - 1  # bytes of free heap top kept before trimming (mallopt takes an int)
+THP_MODE = Path("/sys/kernel/mm/transparent_hugepage/enabled")  # e.g. "always [madvise] never"
 
 
 def keep_freed_memory() -> bool:
@@ -31,3 +40,16 @@ def keep_freed_memory() -> bool:
         return False
     mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
     return mallopt(M_MMAP_MAX, 0) == 1 and mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD) == 1
+
+
+def use_huge_pages() -> bool:
+    """Have PyTorch's CPU allocator put tensors of 2 MiB and more on transparent huge pages (sets
+    ``THP_MEM_ALLOC_ENABLE=1`` unless the environment already sets it); False where the kernel has
+    them off or the variable says no. Effective only before the process's first such allocation."""
+    try:
+        if "[never]" in THP_MODE.read_text():
+            return False
+    except OSError:
+        return False
+    os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
+    return os.environ["THP_MEM_ALLOC_ENABLE"] == "1"
