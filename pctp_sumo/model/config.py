@@ -253,7 +253,8 @@ class ModelConfig:
     Along a study cell's own 1,000 steps (``bench_grad_balance.py --config eval/train/betanll_6s.toml
     --at 100 250 500 1000 --measure 20``, seed 0, 18 Dec; the table is in the README) the largest /
     smallest term is 16.8, 6.2, 11.0, 16.3× at 3 s, 39.8, 6.9, 4.5, 6.5× at 6 s, 13.5, 2.4, 4.3, 3.4×
-    at 9 s and 3.5, 6.4, 2.9, 3.6× at 12 s, with clipping active on every step: the classification
+    at 9 s and 3.5, 6.4, 2.9, 3.6× at 12 s (seed 1: 18.1, 20.5, 10.7, 17.9× at 3 s and 19.0, 3.9, 5.4,
+    6.4× at 6 s), with clipping active on every step: the classification
     term starts as the least and ends as the largest at 3–9 s, the trajectory term then the least.
 
     Two more defaults keep its cost near QCNet's: the pivot block has ``num_pivot_layers = 1``
