@@ -7,13 +7,14 @@ than the trim threshold is free there. A training step allocates and frees the s
 every step, so each step faults their pages in anew: at the ``paper`` preset on 2 cores, batch 4,
 1.19 M minor page faults and 4.5 s of system CPU time per 8.3 s step (``benchmarks/SPEED_PLAN.md``).
 With mmap off for large blocks and trimming only above 2 GiB, freed blocks are reused instead.
-The price is a higher peak resident size (``paper``: 8.6 against 7.3 GB), since what a step frees
-stays with the process.
+The price is a higher peak resident size (``paper``: 8.6 against 7.1 GB), since what a step frees
+stays with the process; with huge pages as well, 7.3 GB.
 
 Transparent huge pages (2 MiB instead of 4 KiB) for tensors of 2 MiB and more cut the faults that
-remain, and the TLB misses: at ``paper`` 5.7 → 4.5–4.8 s/step on top of the above, ``small`` about
-1.05× (SPEED_PLAN). PyTorch's CPU allocator does this when ``THP_MEM_ALLOC_ENABLE=1``; it reads the
-variable once, at its first allocation of that size, so it must be set before the model is built.
+remain, and the TLB misses: at ``paper`` 5.7 → 4.5–4.8 s/step on top of the above, ``small`` at
+batch 32 about 1.05×, nothing measurable at batch 4 on one thread (SPEED_PLAN). PyTorch's CPU
+allocator does this when ``THP_MEM_ALLOC_ENABLE=1``; it reads the variable once, at its first
+allocation of that size, so it must be set before the model is built.
 """
 
 from __future__ import annotations
