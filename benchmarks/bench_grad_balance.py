@@ -186,6 +186,32 @@ def spread(values: dict[str, float]) -> tuple[float, str, str]:
     return live[hi] / live[lo], hi, lo
 
 
+def print_point(steps, norms, was_clipped, means, signal, residual, coherence, n: int, balance) -> None:
+    """What one measuring point found: clipping so far, each term's norm and signal, their spread,
+    and the classification residual and coherence."""
+    clipped = sum(was_clipped)
+    print(
+        f"after {steps} steps: clipping active on {clipped} of them "
+        f"({100 * clipped / max(1, steps):.0f} %; last 50: {100 * np.mean(was_clipped[-50:]):.0f} %); "
+        f"median total norm {np.median(norms[-50:]):.2f}"
+    )
+    for k, v in means.items():
+        mult = f"  (balance multiplier {balance.multipliers.get(k, 1.0):.3f})" if balance else ""
+        print(f"  {k:14s} encoder grad norm {v:9.4f}, signal |E g| {signal[k]:9.4f}{mult}")
+    ratio, hi, lo = spread(means)
+    print(f"  largest / smallest term: {ratio:.2f}x ({hi} / {lo}; aim <= 5x)")
+    live = [v for v in signal.values() if v > 0]
+    if len(live) == len(signal) and live:
+        print(f"  largest / smallest signal |E g| over the {n} batches: {max(live) / min(live):.2f}x")
+    else:
+        print(f"  signal |E g|: the noise hides it for some term at {n} batches (estimate 0)")
+    print(f"  classification residual |softmax(pi) - posterior|_1 per agent: {residual:.3f} (of 2)")
+    print(
+        "  classification coherence |sum_k G_k| / sum_k |G_k| over the K logits' encoder gradients: "
+        f"{coherence:.3f} (0: they cancel, 1: they add up)"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, required=True)
@@ -228,7 +254,8 @@ def main() -> None:
         t = dataclasses.replace(t, batch_size=args.batch)
     if args.clip_quantile:
         t = dataclasses.replace(t, grad_clip_quantile=args.clip_quantile)
-    cfg = load_dataclass(ModelConfig, {**to_dict(run.model), **_overrides(args.set)}, "--set", "model")
+    overrides = _overrides(args.set)
+    cfg = load_dataclass(ModelConfig, {**to_dict(run.model), **overrides}, "--set", "model")
     scenes = open_split(args.data, "train")
     val = open_split(args.data, "val") if args.val else None
     torch.manual_seed(args.seed)
@@ -248,7 +275,7 @@ def main() -> None:
     norms: list[float] = []
     was_clipped: list[bool] = []
     history: list[float] = []  # for --clip-quantile, as the training loop keeps it
-    changed = {k: v for k, v in _overrides(args.set).items()}
+    changed = dict(overrides)
     if balance is not None:
         changed["loss_balance"] = f"grad_norm every {args.balance_every}"
     if args.batch is not None:
@@ -275,31 +302,11 @@ def main() -> None:
             opt.step()
             sched.step()
             steps += 1
-        n = args.measure
         means, signal, residual, coherence, batches = measure_point(
-            model, batches, loader, n, balance.weights() if balance else {}
+            model, batches, loader, args.measure, balance.weights() if balance else {}
         )
-        clipped = sum(was_clipped)
-        print(
-            f"after {steps} steps: clipping active on {clipped} of them "
-            f"({100 * clipped / max(1, steps):.0f} %; last 50: {100 * np.mean(was_clipped[-50:]):.0f} %); "
-            f"median total norm {np.median(norms[-50:]):.2f}"
-        )
-        for k, v in means.items():
-            mult = f"  (balance multiplier {balance.multipliers.get(k, 1.0):.3f})" if balance else ""
-            print(f"  {k:14s} encoder grad norm {v:9.4f}, signal |E g| {signal[k]:9.4f}{mult}")
+        print_point(steps, norms, was_clipped, means, signal, residual, coherence, args.measure, balance)
         ratio, hi, lo = spread(means)
-        print(f"  largest / smallest term: {ratio:.2f}x ({hi} / {lo}; aim <= 5x)")
-        live = [v for v in signal.values() if v > 0]
-        if len(live) == len(signal) and live:
-            print(f"  largest / smallest signal |E g| over the {n} batches: {max(live) / min(live):.2f}x")
-        else:
-            print(f"  signal |E g|: the noise hides it for some term at {n} batches (estimate 0)")
-        print(f"  classification residual |softmax(pi) - posterior|_1 per agent: {residual:.3f} (of 2)")
-        print(
-            "  classification coherence |sum_k G_k| / sum_k |G_k| over the K logits' encoder gradients: "
-            f"{coherence:.3f} (0: they cancel, 1: they add up)"
-        )
         row = [steps, f"{ratio:.1f}x ({hi} / {lo})", f"{100 * np.mean(was_clipped[-50:]):.0f} %"]
         if val is not None:
             err1, fde = first_second_errors(model, Subset(val, range(min(args.val, len(val)))), args.horizon)
@@ -310,7 +317,8 @@ def main() -> None:
             row.append(f"{err1:.2f} / {fde:.2f} m")
         summary.append(row)
     if len(points) > 1:
-        print("\nsteps | largest / smallest encoder gradient | clipped (last 50 steps) | val 1 s / minFDE_6")
+        val_column = " | val 1 s / minFDE_6" if val is not None else ""
+        print(f"\nsteps | largest / smallest encoder gradient | clipped (last 50 steps){val_column}")
         for row in summary:
             print(" | ".join(str(c) for c in row))
 

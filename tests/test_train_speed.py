@@ -24,6 +24,7 @@ from pctp_sumo.training.loop import (
     compiled,
     param_groups,
 )
+from pctp_sumo.training.memory import THP_MODE
 
 # Tolerance of one bf16 step against fp32 on the tiny model: bf16 keeps 8 mantissa bits (relative
 # rounding 2^-9 ≈ 0.2 %) in every matmul, so after a whole forward the loss agrees to ~1 % and each
@@ -366,7 +367,6 @@ before = anon_huge_kib()
 x = torch.ones(16 << 20)  # 64 MiB
 print(anon_huge_kib() - before)
 """
-THP_MODE = Path("/sys/kernel/mm/transparent_hugepage/enabled")
 
 
 @pytest.mark.skipif(
