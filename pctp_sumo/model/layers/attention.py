@@ -20,6 +20,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from pctp_sumo.model.layers.dropout import Dropout
 from pctp_sumo.model.layers.linear import Linear, cpu_bf16_autocast
 
 
@@ -80,11 +81,11 @@ class AttentionLayer(nn.Module):
         self.to_s = Linear(hidden_dim, inner)
         self.to_g = Linear(inner + hidden_dim, inner)
         self.to_out = Linear(inner, hidden_dim)
-        self.attn_drop = nn.Dropout(dropout)
+        self.attn_drop = Dropout(dropout)
         self.ff_mlp = nn.Sequential(
             Linear(hidden_dim, hidden_dim * 4),
             nn.ReLU(inplace=True),
-            nn.Dropout(dropout),
+            Dropout(dropout),
             Linear(hidden_dim * 4, hidden_dim),
         )
         self.norm_src = nn.LayerNorm(hidden_dim)
