@@ -43,7 +43,8 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    print(f"{args.threads} threads, p = {args.p}; forward + backward, fastest of {args.rounds} alternated rounds")
+    rounds = f"fastest of {args.rounds} alternated rounds"
+    print(f"{args.threads} threads, p = {args.p}; forward + backward, {rounds}")
     print("shape: F.dropout ms, ours ms (speed-up)")
     for name, shape in SHAPES.items():
         x = torch.randn(shape, requires_grad=True)

@@ -232,11 +232,26 @@ def test_fourier_embedding_matches_its_formula_on_any_leading_shape():
     want = formula(x, cat)
     torch.testing.assert_close(out, want, rtol=1e-5, atol=1e-5)
     torch.testing.assert_close(emb(x.reshape(35, 3), [cat.reshape(35, 16)]), want.reshape(35, 16))
-    (g,) = torch.autograd.grad(out.sum(), x)
-    (g_want,) = torch.autograd.grad(want.sum(), x)
+    # gradients of the inputs and of the learnable frequencies (the hand-written backward)
+    g, g_freqs = torch.autograd.grad(out.square().sum(), [x, emb.freqs.weight])
+    g_want, g_freqs_want = torch.autograd.grad(want.square().sum(), [x, emb.freqs.weight])
     torch.testing.assert_close(g, g_want, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(g_freqs, g_freqs_want, rtol=1e-5, atol=1e-5)
+    assert g_freqs.abs().min() > 0
     with pytest.raises(ValueError, match="continuous or categorical"):
         emb(None, None)
+
+
+def test_fourier_features_backward_passes_gradcheck():
+    """The hand-written backward of the features (inputs and frequencies), in float64."""
+    from pctp_sumo.model.layers.fourier import fourier_features
+
+    torch.manual_seed(0)
+    c = torch.randn(3, 11, dtype=torch.float64, requires_grad=True)
+    freqs = torch.randn(3, 4, dtype=torch.float64, requires_grad=True)
+    assert fourier_features(c, freqs).shape == (3, 11, 9)
+    assert torch.autograd.gradcheck(fourier_features, (c, freqs))
+    assert torch.autograd.gradcheck(fourier_features, (c.detach(), freqs))  # inputs without grad
 
 
 def test_tokenwise_layers_equal_their_per_row_form():

@@ -2,6 +2,12 @@
 
 For each scalar ``x_i``: ``[cos 2πf x_i, sin 2πf x_i, x_i]`` → its own ``Linear → LN → ReLU → Linear``;
 the per-input results are summed, categorical embeddings added, then ``LN → ReLU → Linear``.
+
+The features are one autograd function (``fourier_features``): cos and sin are written straight into
+the feature matrix (no concatenation), and the backward reuses them (d cos = −sin, d sin = cos) with
+one product per element and a batched matmul for the frequencies' gradient, where autograd's chain
+would recompute sin and cos and make six passes over the (inputs × rows × bands) tensor. At ``paper``
+width the edge embeddings' features are the largest tensors of a step (3 × 125,741 edges × 129).
 """
 
 from __future__ import annotations
@@ -12,6 +18,42 @@ import torch
 from torch import nn
 
 from pctp_sumo.model.layers.linear import Linear
+
+
+class _FourierFeatures(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, c: torch.Tensor, freqs: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
+        d, rows = c.shape
+        bands = freqs.shape[1]
+        omega = freqs * (2 * math.pi)  # (D, F) angular frequencies
+        phase = c.unsqueeze(-1) * omega.unsqueeze(1)  # (D, R, F)
+        out = c.new_empty(d, rows, 2 * bands + 1)
+        torch.cos(phase, out=out[..., :bands])
+        torch.sin(phase, out=out[..., bands : 2 * bands])
+        out[..., 2 * bands] = c
+        ctx.save_for_backward(c, omega, out)
+        return out
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> tuple[torch.Tensor | None, torch.Tensor | None]:  # type: ignore[override]
+        c, omega, out = ctx.saved_tensors
+        bands = omega.shape[1]
+        cos, sin = out[..., :bands], out[..., bands : 2 * bands]
+        # d/dphase of (cos, sin) · grad = −sin · g_cos + cos · g_sin
+        g_phase = torch.addcmul(grad[..., bands : 2 * bands] * cos, grad[..., :bands], sin, value=-1.0)
+        g_c = g_freqs = None
+        if ctx.needs_input_grad[1]:  # Σ_rows g_phase · 2π c, as (D, 1, R) @ (D, R, F)
+            g_freqs = torch.bmm(c.unsqueeze(1), g_phase).squeeze(1) * (2 * math.pi)
+        if ctx.needs_input_grad[0]:
+            g_c = torch.bmm(g_phase, omega.unsqueeze(-1)).squeeze(-1) + grad[..., 2 * bands]
+        return g_c, g_freqs
+
+
+def fourier_features(c: torch.Tensor, freqs: torch.Tensor) -> torch.Tensor:
+    """``c`` (D, R): R rows of each of D inputs; ``freqs`` (D, F) → (D, R, 2F + 1) features
+    ``[cos 2πf c, sin 2πf c, c]`` per input and row, in float32 at least (float64 stays)."""
+    dtype = torch.promote_types(torch.promote_types(c.dtype, freqs.dtype), torch.float32)
+    return _FourierFeatures.apply(c.to(dtype), freqs.to(dtype))
 
 
 class FourierEmbedding(nn.Module):
@@ -50,9 +92,7 @@ class FourierEmbedding(nn.Module):
             x = torch.stack(categorical).sum(0)
         else:
             # input-major (input_dim, rows, 2F + 1): each input's features are one contiguous matrix
-            c = continuous.t().unsqueeze(-1)
-            x = c * self.freqs.weight.unsqueeze(1) * (2 * math.pi)
-            x = torch.cat([x.cos(), x.sin(), c], dim=-1)
+            x = fourier_features(continuous.t(), self.freqs.weight)
             # unbind: one stacked gradient in the backward, not one zero-filled copy of x per input
             x = sum(mlp(xi) for xi, mlp in zip(x.unbind(0), self.mlps))
             if categorical:
