@@ -147,9 +147,8 @@ def test_only_agents_valid_now_are_decoded(method, batch):
         pred_all = model(batch)
     hook.remove()
     assert seen[0].tolist() == (~off).nonzero().squeeze(1).tolist() and len(seen[1]) == len(off)
-    # the same rows in matrices of other sizes: the matmuls may sum in another order (~1e-5 here)
-    torch.testing.assert_close(pred.loc[~off], pred_all.loc[~off], rtol=1e-4, atol=1e-4)
-    torch.testing.assert_close(pred.pi[~off], pred_all.pi[~off], rtol=1e-4, atol=1e-4)
+    torch.testing.assert_close(pred.loc[~off], pred_all.loc[~off])
+    torch.testing.assert_close(pred.pi[~off], pred_all.pi[~off])
     assert (pred.loc[off] == 0).all() and (pred.scale[off] == 1).all() and (pred.pi[off] == 0).all()
     assert torch.isfinite(pred.loc[~off]).all()
     for level_loc, level_scale in pred.pivots:

@@ -232,23 +232,19 @@ def test_fourier_embedding_matches_its_formula_on_any_leading_shape():
     want = formula(x, cat)
     torch.testing.assert_close(out, want, rtol=1e-5, atol=1e-5)
     torch.testing.assert_close(emb(x.reshape(35, 3), [cat.reshape(35, 16)]), want.reshape(35, 16))
-    # gradients of the inputs and of every parameter (the hand-written backwards)
-    params = [x] + list(emb.parameters())
-    grads = torch.autograd.grad(out.square().sum(), params)
-    grads_want = torch.autograd.grad(want.square().sum(), params)
-    for (name, _), g, g_want in zip([("x", x)] + list(emb.named_parameters()), grads, grads_want):
-        torch.testing.assert_close(g, g_want, rtol=1e-5, atol=1e-5, msg=name)
-    assert grads[1].abs().min() > 0  # the frequencies
-    # under autocast the per-input modules run as they are: the same values, to bf16's precision
-    with torch.autocast("cpu", dtype=torch.bfloat16):
-        torch.testing.assert_close(emb(x, [cat]).float(), want, rtol=0.05, atol=0.05)
+    # gradients of the inputs and of the learnable frequencies (the hand-written backward)
+    g, g_freqs = torch.autograd.grad(out.square().sum(), [x, emb.freqs.weight])
+    g_want, g_freqs_want = torch.autograd.grad(want.square().sum(), [x, emb.freqs.weight])
+    torch.testing.assert_close(g, g_want, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(g_freqs, g_freqs_want, rtol=1e-5, atol=1e-5)
+    assert g_freqs.abs().min() > 0
     with pytest.raises(ValueError, match="continuous or categorical"):
         emb(None, None)
 
 
 def test_fourier_features_backward_passes_gradcheck():
-    """The hand-written backwards of the features and of the fused first layer, in float64."""
-    from pctp_sumo.model.layers.fourier import _FourierFirstLayer, fourier_features
+    """The hand-written backward of the features (inputs and frequencies), in float64."""
+    from pctp_sumo.model.layers.fourier import fourier_features
 
     torch.manual_seed(0)
     c = torch.randn(3, 11, dtype=torch.float64, requires_grad=True)
@@ -256,11 +252,6 @@ def test_fourier_features_backward_passes_gradcheck():
     assert fourier_features(c, freqs).shape == (3, 11, 9)
     assert torch.autograd.gradcheck(fourier_features, (c, freqs))
     assert torch.autograd.gradcheck(fourier_features, (c.detach(), freqs))  # inputs without grad
-    weight = torch.randn(3, 5, 9, dtype=torch.float64, requires_grad=True)
-    bias = torch.randn(3, 5, dtype=torch.float64, requires_grad=True)
-    assert _FourierFirstLayer.apply(c, freqs, weight, bias).shape == (3, 11, 5)
-    assert torch.autograd.gradcheck(_FourierFirstLayer.apply, (c, freqs, weight, bias))
-    assert torch.autograd.gradcheck(_FourierFirstLayer.apply, (c.detach(), freqs, weight, bias))
 
 
 def test_tokenwise_layers_equal_their_per_row_form():

@@ -3,13 +3,11 @@
 For each scalar ``x_i``: ``[cos 2πf x_i, sin 2πf x_i, x_i]`` → its own ``Linear → LN → ReLU → Linear``;
 the per-input results are summed, categorical embeddings added, then ``LN → ReLU → Linear``.
 
-Two autograd functions keep the (inputs × rows × bands) tensors few. ``fourier_features`` builds
-the feature matrix with cos and sin written into it (no concatenation) and a backward that reuses
-them (d cos = −sin, d sin = cos), where autograd's chain would recompute both and make six passes.
-Outside autocast, ``_FourierFirstLayer`` goes further: each input's first ``Linear`` is applied to
-cos and sin directly, so the feature matrix is never built, and the second layers' outputs are
-summed in place. At ``paper`` width the agent encoder's edge embeddings are the largest matmuls of a
-step (3 × 125,741 pl2a edges per batch of 4: one embedding's forward + backward is ~86 GFLOP).
+The features are one autograd function (``fourier_features``): cos and sin are written straight into
+the feature matrix (no concatenation), and the backward reuses them (d cos = −sin, d sin = cos) with
+one product per element and a batched matmul for the frequencies' gradient, where autograd's chain
+would recompute sin and cos and make six passes over the (inputs × rows × bands) tensor. At ``paper``
+width the edge embeddings' features are the largest tensors of a step (3 × 125,741 edges × 129).
 """
 
 from __future__ import annotations
@@ -58,59 +56,6 @@ def fourier_features(c: torch.Tensor, freqs: torch.Tensor) -> torch.Tensor:
     return _FourierFeatures.apply(c.to(dtype), freqs.to(dtype))
 
 
-class _FourierFirstLayer(torch.autograd.Function):
-    """Per input d: ``[cos φ, sin φ, c] @ W_dᵀ + b_d`` with φ = c ω_d, as matmuls on contiguous cos
-    and sin (the (D, R, 2F + 1) feature matrix is never built). One ``mm`` per input, not ``bmm``:
-    on CPU a float32 ``bmm`` of 3 × 125,741 × 64 by 64 × 128 took 152 ms against ~16 ms per input
-    for ``mm`` (2 threads)."""
-
-    @staticmethod
-    def forward(  # type: ignore[override]
-        ctx, c: torch.Tensor, omega: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor
-    ) -> torch.Tensor:
-        bands = omega.shape[1]
-        phase = c.unsqueeze(-1) * omega.unsqueeze(1)  # (D, R, F)
-        cos = phase.cos()
-        sin = phase.sin_()
-        w_cos, w_sin, w_c = weight[..., :bands], weight[..., bands : 2 * bands], weight[..., 2 * bands]
-        h = torch.addcmul(bias.unsqueeze(1), c.unsqueeze(-1), w_c.unsqueeze(1))  # (D, R, H)
-        for d in range(c.shape[0]):
-            h[d].addmm_(cos[d], w_cos[d].t()).addmm_(sin[d], w_sin[d].t())
-        ctx.save_for_backward(c, omega, weight, cos, sin)
-        return h
-
-    @staticmethod
-    def backward(ctx, grad: torch.Tensor) -> tuple[torch.Tensor | None, ...]:  # type: ignore[override]
-        c, omega, weight, cos, sin = ctx.saved_tensors
-        bands = omega.shape[1]
-        grad = grad.contiguous()
-        w_cos, w_sin, w_c = weight[..., :bands], weight[..., bands : 2 * bands], weight[..., 2 * bands]
-        g_c = g_omega = g_weight = g_bias = None
-        if ctx.needs_input_grad[2]:
-            g_weight = torch.empty_like(weight)
-            for d in range(c.shape[0]):
-                g_t = grad[d].t()  # (H, R)
-                torch.mm(g_t, cos[d], out=g_weight[d, :, :bands])
-                torch.mm(g_t, sin[d], out=g_weight[d, :, bands : 2 * bands])
-                torch.mv(g_t, c[d], out=g_weight[d, :, 2 * bands])
-        if ctx.needs_input_grad[3]:
-            g_bias = grad.sum(1)
-        if ctx.needs_input_grad[0] or ctx.needs_input_grad[1]:
-            # d/dφ of cos · g_cos + sin · g_sin = −sin · g_cos + cos · g_sin
-            g_phase = torch.empty_like(cos)
-            for d in range(c.shape[0]):
-                torch.mm(grad[d], w_sin[d], out=g_phase[d])
-            g_phase.mul_(cos)
-            for d in range(c.shape[0]):
-                g_phase[d].addcmul_(grad[d] @ w_cos[d], sin[d], value=-1.0)
-            if ctx.needs_input_grad[1]:  # Σ_rows g_φ c
-                g_omega = torch.bmm(c.unsqueeze(1), g_phase).squeeze(1)
-            if ctx.needs_input_grad[0]:  # g_φ · ω + g_h · w_c
-                g_c = torch.bmm(g_phase, omega.unsqueeze(-1)).squeeze(-1)
-                g_c += torch.bmm(grad, w_c.unsqueeze(-1)).squeeze(-1)
-        return g_c, g_omega, g_weight, g_bias
-
-
 class FourierEmbedding(nn.Module):
     def __init__(self, input_dim: int, hidden_dim: int, num_freq_bands: int) -> None:
         super().__init__()
@@ -146,34 +91,10 @@ class FourierEmbedding(nn.Module):
         if continuous is None:
             x = torch.stack(categorical).sum(0)
         else:
-            x = self._embed_inputs(continuous)
+            # input-major (input_dim, rows, 2F + 1): each input's features are one contiguous matrix
+            x = fourier_features(continuous.t(), self.freqs.weight)
+            # unbind: one stacked gradient in the backward, not one zero-filled copy of x per input
+            x = sum(mlp(xi) for xi, mlp in zip(x.unbind(0), self.mlps))
             if categorical:
                 x = x + torch.stack(categorical).sum(0)
         return self.to_out(x)
-
-    def _embed_inputs(self, continuous: torch.Tensor) -> torch.Tensor:
-        """Σ_d mlp_d(features of input d), (R, D) → (R, H)."""
-        c = continuous.t()  # input-major (D, R): each input's rows are one contiguous matrix
-        if torch.is_autocast_enabled(continuous.device.type):
-            # autocast casts each Linear (and pads its rows on CPU); in-place accumulation would
-            # mix precisions, so the per-input modules run as they are
-            x = fourier_features(c, self.freqs.weight)
-            # unbind: one stacked gradient in the backward, not one zero-filled copy of x per input
-            return sum(mlp(xi) for xi, mlp in zip(x.unbind(0), self.mlps))
-        first = [mlp[0] for mlp in self.mlps]
-        h = _FourierFirstLayer.apply(
-            c.contiguous(),
-            self.freqs.weight * (2 * math.pi),
-            torch.stack([lin.weight for lin in first]),
-            torch.stack([lin.bias for lin in first]),
-        )  # (D, R, H)
-        # the second layers' outputs are summed in place into one matrix, their biases added once
-        last = [mlp[3] for mlp in self.mlps]
-        x = None
-        for h_d, mlp, lin in zip(h.unbind(0), self.mlps, last):
-            a = mlp[2](mlp[1](h_d))  # LayerNorm, ReLU
-            if x is None:
-                x = torch.addmm(torch.stack([lin.bias for lin in last]).sum(0), a, lin.weight.t())
-            else:
-                x = x.addmm_(a, lin.weight.t())
-        return x
