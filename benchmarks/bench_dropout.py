@@ -1,5 +1,5 @@
 """Dropout's forward + backward on CPU: ``F.dropout`` (a ``bernoulli_`` float mask) against
-``pctp_sumo.model.layers.dropout`` (one 64-bit draw per four elements, a bool mask), at the shapes
+``pctp_sumo.model.layers.dropout`` (one 64-bit draw per four elements, a float mask), at the shapes
 of a ``paper`` training step (batch 4): the feed-forward's N × 4H activations and the per-edge
 attention weights. Prints milliseconds per call and the speed-up; the two are timed alternately,
 and each keeps its fastest round.

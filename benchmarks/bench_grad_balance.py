@@ -186,9 +186,20 @@ def spread(values: dict[str, float]) -> tuple[float, str, str]:
     return live[hi] / live[lo], hi, lo
 
 
-def print_point(steps, norms, was_clipped, means, signal, residual, coherence, n: int, balance) -> None:
-    """What one measuring point found: clipping so far, each term's norm and signal, their spread,
-    and the classification residual and coherence."""
+def print_point(
+    steps: int,
+    norms: list[float],
+    was_clipped: list[bool],
+    means: dict[str, float],
+    spread_of_means: tuple[float, str, str],
+    signal: dict[str, float],
+    residual: float,
+    coherence: float,
+    n: int,
+    balance: LossBalance | None,
+) -> None:
+    """What one measuring point found: clipping so far, each term's norm and signal, their spread
+    (``spread(means)``), and the classification residual and coherence."""
     clipped = sum(was_clipped)
     print(
         f"after {steps} steps: clipping active on {clipped} of them "
@@ -198,7 +209,7 @@ def print_point(steps, norms, was_clipped, means, signal, residual, coherence, n
     for k, v in means.items():
         mult = f"  (balance multiplier {balance.multipliers.get(k, 1.0):.3f})" if balance else ""
         print(f"  {k:14s} encoder grad norm {v:9.4f}, signal |E g| {signal[k]:9.4f}{mult}")
-    ratio, hi, lo = spread(means)
+    ratio, hi, lo = spread_of_means
     print(f"  largest / smallest term: {ratio:.2f}x ({hi} / {lo}; aim <= 5x)")
     live = [v for v in signal.values() if v > 0]
     if len(live) == len(signal) and live:
@@ -305,8 +316,19 @@ def main() -> None:
         means, signal, residual, coherence, batches = measure_point(
             model, batches, loader, args.measure, balance.weights() if balance else {}
         )
-        print_point(steps, norms, was_clipped, means, signal, residual, coherence, args.measure, balance)
         ratio, hi, lo = spread(means)
+        print_point(
+            steps,
+            norms,
+            was_clipped,
+            means,
+            (ratio, hi, lo),
+            signal,
+            residual,
+            coherence,
+            args.measure,
+            balance,
+        )
         row = [steps, f"{ratio:.1f}x ({hi} / {lo})", f"{100 * np.mean(was_clipped[-50:]):.0f} %"]
         if val is not None:
             err1, fde = first_second_errors(model, Subset(val, range(min(args.val, len(val)))), args.horizon)

@@ -1,4 +1,4 @@
-"""``nn.Dropout`` whose CPU mask costs a fifth of PyTorch's.
+"""``nn.Dropout`` whose CPU forward + backward takes a third of ``F.dropout``'s time.
 
 On CPU, ``F.dropout`` draws its mask with ``bernoulli_``, one Mersenne-Twister draw and a float
 compare per element: 16 ms for a 20,000 × 128 tensor on 2 cores, about 40 times the multiply that
@@ -13,6 +13,8 @@ Measured: ``python benchmarks/bench_dropout.py`` (forward + backward, against ``
 """
 
 from __future__ import annotations
+
+import math
 
 import torch
 import torch.nn.functional as F
@@ -30,13 +32,12 @@ def drop_threshold(p: float) -> int:
 
 def keep_mask(shape: torch.Size | tuple[int, ...], p: float, device: torch.device) -> torch.Tensor:
     """A float32 tensor of ``shape``: 1 with probability 1 − ``drop_threshold(p)`` / 2^15, else 0."""
-    n = 1
-    for s in shape:
-        n *= s
+    n = math.prod(shape)
     words = torch.empty(-(-n // LANES_PER_WORD), dtype=torch.int64, device=device).random_()
     lanes = words.view(torch.int16)[:n] & (LANE_VALUES - 1)
-    # compared as float: int16 → float and an in-place compare are ~4× faster here than a bool
-    # compare, and ``x * bool_mask`` is ~10× slower than a float product on this CPU
+    # a float mask, not a bool one: at 3.4 M elements on 2 cores, ``x * bool_mask`` took 8.2 ms and
+    # converting the bool mask to float 2.3 ms, against 0.9 ms for int16 → float plus an in-place
+    # compare, and 0.8 ms for the float product
     return lanes.float().ge_(drop_threshold(p)).view(shape)
 
 

@@ -6,7 +6,7 @@ the per-input results are summed, categorical embeddings added, then ``LN → Re
 The features are one autograd function (``fourier_features``): cos and sin are written straight into
 the feature matrix (no concatenation), and the backward reuses them (d cos = −sin, d sin = cos) with
 one product per element and a batched matmul for the frequencies' gradient, where autograd's chain
-would recompute sin and cos and make six passes over the (inputs × rows × bands) tensor. At ``paper``
+would recompute sin and cos and make more passes over the (inputs × rows × bands) tensor. At ``paper``
 width the edge embeddings' features are the largest tensors of a step (3 × 125,741 edges × 129).
 """
 
