@@ -228,3 +228,22 @@ def test_schedule_and_ablation_readings_call_only_what_the_cis_exclude() -> None
     assert "not resolved: `[1, 2]`" in sched and "higher error" not in sched
     abl = [x for x in lines if x.startswith("Ablations at 12 s")]
     assert len(abl) == 2 and all("higher error: `pp` +20.0 % [+20.0, +20.0]" in x for x in abl)
+
+
+def test_compare_sweeps_pairs_two_sweeps_cells(study: dict[str, Path], tmp_path: Path) -> None:
+    # the same cells read as a second sweep: a method against itself differs by exactly 0 %
+    twin = tmp_path / "twin.toml"
+    twin.write_text(study["spec"].read_text())
+    out = subprocess.run(
+        [sys.executable, str(REPO / "eval" / "compare_sweeps.py"), str(study["spec"]), str(twin)],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    lines = [" ".join(line.split()) for line in out.splitlines()]
+    assert "== horizon 30 steps, seeds [0, 1]" in lines
+    same = [line for line in lines if line.startswith("study pctp vs twin pctp")]
+    assert len(same) == 2 and all(line.endswith("+0.0 % [ +0.0, +0.0]") for line in same)
+    rival = [line for line in lines if line.startswith("study pctp vs study qcnet")]
+    assert len(rival) == 2 and not any(line.endswith("+0.0 % [ +0.0, +0.0]") for line in rival)
+    assert sum(line.startswith("1 s min-over-modes error") for line in lines) == 4
