@@ -38,7 +38,7 @@ BEHAVIOUR_GROUPS = {
     "lane_change_left": "lane change",
     "lane_change_right": "lane change",
 }
-LATE_SHARE = 0.2  # "converged": the val metric moves < 2 % over the last 20 % of the steps
+LATE_SHARE = 0.2  # "settled": the val metric moves < 2 % over the last 20 % of the steps
 
 
 def load_rows(items: Sequence[PlanItem], runs: Path) -> dict[tuple[str, str, float], pd.DataFrame]:
@@ -305,7 +305,10 @@ def convergence_sections(
         "",
         f"Change of val brier-minFDE₆ over the last {LATE_SHARE:.0%} of each cell's steps (final vs the "
         "val point nearest 80 % of the steps; negative: still improving), mean and range over seeds. "
-        "Under ±2 % reads as converged.",
+        "Under ±2 % reads as settled, not as converged: the cosine schedule ends at 0, so the last "
+        "20 % of steps run at under 10 % of the peak rate and the curve flattens whatever a longer "
+        "schedule would reach. Whether more steps help is shown by a sweep at another budget "
+        "(`eval/compare_sweeps.py`).",
         "",
         "| family | variant | horizon | steps | val final | change over last 20 % (%) |",
         "|---|---|---|---|---|---|",
