@@ -20,6 +20,7 @@ import pandas as pd
 
 from pctp_sumo.constants import STEP_HZ
 from pctp_sumo.evaluation.paired_report import load_rows
+from pctp_sumo.evaluation.report import first_second, results_frame
 from pctp_sumo.evaluation.spec import load_spec, plan
 from pctp_sumo.evaluation.sweep import default_runs
 from pctp_sumo.metrics.paired import paired_differences
@@ -30,20 +31,21 @@ Key = tuple[str, float]  # (method, horizon in s)
 
 def main_grid(spec_path: Path) -> tuple[dict[Key, pd.DataFrame], dict[Key, float]]:
     """A sweep's "methods" family, keyed by (method, horizon in s): every scored seed's focal rows,
-    and the mean over those seeds of the min-over-modes error at the 1 s cut."""
+    and the report's own first-second figure (the mean over those seeds of the min-over-modes error
+    at the 1 s cut, as in ``first_second.csv``)."""
     spec = load_spec(spec_path)
     runs = default_runs(spec, spec_path)
     items = [i for i in plan(spec) if i.family == "methods" and i.cell.method != "cv"]
     rows = {(label, h): df[df["is_focal"]] for (_, label, h), df in load_rows(items, runs).items()}
-    first: dict[Key, list[float]] = {}
+    results = {}
     for item in items:
         metrics = runs / item.cell.key / "metrics.json"
-        if not metrics.is_file():
+        if metrics.is_file():
+            results[item.cell.key] = json.loads(metrics.read_text())
+        else:
             print(f"{spec_path.stem}: {item.cell.key} is not scored yet; left out")
-            continue
-        err = json.loads(metrics.read_text())["by_cut"]["10"]["minFDE_6"]
-        first.setdefault((item.label, item.cell.horizon / STEP_HZ), []).append(err)
-    return rows, {k: sum(v) / len(v) for k, v in first.items()}
+    first = first_second(results_frame(items, results))
+    return rows, {(r.label, r.horizon_s): r.minFDE_6_mean for r in first.itertuples()}
 
 
 def main() -> None:
