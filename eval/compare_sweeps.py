@@ -19,11 +19,11 @@ from pathlib import Path
 import pandas as pd
 
 from pctp_sumo.constants import STEP_HZ
-from pctp_sumo.evaluation.paired_report import load_rows
-from pctp_sumo.evaluation.report import first_second, results_frame
-from pctp_sumo.evaluation.spec import load_spec, plan
-from pctp_sumo.evaluation.sweep import default_runs
 from pctp_sumo.metrics.paired import paired_differences
+from pctp_sumo.sweep.paired_report import load_rows
+from pctp_sumo.sweep.report import first_second, results_frame
+from pctp_sumo.sweep.run import default_runs
+from pctp_sumo.sweep.spec import load_spec, plan
 
 METRICS = ("brier_minFDE_6", "minFDE_6")
 Key = tuple[str, float]  # (method, horizon in s)

@@ -22,10 +22,10 @@ from pathlib import Path
 
 import pandas as pd
 
-from pctp_sumo.evaluation.spec import load_spec, plan
-from pctp_sumo.evaluation.sweep import cell_rows, default_runs
 from pctp_sumo.fileio import atomic_path
 from pctp_sumo.metrics.paired import paired_differences
+from pctp_sumo.sweep.run import cell_rows, default_runs
+from pctp_sumo.sweep.spec import load_spec, plan
 from pctp_sumo.training import predict
 
 METRICS = ("brier_minFDE_6", "minFDE_6")

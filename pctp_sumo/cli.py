@@ -3,7 +3,7 @@
 Each subcommand parses its arguments and calls one function of its stage:
 generate → ``pctp_sumo.generation.generate``; stats → ``pctp_sumo.datasheet``;
 train → ``pctp_sumo.training.train``;
-eval / sweep / viz → ``pctp_sumo.evaluation``. Stage modules are imported lazily so that
+eval / viz → ``pctp_sumo.evaluation``; sweep → ``pctp_sumo.sweep``. Stage modules are imported lazily so that
 ``pctp-sumo --help`` is instant and one stage's heavy imports (torch, libsumo) do not slow another.
 
 A ``PctpError`` (bad input, broken file, failed tool) becomes a one-line message and exit code 2.
@@ -58,7 +58,7 @@ def _cmd_eval(args: argparse.Namespace) -> None:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> None:
-    from pctp_sumo.evaluation import run_sweep
+    from pctp_sumo.sweep import run_sweep
 
     run_sweep(spec_path=args.spec, out=args.out, only_report=args.report_only, progress=not args.quiet)
 

@@ -108,14 +108,14 @@ def test_spec_with_too_long_horizon_is_refused(swept: dict[str, Path], tmp_path:
     spec = tmp_path / "long.toml"
     spec.write_text(swept["spec"].read_text().replace("horizons_s = [3, 6]", "horizons_s = [6, 12]"))
     with pytest.raises(PctpError, match="exceeds the 60 future steps"):
-        from pctp_sumo.evaluation import run_sweep
+        from pctp_sumo.sweep import run_sweep
 
         run_sweep(spec, out=tmp_path / "r", progress=False)
 
 
 def test_existing_dataset_is_not_regenerated(swept: dict[str, Path], monkeypatch: pytest.MonkeyPatch) -> None:
     import pctp_sumo.generation
-    from pctp_sumo.evaluation.sweep import ensure_data, load_spec
+    from pctp_sumo.sweep.run import ensure_data, load_spec
 
     def refuse(*args: object, **kwargs: object) -> None:
         raise AssertionError("generate called for a dataset that exists")
@@ -131,7 +131,7 @@ def test_a_changed_default_is_not_silently_reused(
     what the cells were trained with, and their run's config.json says so."""
     import dataclasses
 
-    from pctp_sumo.evaluation import run_sweep
+    from pctp_sumo.sweep import run_sweep
     from pctp_sumo.training.config import TRAIN_PRESETS
 
     tiny = TRAIN_PRESETS["tiny"]
@@ -149,6 +149,6 @@ def test_changed_spec_settings_are_not_silently_reused(swept: dict[str, Path], t
     spec = tmp_path / "changed.toml"
     spec.write_text(swept["spec"].read_text().replace("epochs = 1", "epochs = 2"))
     with pytest.raises(PctpError, match=r"5 of 5 cells failed .*made with other settings \(config changed"):
-        from pctp_sumo.evaluation import run_sweep
+        from pctp_sumo.sweep import run_sweep
 
         run_sweep(spec, out=tmp_path / "r", progress=False)

@@ -11,7 +11,8 @@ import pandas as pd
 import pytest
 
 from pctp_sumo.data.reader import read_map, read_scenario
-from pctp_sumo.evaluation import plots, viz
+from pctp_sumo.evaluation import viz
+from pctp_sumo.sweep import plots
 from pctp_sumo.training.predict import Predictions
 
 

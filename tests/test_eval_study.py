@@ -19,7 +19,7 @@ import pytest
 
 from pctp_sumo.cli import main
 from pctp_sumo.errors import PctpError
-from pctp_sumo.evaluation.spec import load_spec
+from pctp_sumo.sweep.spec import load_spec
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -164,7 +164,7 @@ def test_a_stopped_pooled_sweep_ends_at_once_with_its_time_logged(
 def test_gap_change_across_horizons_is_paired_and_read() -> None:
     # PCTP 10 % behind QCNet-style at 3 s and 10 % ahead at 6 s on every focal agent: the gap moves
     # by exactly -20 points, and the reading calls it a gain that grows with the horizon
-    from pctp_sumo.evaluation.paired_report import (
+    from pctp_sumo.sweep.paired_report import (
         PAIRED_METRICS,
         _gap_change_section,
         gap_change_table,
@@ -205,7 +205,7 @@ def test_schedule_and_ablation_readings_call_only_what_the_cis_exclude() -> None
     # At 12 s, [1] is 10 % below [1, 2, 6] on every agent, [1, 2] is 10 % above on half the scenes
     # and 10 % below on the other half (a zero mean difference), and the ablation pp is 20 % above
     # the full model and QCNet-style alike; the reading sorts each family's variants by its CIs
-    from pctp_sumo.evaluation.paired_report import PAIRED_METRICS, paired_table, reading
+    from pctp_sumo.sweep.paired_report import PAIRED_METRICS, paired_table, reading
 
     def frame(scale_of) -> pd.DataFrame:
         agent = {"track_id": "1", "is_focal": True, "focal_behaviour": "straight"}

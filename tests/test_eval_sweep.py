@@ -9,9 +9,9 @@ import pandas as pd
 import pytest
 
 from pctp_sumo.errors import PctpError
-from pctp_sumo.evaluation.report import write_report
-from pctp_sumo.evaluation.spec import Cell, load_spec, plan
-from pctp_sumo.evaluation.sweep import cell_config
+from pctp_sumo.sweep.report import write_report
+from pctp_sumo.sweep.run import cell_config
+from pctp_sumo.sweep.spec import Cell, load_spec, plan
 
 SPEC = """
 title = "test sweep"
@@ -161,7 +161,7 @@ def test_report_from_finished_cells(tmp_path: Path) -> None:
 
 
 def test_report_only_needs_finished_cells(tmp_path: Path) -> None:
-    from pctp_sumo.evaluation.sweep import run_sweep
+    from pctp_sumo.sweep.run import run_sweep
 
     with pytest.raises(PctpError, match="no finished cells"):
         text = SPEC.replace('title = "test sweep"', f'title = "test sweep"\nruns = "{tmp_path}/cells"')
@@ -181,7 +181,7 @@ def test_family_seeds_override_the_default(tmp_path: Path) -> None:
 def test_a_failing_cell_is_reported_and_the_rest_still_run(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from pctp_sumo.evaluation import sweep
+    from pctp_sumo.sweep import run as sweep
 
     text = SPEC.replace('title = "test sweep"', f'title = "test sweep"\nruns = "{tmp_path}/cells"')
     spec_path = _spec(tmp_path, text)
@@ -218,7 +218,7 @@ def test_sweep_where_no_pctp_cell_finishes_still_writes_the_report(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture
 ) -> None:
     from pctp_sumo.cli import main
-    from pctp_sumo.evaluation import sweep
+    from pctp_sumo.sweep import run as sweep
 
     text = SPEC.replace('title = "test sweep"', f'title = "test sweep"\nruns = "{tmp_path}/cells"')
     spec_path = _spec(tmp_path, text)
@@ -244,7 +244,7 @@ def test_sweep_where_no_pctp_cell_finishes_still_writes_the_report(
 def test_sweep_where_no_cell_finishes_writes_a_report_of_the_failures(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from pctp_sumo.evaluation import sweep
+    from pctp_sumo.sweep import run as sweep
 
     text = SPEC.replace('title = "test sweep"', f'title = "test sweep"\nruns = "{tmp_path}/cells"')
 

@@ -29,8 +29,9 @@ LAYERS = {
     "model": 3,
     "training": 4,
     "evaluation": 5,
-    "cli": 6,
-    "__main__": 7,
+    "sweep": 6,  # grids of training runs scored as `eval` scores them, and their reports
+    "cli": 7,
+    "__main__": 8,
 }
 
 

@@ -1,4 +1,4 @@
-"""Evaluation: ``eval`` (scores, tables, AV2 submissions), sweeps and their reports, pictures.
+"""Evaluation: ``eval`` (scores, tables, AV2 submissions) and pictures of scenarios and predictions.
 
 The metrics themselves live below training, in ``pctp_sumo.metrics``. The stage functions are
 imported lazily, so that ``pctp-sumo --help`` does not pull in torch or matplotlib.
@@ -8,11 +8,10 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["evaluate_run", "run_sweep", "visualize"]
+__all__ = ["evaluate_run", "visualize"]
 
 _LAZY = {
     "evaluate_run": "pctp_sumo.evaluation.run_eval",
-    "run_sweep": "pctp_sumo.evaluation.sweep",
     "visualize": "pctp_sumo.evaluation.viz",
 }
 

@@ -40,9 +40,9 @@ import pandas as pd
 from pctp_sumo.constants import CELL_ROWS_FILE, MANIFEST_FILE
 from pctp_sumo.errors import PctpError
 from pctp_sumo.evaluation.run_eval import focal_behaviours, json_ready
-from pctp_sumo.evaluation.spec import Cell, SweepSpec, load_spec, plan, steps
 from pctp_sumo.fileio import atomic_path, atomic_write, cache_dir
 from pctp_sumo.metrics import metric_columns, nested_metrics, score_predictions
+from pctp_sumo.sweep.spec import Cell, SweepSpec, load_spec, plan, steps
 
 
 def cell_config(spec: SweepSpec, cell: Cell) -> dict[str, Any]:
@@ -366,7 +366,7 @@ def run_sweep(
     spec_path: str | Path, out: str | Path | None = None, only_report: bool = False, progress: bool = True
 ) -> Path:
     """Run every unfinished cell of the spec, then write the report; returns the report folder."""
-    from pctp_sumo.evaluation.report import write_report
+    from pctp_sumo.sweep.report import write_report
 
     spec_path = Path(spec_path)
     spec = load_spec(spec_path)

@@ -21,10 +21,10 @@ import numpy as np
 import pandas as pd
 
 from pctp_sumo.constants import CELL_ROWS_FILE, STEP_HZ
-from pctp_sumo.evaluation import plots
-from pctp_sumo.evaluation.spec import PlanItem
 from pctp_sumo.fileio import atomic_path
 from pctp_sumo.metrics.paired import PairedDifference, bootstrap_gap_change, paired_differences
+from pctp_sumo.sweep import plots
+from pctp_sumo.sweep.spec import PlanItem
 
 PAIRED_METRICS = ("brier_minFDE_6", "minFDE_6", "minADE_6", "MR_6")
 CURVE_METRIC = "val_brier_minFDE_6"

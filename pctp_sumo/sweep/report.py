@@ -27,12 +27,12 @@ import numpy as np
 import pandas as pd
 
 from pctp_sumo.constants import STEP_HZ
-from pctp_sumo.evaluation import plots
-from pctp_sumo.evaluation.paired_report import convergence_sections, paired_sections, reading
 from pctp_sumo.evaluation.run_eval import CONVENTIONS
-from pctp_sumo.evaluation.spec import PlanItem, SweepSpec, schedule_label
 from pctp_sumo.fileio import atomic_path, atomic_write
 from pctp_sumo.metrics import metric_columns
+from pctp_sumo.sweep import plots
+from pctp_sumo.sweep.paired_report import convergence_sections, paired_sections, reading
+from pctp_sumo.sweep.spec import PlanItem, SweepSpec, schedule_label
 
 TABLE_METRICS = ("minADE_6", "minFDE_6", "brier_minFDE_6", "MR_6", "minADE_1", "minFDE_1")
 GAIN_METRICS = ("minADE_6", "minFDE_6", "brier_minFDE_6", "MR_6")
