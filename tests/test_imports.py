@@ -17,6 +17,7 @@ LAYERS = {
     "": 0,  # pctp_sumo/__init__ (the version)
     "errors": 0,
     "constants": 0,
+    "torch_floor": 0,  # the torch version check
     "fileio": 0,
     "config": 0,
     "recipes": 0,  # package data (the embedded default recipe)

@@ -424,8 +424,12 @@ def _fresh(t: TrainConfig, info: D.DistInfo) -> _Progress:
 
 
 def _restore(path: Path, fit: _Fit, info: D.DistInfo) -> _Progress:
-    """Model, optimizer, schedule, RNG and log as ``last.pt`` saved them at the end of an epoch."""
-    ckpt = load_checkpoint(path, map_location=info.device)
+    """Model, optimizer, schedule, RNG and log as ``last.pt`` saved them at the end of an epoch.
+
+    The checkpoint is read onto the CPU: ``load_state_dict`` copies weights and optimizer state to
+    the parameters' device, and the RNG states must stay CPU byte tensors (``torch.set_rng_state``
+    and ``torch.cuda.set_rng_state`` take nothing else)."""
+    ckpt = load_checkpoint(path, map_location="cpu")
     fit.model.load_state_dict(ckpt["model"])
     fit.optimizer.load_state_dict(ckpt["optimizer"])
     fit.scheduler.load_state_dict(ckpt["scheduler"])
@@ -670,6 +674,9 @@ def _rng_state(info: D.DistInfo) -> torch.Tensor:
 
 
 def _set_rng_state(info: D.DistInfo, state: torch.Tensor) -> None:
+    """Restore ``_rng_state``'s tensor (a CPU ``uint8`` tensor, as saved)."""
+    if state.device.type != "cpu" or state.dtype != torch.uint8:
+        raise PctpError(f"RNG state must be a CPU uint8 tensor, got {state.dtype} on {state.device}")
     n = torch.get_rng_state().numel()
     torch.set_rng_state(state[:n])
     if info.device.type == "cuda" and state.numel() > n:

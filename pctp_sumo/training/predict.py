@@ -181,7 +181,7 @@ def load_run(run_dir: str | Path, which: str = "best", device: str | torch.devic
         raise PctpError(f"{info.path}: {e}") from None
     except (ValueError, AssertionError, RuntimeError) as e:  # a model config no preset would produce
         raise PctpError(f"{info.path}: the model cannot be built: {type(e).__name__}: {e}") from None
-    ckpt = load_checkpoint(ckpt_path, map_location=device)
+    ckpt = load_checkpoint(ckpt_path)  # on the CPU; the model is moved once its weights are in
     state = ckpt.get("model") if isinstance(ckpt, dict) else None
     if not isinstance(state, dict):
         raise PctpError(f"{ckpt_path}: not a pctp-sumo checkpoint (no model weights)")
