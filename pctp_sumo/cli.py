@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+import typing
 from pathlib import Path
 
 from pctp_sumo import __version__
@@ -75,14 +76,29 @@ def _cmd_stats(args: argparse.Namespace) -> None:
     run_stats(data=args.data, out=args.out, progress=not args.quiet)
 
 
+def _path(text: str) -> Path:
+    """A path argument; an empty one (``--out ""``) would mean the current folder, so it is refused."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("empty path; give a file or folder")
+    return Path(text)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors on one line (``pctp-sumo CMD: error: ...``, exit 2), like every other
+    error of the tool; ``--help`` still shows the usage."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="pctp-sumo", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="pctp-sumo", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"pctp-sumo {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("generate", help="simulate traffic with SUMO and export AV2 scenarios")
-    p.add_argument("--recipe", type=Path, default=None, help="datasets/NAME.toml (default: embedded mix)")
-    p.add_argument("--out", type=Path, required=True, help="output folder (resumes if it exists)")
+    p.add_argument("--recipe", type=_path, default=None, help="datasets/NAME.toml (default: embedded mix)")
+    p.add_argument("--out", type=_path, required=True, help="output folder (resumes if it exists)")
     p.add_argument("--scenarios", type=int, default=None, help="total scenarios (overrides the recipe)")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: CPU count)")
     p.add_argument("--seed", type=int, default=None, help="master seed (overrides the recipe)")
@@ -91,20 +107,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_generate)
 
     p = sub.add_parser("stats", help="datasheet of a dataset: counts, motion, maps, impossible steps")
-    p.add_argument("data", type=Path, help="dataset folder in the AV2 layout")
-    p.add_argument("--out", type=Path, default=None, help="datasheet folder (default: DATA/datasheet)")
+    p.add_argument("data", type=_path, help="dataset folder in the AV2 layout")
+    p.add_argument("--out", type=_path, default=None, help="datasheet folder (default: DATA/datasheet)")
     p.add_argument("--quiet", action="store_true", help="no terminal table")
     p.set_defaults(func=_cmd_stats)
 
     p = sub.add_parser("train", help="train a model (pctp, qcnet, endpoint, mlp, cv)")
-    p.add_argument("--data", type=Path, required=True, help="dataset folder in the AV2 layout")
+    p.add_argument("--data", type=_path, required=True, help="dataset folder in the AV2 layout")
     p.add_argument(
         "--config",
         type=str,
         default=None,
         help="a preset name or a TOML file (default: small; with --resume: the run's)",
     )
-    p.add_argument("--out", type=Path, required=True, help="run folder")
+    p.add_argument("--out", type=_path, required=True, help="run folder")
     p.add_argument("--horizon", type=int, default=None, help="future steps to predict")
     p.add_argument("--device", default="cpu", help="cpu or cuda")
     p.add_argument("--seed", type=int, default=None)
@@ -113,24 +129,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser("eval", help="evaluate a trained run")
-    p.add_argument("--run", type=Path, required=True, help="run folder written by `train`")
+    p.add_argument("--run", type=_path, required=True, help="run folder written by `train`")
     p.add_argument("--split", choices=("val", "test"), default="val")
-    p.add_argument("--data", type=Path, default=None, help="dataset folder (default: the run's)")
-    p.add_argument("--out", type=Path, default=None, help="metrics file (.csv or .parquet; JSON beside)")
+    p.add_argument("--data", type=_path, default=None, help="dataset folder (default: the run's)")
+    p.add_argument("--out", type=_path, default=None, help="metrics file (.csv or .parquet; JSON beside)")
     p.add_argument("--all-scored", action="store_true", help="score all scored agents, not only focal")
     p.set_defaults(func=_cmd_eval)
 
     p = sub.add_parser("sweep", help="train and evaluate a grid of horizons × methods × schedules")
-    p.add_argument("spec", type=Path, help="eval/NAME.toml")
-    p.add_argument("--out", type=Path, default=None, help="report folder (default: eval/reports/NAME)")
+    p.add_argument("spec", type=_path, help="eval/NAME.toml")
+    p.add_argument("--out", type=_path, default=None, help="report folder (default: eval/reports/NAME)")
     p.add_argument("--report-only", action="store_true", help="rebuild the report from finished cells")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_sweep)
 
     p = sub.add_parser("viz", help="draw a scenario (and a run's predictions) as PNG")
-    p.add_argument("scenario_dir", type=Path, help="<split>/<scenario_id>/ folder")
-    p.add_argument("--run", type=Path, default=None, help="run folder whose predictions to draw")
-    p.add_argument("--out", type=Path, default=None, help="PNG path (default: <scenario_id>.png)")
+    p.add_argument("scenario_dir", type=_path, help="<split>/<scenario_id>/ folder")
+    p.add_argument("--run", type=_path, default=None, help="run folder whose predictions to draw")
+    p.add_argument("--out", type=_path, default=None, help="PNG path (default: <scenario_id>.png)")
     p.set_defaults(func=_cmd_viz)
     return parser
 
@@ -145,7 +161,10 @@ def _raise_terminated(signum: int, frame: object) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as e:  # a usage error (exit 2, one line), --help or --version (exit 0)
+        return e.code if isinstance(e.code, int) else 2
     try:
         previous = signal.signal(signal.SIGTERM, _raise_terminated)
     except ValueError:  # not the main thread (e.g. called from a thread): keep the default

@@ -16,9 +16,9 @@ the worst excess measured on real AV2 data was 0.53 m and the worst heading chan
 
 from __future__ import annotations
 
-import os
 import shutil
 import sys
+import tempfile
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +29,7 @@ import pyarrow.parquet as pq
 
 from pctp_sumo.constants import BEHAVIOUR_HORIZONS_S, SPLITS
 from pctp_sumo.errors import PctpError
+from pctp_sumo.fileio import check_owned_dir, replace_owned_dir
 from pctp_sumo.scenarios.manifest import behaviour_column
 from pctp_sumo.scenarios.types import STEP_HZ, Scenario, Track, TrackCategory
 
@@ -435,24 +436,34 @@ def datasheet_markdown(t: Tally, data: Path, figs: list[tuple[str, str]]) -> str
     return "\n".join(lines)
 
 
+#: What ``stats`` wrote into a datasheet folder before it kept a list of its files.
+_LEGACY_FILES = frozenset({"datasheet.md", "scene_counts.png", "type_category_mix.png",
+                           "motion_per_type.png", "focal_behaviour.png", "cv_fde.png"})  # fmt: skip
+
+
 def run_stats(data: str | Path, out: str | Path | None = None, progress: bool = True) -> Tally:
     """Collect, print the short table, and write ``datasheet.md`` + PNGs into ``out`` atomically
-    (default ``<data>/datasheet``)."""
+    (default ``<data>/datasheet``). ``out`` must be new, empty, or a datasheet folder that ``stats``
+    wrote: any other folder (the dataset itself, a user's folder) is refused, never emptied."""
     data = Path(data)
-    tally = collect(data)
     out = Path(out) if out is not None else data / "datasheet"
-    tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
+    if not str(out).strip():
+        raise PctpError("--out is empty; give a folder for the datasheet")
+    check_owned_dir(out, "datasheet folder", legacy=_LEGACY_FILES)
+    tally = collect(data)
+    tmp: Path | None = None
     try:
-        tmp.mkdir(parents=True, exist_ok=True)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
         figs = _plots(tally, tmp)
         (tmp / "datasheet.md").write_text(datasheet_markdown(tally, data, figs))
-        if out.exists():
-            shutil.rmtree(out)
-        os.replace(tmp, out)
+        check_owned_dir(out, "datasheet folder", legacy=_LEGACY_FILES)  # nothing new appeared
+        replace_owned_dir(out, tmp)
     except OSError as e:
-        raise PctpError(f"{out}: cannot write the datasheet: {e.strerror}") from None
+        raise PctpError(f"{out}: cannot write the datasheet: {e.strerror or e}") from None
     finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)  # the folder this call made, if still there
     if progress:
         width = max(len(a) for a, _, _ in summary_rows(tally))
         for a, b, _ in summary_rows(tally):

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import json
 import os
 from collections.abc import Iterator
 from pathlib import Path
@@ -19,10 +20,24 @@ from pctp_sumo.errors import PctpError
 _DISK_FULL = {errno.ENOSPC, errno.EDQUOT}
 
 
+CACHE_ENV = "PCTP_SUMO_CACHE"
+
+
+def cache_env() -> Path | None:
+    """``$PCTP_SUMO_CACHE`` as a path, None when unset; set but empty (which would put the cache in
+    the current folder) raises PctpError."""
+    value = os.environ.get(CACHE_ENV)
+    if value is None:
+        return None
+    if not value.strip():
+        raise PctpError(f"{CACHE_ENV} is set but empty; unset it or give it a folder")
+    return Path(value).expanduser()
+
+
 def cache_dir() -> Path:
     """The per-user cache outside any checkout: ``$PCTP_SUMO_CACHE``, default ``~/.cache/pctp-sumo``
     (built networks, map archives, sweep runs)."""
-    return Path(os.environ.get("PCTP_SUMO_CACHE", Path.home() / ".cache" / "pctp-sumo"))
+    return cache_env() or Path.home() / ".cache" / "pctp-sumo"
 
 
 def is_disk_full(e: BaseException) -> bool:
@@ -112,3 +127,59 @@ def read_text(path: str | Path, what: str, missing: str = "file not found") -> s
         raise PctpError(f"{path}: cannot read: {e.strerror or e}") from None
     except UnicodeDecodeError:
         raise PctpError(f"{path}: not a text file (not UTF-8); not {what}") from None
+
+
+def no_symlink(path: str | Path, what: str = "output") -> Path:
+    """``path`` itself, refused (PctpError) if it is a symbolic link: an output is never written,
+    replaced or removed through a link, which could point anywhere outside the output folder."""
+    path = Path(path)
+    if path.is_symlink():
+        raise PctpError(
+            f"{what} {path} is a symbolic link; give a real folder (nothing is written through links)"
+        )
+    return path
+
+
+OWNED_MARKER = ".pctp-sumo-owned"
+
+
+def check_owned_dir(path: str | Path, what: str, legacy: frozenset[str] = frozenset()) -> Path:
+    """Check that folder ``path`` may be (re)written by ``replace_owned_dir``: it is missing, empty, or
+    holds only the files a previous ``replace_owned_dir`` listed in its ``OWNED_MARKER`` (or only names
+    in ``legacy``, what the same command wrote before it kept a marker). Anything else, a symbolic link
+    included, raises PctpError: a user's folder is never emptied to make room."""
+    path = no_symlink(path, what)
+    if not path.exists():
+        return path
+    if not path.is_dir():
+        raise PctpError(f"{what} {path} is a file, not a folder")
+    entries = {p.name for p in path.iterdir()}
+    if entries and not entries <= _owned_names(path) | {OWNED_MARKER} and not entries <= legacy:
+        raise PctpError(f"{what} {path} holds files this command did not write; give a new or empty folder")
+    return path
+
+
+def _owned_names(path: Path) -> set[str]:
+    try:
+        names = json.loads((path / OWNED_MARKER).read_text())
+    except (OSError, ValueError):
+        return set()
+    ok = isinstance(names, list) and all(isinstance(n, str) and n and "/" not in n for n in names)
+    return set(names) if ok else set()
+
+
+def replace_owned_dir(path: str | Path, tmp: Path) -> Path:
+    """Move the finished folder ``tmp`` (files only, written by the caller) to ``path``, after
+    ``check_owned_dir(path)`` passed: the old files that the old marker lists are removed one by one
+    (never a whole tree), and ``tmp`` gets a marker listing its own files first."""
+    path = Path(path)
+    names = sorted(p.name for p in tmp.iterdir() if p.name != OWNED_MARKER)
+    (tmp / OWNED_MARKER).write_text(json.dumps(names))
+    if path.exists():
+        for p in path.iterdir():  # check_owned_dir made sure each is ours
+            if p.is_dir() and not p.is_symlink():
+                raise PctpError(f"{path}: holds a folder {p.name}, which this command never writes")
+            p.unlink()
+        path.rmdir()
+    os.replace(tmp, path)
+    return path

@@ -888,7 +888,90 @@ FAULTS: list[Fault] = [
         case=1,
         rc=0,
     ),
+    # --- stats: its output folder
+    Fault(
+        "stats --out the dataset itself",
+        lambda c: ["stats", str(c.copy_data()), "--out", str(c.tmp / "data"), "--quiet"],
+        r"datasheet folder .*/data holds files this command did not write; give a new or empty folder",
+        lambda c: _same_tree(c.world.data, c.tmp / "data"),
+    ),
+    Fault(
+        "stats --out a user's folder",
+        lambda c: ["stats", str(c.world.data), "--out", str(c.file("thesis/thesis.tex", "x").parent)],
+        r"datasheet folder .*/thesis holds files this command did not write",
+        lambda c: (c.tmp / "thesis" / "thesis.tex").read_text() == "x",
+    ),
+    Fault(
+        "stats --out a symbolic link",
+        lambda c: [
+            "stats",
+            str(c.world.data),
+            "--out",
+            str(_link(c, "sheet", c.file("mine/keep", "x").parent)),
+        ],
+        r"datasheet folder .*/sheet is a symbolic link",
+        lambda c: [p.name for p in (c.tmp / "mine").iterdir()] == ["keep"],
+    ),
+    Fault(
+        "stats rerun over its own datasheet",
+        lambda c: (main(_stats(c)), _stats(c))[1],
+        "",
+        lambda c: {p.name for p in (c.tmp / "sheet").iterdir()} >= {"datasheet.md", "cv_fde.png"},
+        rc=0,
+    ),
+    # --- links and empty paths: nothing written outside the output folder
+    Fault(
+        "gen staging is a symbolic link",
+        lambda c: (
+            c.file("outside/precious/keep", "x"),
+            (c.tmp / "out").mkdir(),
+            _link(c, "out/.staging", c.tmp / "outside"),
+            _gen(c, None, "--scenarios", "3"),
+        )[-1],
+        r"output folder .*out: .*out/\.staging is a symbolic link",
+        lambda c: (c.tmp / "outside" / "precious" / "keep").read_text() == "x" and no_scenarios(c),
+    ),
+    Fault(
+        "gen --out empty",
+        lambda c: ["generate", "--quiet", "--out", "", "--scenarios", "1"],
+        r"argument --out: empty path",
+        lambda c: _nothing_in_cwd(c),
+    ),
+    Fault(
+        "train --out empty",
+        lambda c: ["train", "--quiet", "--data", str(c.world.data), "--out", "", "--config", "tiny"],
+        r"argument --out: empty path",
+        lambda c: _nothing_in_cwd(c),
+    ),
+    Fault(
+        "gen empty PCTP_SUMO_CACHE",
+        lambda c: (c.monkeypatch.setenv("PCTP_SUMO_CACHE", ""), _gen(c, None, "--scenarios", "1"))[1],
+        r"PCTP_SUMO_CACHE is set but empty",
+        lambda c: _nothing_in_cwd(c),
+    ),
 ]
+
+
+def _stats(c: Ctx) -> list[str]:
+    return ["stats", str(c.world.data), "--out", str(c.tmp / "sheet"), "--quiet"]
+
+
+def _link(c: Ctx, name: str, target: Path) -> Path:
+    link = c.tmp / name
+    link.symlink_to(target, target_is_directory=True)
+    return link
+
+
+def _same_tree(a: Path, b: Path) -> bool:
+    files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
+    return files == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file()) and all(
+        (a / f).read_bytes() == (b / f).read_bytes() for f in files
+    )
+
+
+def _nothing_in_cwd(c: Ctx) -> bool:
+    """The row's folder (its current folder) holds only what the row itself made."""
+    return not [p for p in c.tmp.iterdir() if p.name not in {"cache", "recipe.toml"}]
 
 
 def _corrupt(data: Path, which: str) -> Path:

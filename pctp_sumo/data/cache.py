@@ -31,6 +31,7 @@ from pctp_sumo.data.batch import FIELD_GROUPS, SceneFeatures
 from pctp_sumo.data.features import FEATURES_VERSION, build_features
 from pctp_sumo.data.reader import ScenarioFiles, list_scenarios, read_map, read_scenario
 from pctp_sumo.errors import PctpError
+from pctp_sumo.fileio import cache_env
 
 # (field, group whose per-scene count offsets it); edges are stored (E, 2), transposed at read time.
 _FIELDS: tuple[tuple[str, str], ...] = tuple((n, g) for g, names in FIELD_GROUPS.items() for n in names)
@@ -63,9 +64,9 @@ def dataset_key(files: list[ScenarioFiles], num_history: int) -> str:
 
 
 def default_cache_root(data: Path) -> Path:
-    env = os.environ.get("PCTP_SUMO_CACHE")
-    if env:
-        return Path(env) / hashlib.sha256(str(Path(data).resolve()).encode()).hexdigest()[:12]
+    env = cache_env()
+    if env is not None:
+        return env / hashlib.sha256(str(Path(data).resolve()).encode()).hexdigest()[:12]
     return Path(data) / ".pctp_cache"
 
 

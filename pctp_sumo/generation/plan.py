@@ -24,9 +24,9 @@ import orjson
 
 from pctp_sumo import __version__
 from pctp_sumo.config import to_dict
-from pctp_sumo.constants import DATASET_INFO_FILE, SPLITS
+from pctp_sumo.constants import DATASET_INFO_FILE, MANIFEST_FILE, SPLITS
 from pctp_sumo.errors import PctpError
-from pctp_sumo.fileio import atomic_write, is_disk_full
+from pctp_sumo.fileio import atomic_write, is_disk_full, no_symlink
 from pctp_sumo.generation.job import RunTask, network_map
 from pctp_sumo.generation.pool import check_backend, run_tasks
 from pctp_sumo.generation.recipe import DatasetRecipe, load_recipe, with_overrides
@@ -93,7 +93,13 @@ def plan_runs(
     return tasks, order
 
 
+#: What ``generate`` writes directly inside its output folder, besides the split folders.
+_OWN_ENTRIES = (".staging", ".runs", ".lock", ".recipe-digest", ".write-probe")
+
+
 def _check_out(out: Path, digest: str) -> None:
+    for name in (*_OWN_ENTRIES, DATASET_INFO_FILE, MANIFEST_FILE, *SPLITS):
+        no_symlink(out / name, f"output folder {out}:")
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / ".write-probe"
