@@ -67,7 +67,15 @@ def _cmd_sweep(args: argparse.Namespace) -> None:
 def _cmd_viz(args: argparse.Namespace) -> None:
     from pctp_sumo.evaluation import visualize
 
-    visualize(scenario_dir=args.scenario_dir, run_dir=args.run, out=args.out)
+    out = visualize(
+        scenario_dir=args.scenario_dir,
+        run_dir=args.run,
+        out=args.out,
+        all_scored=args.all_scored,
+        animate=args.animate,
+        fps=args.fps,
+    )
+    print(f"wrote {out}")
 
 
 def _cmd_stats(args: argparse.Namespace) -> None:
@@ -143,10 +151,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_sweep)
 
-    p = sub.add_parser("viz", help="draw a scenario (and a run's predictions) as PNG")
+    p = sub.add_parser("viz", help="draw a scenario (and a run's predictions) as PNG, GIF or MP4")
     p.add_argument("scenario_dir", type=_path, help="<split>/<scenario_id>/ folder")
     p.add_argument("--run", type=_path, default=None, help="run folder whose predictions to draw")
-    p.add_argument("--out", type=_path, default=None, help="PNG path (default: <scenario_id>.png)")
+    p.add_argument(
+        "--out",
+        type=_path,
+        default=None,
+        help="PNG path, or .gif/.mp4 with --animate (default: <id>.png/.gif)",
+    )
+    p.add_argument("--all-scored", action="store_true", help="predictions of every scored track")
+    p.add_argument("--animate", action="store_true", help="an animation over the scenario's steps")
+    p.add_argument("--fps", type=int, default=10, help="animation frames per second (default 10: real time)")
     p.set_defaults(func=_cmd_viz)
     return parser
 

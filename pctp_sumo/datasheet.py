@@ -22,6 +22,7 @@ import tempfile
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Final
 
 import numpy as np
 import orjson
@@ -277,6 +278,49 @@ def summary_rows(t: Tally) -> list[tuple[str, str, str]]:
     return rows
 
 
+# The motion panels: (what, axis label, the range drawn). Values beyond the range are counted on
+# the panel, not piled into its edge bins.
+MOTION_PANELS: Final = (
+    ("speed", "speed (m/s)", (0.0, 35.0)),
+    ("accel", "acceleration (m/s²)", (-8.0, 8.0)),
+    ("yaw", "yaw rate while moving (rad/s)", (-2.0, 2.0)),
+)
+
+
+def type_colours(kinds: list[str]) -> dict[str, str]:
+    """One colour per object type, the same in every panel: a type with no samples in a panel leaves
+    its colour unused there instead of handing it to the next type."""
+    import matplotlib.colors as mcolors
+    import matplotlib.pyplot as plt
+
+    cycle = plt.get_cmap("tab10").colors
+    return {k: mcolors.to_hex(cycle[i % len(cycle)]) for i, k in enumerate(kinds)}
+
+
+def motion_figure(t: Tally, kinds: list[str]):  # -> matplotlib Figure
+    """Speed, acceleration and yaw rate per object type (density, log scale), one colour per type in
+    every panel, and the share of each panel's samples beyond its range written on it."""
+    import matplotlib.pyplot as plt
+
+    colours = type_colours(kinds)
+    fig, axes = plt.subplots(1, 3, figsize=(14, 3.6))
+    for ax, (what, name, rng) in zip(axes, MOTION_PANELS):
+        data, outside, total = getattr(t, what), 0, 0
+        for kind in kinds:
+            x = _cat(data.get(kind, []))
+            if len(x):
+                ax.hist(x, bins=60, range=rng, histtype="step", density=True, label=kind, color=colours[kind])
+                outside += int(((x < rng[0]) | (x > rng[1])).sum())
+                total += len(x)
+        ax.set_xlabel(name)
+        ax.set_yscale("log")
+        share = 100.0 * outside / max(total, 1)
+        ax.text(0.98, 0.95, f"beyond the axis: {outside:,} ({share:.2f} %)", transform=ax.transAxes,
+                ha="right", va="top", fontsize=7)  # fmt: skip
+    axes[0].legend(fontsize=7)
+    return fig
+
+
 def _plots(t: Tally, out: Path) -> list[tuple[str, str]]:
     import matplotlib
 
@@ -314,19 +358,7 @@ def _plots(t: Tally, out: Path) -> list[tuple[str, str]]:
     axes[1].tick_params(axis="x", rotation=20)
     save(fig, "type_category_mix.png", "Object-type and category mix (tracks per scene)")
 
-    fig, axes = plt.subplots(1, 3, figsize=(14, 3.6))
-    for ax, data, name, rng in (
-        (axes[0], t.speed, "speed (m/s)", (0, 35)),
-        (axes[1], t.accel, "acceleration (m/s²)", (-8, 8)),
-        (axes[2], t.yaw, "yaw rate while moving (rad/s)", (-2, 2)),
-    ):
-        for kind in kinds:
-            x = _cat(data.get(kind, []))
-            if len(x):
-                ax.hist(np.clip(x, *rng), bins=60, range=rng, histtype="step", density=True, label=kind)
-        ax.set_xlabel(name)
-        ax.set_yscale("log")
-    axes[0].legend(fontsize=7)
+    fig = motion_figure(t, kinds)
     save(fig, "motion_per_type.png", "Speed, acceleration and yaw rate per object type (per state, density)")
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 3.6))

@@ -109,29 +109,67 @@ def _lines(ax, colour: str) -> list:
     return [ln for ln in ax.lines if mcolors.to_hex(ln.get_color()) == mcolors.to_hex(colour)]
 
 
-def test_scene_draws_map_histories_and_the_focal_future(write_scenario, tmp_path: Path) -> None:
+def _boxes(ax) -> list:
+    return [p for p in ax.patches if p.get_zorder() == 6]
+
+
+@pytest.mark.parametrize(
+    ("heading", "front_left"),
+    [(0.0, (2.0, 0.5)), (np.pi / 2, (-0.5, 2.0)), (np.pi, (-2.0, -0.5)), (-np.pi / 2, (0.5, -2.0))],
+)
+def test_box_corners_put_the_length_along_the_heading(heading: float, front_left: tuple) -> None:
+    # a 4 m x 1 m box at the origin: its front-left corner is 2 m ahead and 0.5 m to the left
+    corners = viz.box_corners(np.zeros(2), heading, 4.0, 1.0)
+    np.testing.assert_allclose(corners[0], front_left, atol=1e-12)
+    np.testing.assert_allclose(corners[2], -np.asarray(front_left), atol=1e-12)  # rear-right
+    np.testing.assert_allclose(corners.mean(0), 0.0, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(corners[0] - corners[1]), 1.0)  # the front edge: the width
+    np.testing.assert_allclose(np.linalg.norm(corners[1] - corners[2]), 4.0)  # a side: the length
+    moved = viz.box_corners(np.array([10.0, -3.0]), heading, 4.0, 1.0)
+    np.testing.assert_allclose(moved - corners, np.broadcast_to([10.0, -3.0], (4, 2)))
+
+
+def test_scene_draws_map_histories_boxes_and_the_focal_future(write_scenario, tmp_path: Path) -> None:
     scenario, static_map = _scene(write_scenario, tmp_path)
     fig = viz.scene_figure(scenario, static_map)
     ax = fig.axes[0]
     focal = scenario.focal_track
     h = scenario.num_observed
-    history = [ln for ln in _lines(ax, "tab:orange") if len(ln.get_xdata()) > 1]
+    history = [ln for ln in _lines(ax, viz.FOCAL_HISTORY_COLOUR) if len(ln.get_xdata()) > 1]
     (line,) = history
     np.testing.assert_allclose(np.c_[line.get_xdata(), line.get_ydata()], focal.position[focal.timesteps < h])
     (gt,) = [ln for ln in _lines(ax, "black") if ln.get_linestyle() == "--"]
     np.testing.assert_allclose(
         np.c_[gt.get_xdata(), gt.get_ydata()], focal.position[focal.timesteps >= h - 1]
     )
-    # the ego in teal; the other observed tracks in blue (one history line each)
-    assert len([ln for ln in _lines(ax, "teal") if len(ln.get_xdata()) > 1]) == 1
-    others = [
-        t for t in scenario.tracks if t.track_id not in ("AV", focal.track_id) and (t.timesteps < h).any()
-    ]
-    assert len([ln for ln in _lines(ax, "tab:blue") if len(ln.get_xdata()) > 1]) == len(others)
+    # one history line per other observed track, in its type's colour (the ego in teal)
+    for track in scenario.tracks:
+        if track.track_id == focal.track_id or not (track.timesteps < h).any():
+            continue
+        mine = [ln for ln in _lines(ax, viz.track_colour(track)) if ln.get_zorder() == 3]
+        xy = track.position[track.timesteps < h]
+        assert any(np.allclose(np.c_[ln.get_xdata(), ln.get_ydata()], xy) for ln in mine), track.track_id
+    # one oriented box per track present at the last observed step, in its type's colour, at its pose
+    present = [t for t in scenario.tracks if (t.timesteps == h - 1).any()]
+    boxes = _boxes(ax)
+    assert len(boxes) == len(present)
+    for track, box in zip(present, boxes):
+        i = int(np.flatnonzero(track.timesteps == h - 1)[0])
+        style = viz.TYPE_STYLES[track.object_type]
+        want = viz.box_corners(track.position[i], float(track.heading[i]), style.length_m, style.width_m)
+        np.testing.assert_allclose(box.get_xy()[:4], want)
+        assert mcolors.to_hex(box.get_facecolor()) == mcolors.to_hex(viz.track_colour(track))
+        focal_box = track.track_id == focal.track_id
+        assert (mcolors.to_hex(box.get_edgecolor()) == "#000000") == focal_box
     # drivable area (grey fill) and the hatched crosswalk
     fills = [p for p in ax.patches if p.get_fill() and mcolors.to_hex(p.get_facecolor()) == "#e6e6e6"]
     assert len(fills) == len(static_map.drivable_areas)
     assert len([p for p in ax.patches if p.get_hatch()]) == len(static_map.pedestrian_crossings)
+    # the legend names the styles and the types present, and nothing else
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    types = sorted({t.object_type.value for t in scenario.tracks})
+    assert legend[:3] == ["focal history", "ground-truth future", "AV (ego)"]
+    assert sorted(legend[3:]) == types
     # the view holds the focal track with a margin, square
     x0, x1 = ax.get_xlim()
     y0, y1 = ax.get_ylim()
@@ -141,22 +179,38 @@ def test_scene_draws_map_histories_and_the_focal_future(write_scenario, tmp_path
     assert ax.get_title() == "scenario v1"
 
 
+def test_mode_colours_are_distinct_from_every_track_style() -> None:
+    others = {mcolors.to_hex(s.colour) for s in viz.TYPE_STYLES.values()}
+    others |= {mcolors.to_hex(viz.AV_COLOUR), mcolors.to_hex(viz.FOCAL_HISTORY_COLOUR), "#000000"}
+    modes = [mcolors.to_hex(c) for c in viz.MODE_COLOURS]
+    assert len(set(modes)) == len(modes) and not set(modes) & others
+
+
+def _predictions(scenario, rows: list[str], prob: np.ndarray, k: int = 3, f: int = 60) -> Predictions:
+    """Straight fanned-out futures from each row's last observed position, with two pivot levels."""
+    h = scenario.num_observed
+    tracks = {t.track_id: t for t in scenario.tracks}
+    steps = np.arange(1, f + 1)[:, None]
+    loc = np.stack([np.stack([tracks[r].position[tracks[r].timesteps < h][-1, :2] + steps * [1.0, 0.1 * i]
+                              for i in range(k)]) for r in rows])  # fmt: skip
+    pivots = [loc[:, :, [f - 1]], loc[:, :, [29, 59]]]
+    n = len(rows)
+    return Predictions([scenario.scenario_id] * n, rows, ["vehicle"] * n, loc, prob, loc[:, 0],
+                       np.ones((n, f), bool), np.zeros((n, 2)), np.zeros(n), pivots)  # fmt: skip
+
+
+class _Info:  # what scene_figure reads of a RunInfo
+    horizon, method, run_dir = 60, "pctp", Path("runs/demo")
+
+
 def test_scene_draws_each_mode_by_probability_with_its_pivots(write_scenario, tmp_path: Path) -> None:
     scenario, static_map = _scene(write_scenario, tmp_path)
     focal = scenario.focal_track
     start = focal.position[focal.timesteps < scenario.num_observed][-1]
-    k, f = 3, 60
-    steps = np.arange(1, f + 1)[:, None]
-    loc = np.stack([start[:2] + steps * [1.0, 0.1 * i] for i in range(k)])[None]  # (1, K, F, 2)
+    k = 3
     prob = np.array([[0.2, 0.5, 0.3]])
-    pivots = [loc[:, :, [f - 1]], loc[:, :, [29, 59]]]
-    preds = Predictions(["v1"], ["1"], ["vehicle"], loc, prob, loc[:, 0], np.ones((1, f), bool),
-                        np.zeros((1, 2)), np.zeros(1), pivots)  # fmt: skip
-
-    class Info:  # what scene_figure reads of a RunInfo
-        horizon, method, run_dir = f, "pctp", Path("runs/demo")
-
-    ax = viz.scene_figure(scenario, static_map, preds, Info()).axes[0]
+    preds = _predictions(scenario, [focal.track_id], prob, k)
+    ax = viz.scene_figure(scenario, static_map, preds, _Info()).axes[0]
     modes = [ln for ln in ax.lines if ln.get_zorder() == 7]
     assert len(modes) == k
     # drawn most probable first, in the mode colours, thicker for the likelier mode, from the start
@@ -164,11 +218,75 @@ def test_scene_draws_each_mode_by_probability_with_its_pivots(write_scenario, tm
     for rank, (ln, mode) in enumerate(zip(modes, order)):
         assert ln.get_color() == viz.MODE_COLOURS[rank]
         np.testing.assert_allclose(ln.get_xydata()[0], start[:2])
-        np.testing.assert_allclose(ln.get_xydata()[1:], loc[0, mode])
+        np.testing.assert_allclose(ln.get_xydata()[1:], preds.loc[0, mode])
     assert modes[0].get_linewidth() > modes[1].get_linewidth() > modes[2].get_linewidth()
-    assert [t.get_text() for t in ax.texts] == ["0.50", "0.30", "0.20"]
+    # the probabilities are in the legend (no overlapping numbers at the endpoints), the ranks at the ends
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert [t for t in legend if t.startswith("mode")] == ["mode 1: p = 0.50", "mode 2: p = 0.30",
+                                                             "mode 3: p = 0.20"]  # fmt: skip
+    assert [t.get_text() for t in ax.texts] == ["1", "2", "3"]
+    assert "pivots, level 1 (1)" in legend and "pivots, level 2 (2)" in legend
     # one marker set per (mode, level): stars for the coarse level, squares for the next
     markers = [ln for ln in ax.lines if ln.get_zorder() == 8]
     assert [ln.get_marker() for ln in markers] == ["*", "s"] * k
     assert [len(ln.get_xdata()) for ln in markers] == [1, 2] * k
-    assert "runs/demo".split("/")[-1] in ax.get_title() and "pivots of 2 levels" in ax.get_title()
+    assert "demo" in ax.get_title() and "pivots of 2 levels" in ax.get_title()
+
+
+def test_scene_draws_every_scored_track_from_its_own_position(write_scenario, tmp_path: Path) -> None:
+    scenario, static_map = _scene(write_scenario, tmp_path)
+    h = scenario.num_observed
+    rows = [scenario.focal_track_id, "2"]
+    preds = _predictions(scenario, rows, np.array([[0.2, 0.5, 0.3], [0.6, 0.3, 0.1]]))
+    ax = viz.scene_figure(scenario, static_map, preds, _Info()).axes[0]
+    modes = [ln for ln in ax.lines if ln.get_zorder() == 7]
+    assert len(modes) == 6
+    tracks = {t.track_id: t for t in scenario.tracks}
+    for row, tid in enumerate(rows):
+        start = tracks[tid].position[tracks[tid].timesteps < h][-1, :2]
+        for ln in modes[3 * row : 3 * row + 3]:
+            np.testing.assert_allclose(ln.get_xydata()[0], start)
+    # only the focal row's modes are labelled
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert len([t for t in legend if t.startswith("mode")]) == 3
+
+
+def test_animation_has_a_frame_per_step_and_writes_a_gif(write_scenario, tmp_path: Path) -> None:
+    from PIL import Image
+
+    d = write_scenario(tmp_path / "val", "v1", np.random.default_rng(4))
+    scenario = read_scenario(d / "scenario_v1.parquet")
+    out = viz.visualize(d, out=tmp_path / "a.gif", animate=True, fps=20)
+    assert out == tmp_path / "a.gif"
+    with Image.open(out) as gif:
+        assert gif.n_frames == scenario.num_timestamps
+    # the boxes move: at step 0 and at the last observed step they are drawn at those steps' poses
+    fig, frame, steps = viz.scene_animation(scenario, read_map(d / "log_map_archive_v1.json"))
+    assert steps == scenario.num_timestamps
+    ax = fig.axes[0]
+    for step in (0, scenario.num_observed - 1):
+        frame(step)
+        present = [t for t in scenario.tracks if (t.timesteps == step).any()]
+        assert len(_boxes(ax)) == len(present)
+        focal = scenario.focal_track
+        i = int(np.flatnonzero(focal.timesteps == step)[0])
+        focal_box = [b for b in _boxes(ax) if mcolors.to_hex(b.get_edgecolor()) == "#000000"]
+        np.testing.assert_allclose(focal_box[0].get_xy()[:4].mean(0), focal.position[i, :2], atol=1e-9)
+    assert [ln for ln in _lines(ax, "black") if ln.get_linestyle() == "--"]  # the future from the present
+
+
+@pytest.mark.parametrize(("name", "flags", "cause"), [
+    ("a.png", ["--animate"], "an animation is written as a .gif or .mp4 file"),
+    ("a.gif", [], "must be a .png file path"),
+    ("a.gif", ["--animate", "--fps", "0"], "must be between 1 and 100"),
+])  # fmt: skip
+def test_viz_refuses_a_wrong_output_in_one_line(
+    write_scenario, tmp_path: Path, capsys: pytest.CaptureFixture, name: str, flags: list, cause: str
+) -> None:
+    from pctp_sumo.cli import main
+
+    d = write_scenario(tmp_path / "val", "v1", np.random.default_rng(4))
+    assert main(["viz", str(d), "--out", str(tmp_path / name), *flags]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and cause in err
+    assert not (tmp_path / name).exists()

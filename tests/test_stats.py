@@ -102,3 +102,45 @@ def test_corrupt_file_is_one_line_naming_it(tmp_path: Path, capsys, which: str, 
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and str(bad) in err
     assert not (tmp_path / "sheet").exists()
+
+
+def test_motion_panels_keep_one_colour_per_type_and_count_what_is_clipped(
+    tmp_path: Path, write_dataset
+) -> None:
+    """The fixture's static track never moves, so it has speeds but no yaw-rate samples: its colour
+    must stay unused in the yaw panel rather than pass to the next type (which then read as "static
+    objects turn at +-2 rad/s")."""
+    import matplotlib.colors as mcolors
+    import matplotlib.pyplot as plt
+
+    from pctp_sumo.datasheet import MOTION_PANELS, collect, motion_figure, type_colours
+
+    data = write_dataset(tmp_path / "data", {"train": 3})
+    t = collect(data)
+    kinds = [k for k, _ in t.types.most_common()]
+    assert "static" in kinds and len(datasheet_cat(t.yaw.get("static", []))) == 0
+    colours = type_colours(kinds)
+    fig = motion_figure(t, kinds)
+    for ax, (what, _, (lo, hi)) in zip(fig.axes, MOTION_PANELS):
+        drawn = {p.get_label(): mcolors.to_hex(p.get_edgecolor()) for p in ax.patches}
+        assert drawn, what
+        assert all(colours[k] == c for k, c in drawn.items()), what
+        samples = np.concatenate([datasheet_cat(v) for v in getattr(t, what).values()])
+        outside = int(((samples < lo) | (samples > hi)).sum())
+        (text,) = [x.get_text() for x in ax.texts]
+        assert text.startswith(f"beyond the axis: {outside:,} (")
+    assert "static" not in {p.get_label() for p in fig.axes[2].patches}
+    # a value beyond the axis is counted, not piled into the edge bin
+    t.speed["vehicle"].append(np.array([50.0, 60.0]))
+    fig2 = motion_figure(t, kinds)
+    assert fig2.axes[0].texts[0].get_text().startswith(f"beyond the axis: {outside_speed(t):,} (")
+    plt.close("all")
+
+
+def datasheet_cat(arrays: list) -> np.ndarray:
+    return np.concatenate(arrays) if len(arrays) else np.zeros(0)
+
+
+def outside_speed(t) -> int:
+    x = np.concatenate([datasheet_cat(v) for v in t.speed.values()])
+    return int(((x < 0) | (x > 35)).sum())
