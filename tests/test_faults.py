@@ -17,6 +17,7 @@ import fcntl
 import importlib.util
 import json
 import os
+import pickle
 import re
 import shutil
 import subprocess
@@ -919,6 +920,13 @@ FAULTS: list[Fault] = [
         lambda c: {p.name for p in (c.tmp / "sheet").iterdir()} >= {"datasheet.md", "cv_fde.png"},
         rc=0,
     ),
+    # --- the shared cache never runs code
+    Fault(
+        "gen map cache replaced by a pickle",
+        lambda c: _poisoned_map_cache(c),
+        r"f/out is not writable",
+        lambda c: not (c.tmp / "pwned").exists(),
+    ),
     # --- links and empty paths: nothing written outside the output folder
     Fault(
         "gen staging is a symbolic link",
@@ -950,6 +958,31 @@ FAULTS: list[Fault] = [
         lambda c: _nothing_in_cwd(c),
     ),
 ]
+
+
+class _Payload:
+    """A pickle that makes a folder when loaded: what a replaced cache file could do instead."""
+
+    def __init__(self, where: Path) -> None:
+        self.where = where
+
+    def __reduce__(self) -> tuple:
+        return (os.mkdir, (str(self.where),))
+
+
+def _poisoned_map_cache(c: Ctx) -> list[str]:
+    """Fill the map cache (a generate that fails after parsing its networks), replace every entry with
+    a pickle payload, and return the same command for the row to run again."""
+    from pctp_sumo.generation import job
+
+    argv = _gen(c, None, "--out", str(c.file("f", "") / "out"), "--scenarios", "3")
+    assert main(argv) == 2
+    entries = list((c.tmp / "cache" / "maps").iterdir())
+    assert entries
+    for entry in entries:
+        entry.write_bytes(pickle.dumps(_Payload(c.tmp / "pwned")))
+    job.network_map.cache_clear()
+    return argv
 
 
 def _stats(c: Ctx) -> list[str]:

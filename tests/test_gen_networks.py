@@ -117,19 +117,31 @@ def test_one_lane_segment_per_junction_connection(name: str, tmp_path: Path, mon
 
 
 def test_network_map_cache_matches_a_fresh_parse(tmp_path: Path, monkeypatch) -> None:
-    from pctp_sumo.generation.job import network_map
+    from pctp_sumo.generation.mapcache import network_map
 
     monkeypatch.setenv("PCTP_SUMO_CACHE", str(tmp_path))
     net = build_network(resolve_network("roundabout"))
     network_map.cache_clear()
     first = network_map(net)
-    (pkl,) = (tmp_path / "maps").glob("*.pkl")
+    (npz,) = (tmp_path / "maps").glob("*.npz")
     network_map.cache_clear()
-    cached = network_map(net)  # now read from the pickle
+    cached = network_map(net)  # now read from the .npz
     fresh = NetworkMap.from_net_xml(net)
-    assert cached.lane_json == fresh.lane_json == first.lane_json
-    assert (cached.lane_box == fresh.lane_box).all() and cached.sumo_lane_index == fresh.sumo_lane_index
-    pkl.write_bytes(b"not a pickle")  # a damaged cache entry costs a parse, never an error
+    for kind in ("lane", "area", "crossing"):
+        assert (
+            getattr(cached, f"{kind}_json")
+            == getattr(fresh, f"{kind}_json")
+            == getattr(first, f"{kind}_json")
+        )
+        assert (getattr(cached, f"{kind}_box") == getattr(fresh, f"{kind}_box")).all()
+    assert (cached.lane_ids == fresh.lane_ids).all() and cached.sumo_lane_index == fresh.sumo_lane_index
+    points = fresh.lane_box[:3, :2]
+    assert cached.local_map_json(points, 50.0) == fresh.local_map_json(points, 50.0)
+    good = npz.read_bytes()
+    for damaged in (b"not an npz", good[: len(good) // 2], good.replace(b'{"id":', b'{"ix":', 1)):
+        npz.write_bytes(damaged)  # a damaged cache entry costs a parse, never an error
+        network_map.cache_clear()
+        assert network_map(net).lane_json == fresh.lane_json
     network_map.cache_clear()
     assert network_map(net).lane_json == fresh.lane_json
     network_map.cache_clear()

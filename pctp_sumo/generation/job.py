@@ -9,22 +9,16 @@ same bytes, and a scenario folder left from an interrupted move is simply replac
 
 from __future__ import annotations
 
-import contextlib
-import hashlib
 import math
 import os
-import pickle
 import shutil
 from dataclasses import dataclass
-from functools import lru_cache
 from pathlib import Path
 
-from pctp_sumo import scenarios
-from pctp_sumo.fileio import atomic_write, cache_dir
+from pctp_sumo.generation.mapcache import network_map
 from pctp_sumo.generation.recipe import DatasetRecipe
 from pctp_sumo.scenarios.export import write_scenario_files
 from pctp_sumo.scenarios.manifest import write_shard
-from pctp_sumo.scenarios.mapcrop import NetworkMap
 from pctp_sumo.scenarios.record import RunRecord
 from pctp_sumo.scenarios.windows import PreparedRun, cut_scenarios
 from pctp_sumo.sim.demand import write_demand
@@ -44,36 +38,6 @@ class RunTask:
     quota: int
     recipe: DatasetRecipe
     out: Path
-
-
-@lru_cache(maxsize=1)
-def _map_code_digest() -> bytes:
-    """The source of the code that builds a NetworkMap, so a cached map never outlives it."""
-    h = hashlib.sha256()
-    for name in ("mapcrop.py", "export.py", "types.py"):
-        h.update((Path(scenarios.__file__).parent / name).read_bytes())
-    return h.digest()
-
-
-@lru_cache(maxsize=32)  # a worker cycles through all networks of a recipe
-def network_map(net: Path) -> NetworkMap:
-    """``NetworkMap.from_net_xml(net)``, pickled in the cache keyed by the network's bytes and the
-    map code: parsing a network takes a third of a second, which every worker process and every
-    ``generate`` call would otherwise pay again for each network."""
-    try:
-        data = net.read_bytes()
-    except OSError:
-        return NetworkMap.from_net_xml(net)  # raises the PctpError that names the file
-    key = hashlib.sha256(_map_code_digest() + data).hexdigest()[:20]
-    cached = cache_dir() / "maps" / f"{net.name.split('.')[0]}-{key}.pkl"
-    # any unreadable entry (damaged, or pickled by other code) costs a parse, never an error
-    with contextlib.suppress(Exception):
-        return pickle.loads(cached.read_bytes())
-    netmap = NetworkMap.from_net_xml(net)
-    with contextlib.suppress(OSError):  # a read-only cache only costs the parse
-        cached.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write(cached, pickle.dumps(netmap, protocol=pickle.HIGHEST_PROTOCOL))
-    return netmap
 
 
 def _more_steps(steps: int, count: int, quota: int, recipe: DatasetRecipe) -> int:

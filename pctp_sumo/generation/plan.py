@@ -27,7 +27,8 @@ from pctp_sumo.config import to_dict
 from pctp_sumo.constants import DATASET_INFO_FILE, MANIFEST_FILE, SPLITS
 from pctp_sumo.errors import PctpError
 from pctp_sumo.fileio import atomic_write, is_disk_full, no_symlink
-from pctp_sumo.generation.job import RunTask, network_map
+from pctp_sumo.generation.job import RunTask
+from pctp_sumo.generation.mapcache import network_map
 from pctp_sumo.generation.pool import check_backend, run_tasks
 from pctp_sumo.generation.recipe import DatasetRecipe, load_recipe, with_overrides
 from pctp_sumo.scenarios.manifest import build_manifest, shard_count
