@@ -41,7 +41,7 @@ from pctp_sumo.model import ModelConfig, build_model
 from pctp_sumo.model.losses import mixture_nll
 from pctp_sumo.training.balance import LossBalance, encoder_grad_norms, encoder_grads, encoder_params
 from pctp_sumo.training.config import resolve_config
-from pctp_sumo.training.loop import clip_gradients, cosine_lambda, param_groups
+from pctp_sumo.training.optim import clip_gradients, cosine_lambda, param_groups
 
 
 def _overrides(items: list[str]) -> dict:

@@ -50,10 +50,10 @@ def time_steps(model, batches, train, warmup: int, net=None) -> tuple[float, flo
     called for the forward (e.g. a compiled ``model``), ``model`` by default."""
     import torch
 
-    from pctp_sumo.training.loop import param_groups
+    from pctp_sumo.training.optim import param_groups
 
     try:  # this tree's loop: autocast forward, float32 loss
-        from pctp_sumo.training.loop import autocast, to_float32
+        from pctp_sumo.training.precision import autocast, to_float32
     except ImportError:  # a revision before mixed precision: plain float32
 
         def autocast(device, precision):  # noqa: ARG001
@@ -130,7 +130,7 @@ def worker(args: argparse.Namespace) -> None:
         if n and not args.params_only:
             net = None
             if args.compile:
-                from pctp_sumo.training.loop import compiled
+                from pctp_sumo.training.torch_compile import compiled
 
                 net = compiled(model, log=lambda m: print(m, file=sys.stderr))
             wall, cpu = time_steps(model, batches, run.train, args.warmup, net)
@@ -208,7 +208,7 @@ def main() -> None:
     import torch
 
     from pctp_sumo.training.config import preset
-    from pctp_sumo.training.loop import resolve_precision
+    from pctp_sumo.training.precision import resolve_precision
 
     tmp = None
     if args.data is None:

@@ -12,7 +12,7 @@ import torch
 from pctp_sumo.data.batch import EDGE_PRED, EDGE_SUCC, Batch, SceneFeatures
 from pctp_sumo.model import PRESETS, build_model
 from pctp_sumo.model.losses import loss_terms
-from pctp_sumo.training.loop import autocast, to_float32
+from pctp_sumo.training.precision import autocast, to_float32
 
 
 def synthetic_scene(

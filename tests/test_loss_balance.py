@@ -13,7 +13,7 @@ from model_fixtures import synthetic_batch, tiny_model
 from pctp_sumo.errors import PctpError
 from pctp_sumo.training.balance import BALANCE_RATE, MAX_MULTIPLIER, LossBalance, encoder_grad_norms
 from pctp_sumo.training.config import TRAIN_PRESETS, resolve_config
-from pctp_sumo.training.loop import clip_gradients
+from pctp_sumo.training.optim import clip_gradients
 
 
 def _log_spread(norms: dict[str, float]) -> float:

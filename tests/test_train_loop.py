@@ -16,7 +16,7 @@ from pctp_sumo.model import PRESETS, Predictor
 from pctp_sumo.training import load_run, predict, train
 from pctp_sumo.training.checkpoint import read_log_csv
 from pctp_sumo.training.config import TRAIN_PRESETS, RunConfig
-from pctp_sumo.training.loop import param_groups
+from pctp_sumo.training.optim import param_groups
 
 
 def _cfg(epochs=3, train=None, **model):

@@ -18,13 +18,10 @@ from pctp_sumo.model.encoder import reachable_polygons
 from pctp_sumo.model.layers.attention import AttentionLayer
 from pctp_sumo.model.layers.fourier import FourierEmbedding
 from pctp_sumo.training.config import TrainConfig
-from pctp_sumo.training.loop import (
-    check_precision,
-    compile_available,
-    compiled,
-    param_groups,
-)
 from pctp_sumo.training.memory import THP_MODE
+from pctp_sumo.training.optim import param_groups
+from pctp_sumo.training.precision import check_precision
+from pctp_sumo.training.torch_compile import compile_available, compiled
 
 # Tolerance of one bf16 step against fp32 on the tiny model: bf16 keeps 8 mantissa bits (relative
 # rounding 2^-9 ≈ 0.2 %) in every matmul, so after a whole forward the loss agrees to ~1 % and each
@@ -121,7 +118,7 @@ def test_precision_is_checked():
 
 @pytest.mark.parametrize("amx", [True, False])
 def test_auto_precision_is_bf16_only_with_native_bf16_matmuls(monkeypatch, amx):
-    from pctp_sumo.training.loop import autocast, resolve_precision
+    from pctp_sumo.training.precision import autocast, resolve_precision
 
     monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: amx, raising=False)
     cpu = torch.device("cpu")
@@ -140,7 +137,7 @@ def test_auto_precision_is_bf16_only_with_native_bf16_matmuls(monkeypatch, amx):
 def test_a_run_records_the_precision_auto_resolved_to(tmp_path, write_dataset):
     import json
 
-    from pctp_sumo.training.loop import resolve_precision
+    from pctp_sumo.training.precision import resolve_precision
 
     data = write_dataset(tmp_path / "ds", {"train": 2, "val": 1})
     cfg = tmp_path / "auto.toml"

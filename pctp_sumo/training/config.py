@@ -59,7 +59,7 @@ class TrainConfig:
     # Autocast dtype of the forward pass; weights, optimizer state and the loss stay float32. "bf16"
     # runs on CPU and CUDA; "fp16" on CUDA only, with a gradient scaler. "auto": bf16 where matmuls
     # have native bf16 (a CUDA card with bf16, a CPU with AMX), fp32 elsewhere (without AMX the CPU
-    # emulates bf16 and the step is slower; training.loop.resolve_precision has the measurements).
+    # emulates bf16 and the step is slower; training.precision.resolve_precision has the measurements).
     precision: Precision = "fp32"
     compile: bool = False  # torch.compile the model (dynamic shapes); eager with a log line if it cannot
     # Keep memory a step frees for the next step (glibc malloc: no mmap for large blocks, trim above 2

@@ -1,0 +1,56 @@
+"""The optimizer's pieces: AdamW parameter groups, the learning-rate schedule, gradient clipping."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import torch
+
+from pctp_sumo.training.config import TrainConfig
+
+_DECAY_MODULES = (torch.nn.Linear, torch.nn.GRU, torch.nn.LSTM, torch.nn.RNN, torch.nn.MultiheadAttention)
+
+
+def param_groups(model: torch.nn.Module, weight_decay: float) -> list[dict[str, Any]]:
+    """AdamW groups as QCNet's: decay on Linear/GRU/attention weights, none on biases, norms,
+    embeddings (Fourier frequencies included) and free parameters such as learnt initial states."""
+    decay, no_decay = [], []
+    for module in model.modules():
+        for name, p in module.named_parameters(recurse=False):
+            if not p.requires_grad:
+                continue
+            (decay if isinstance(module, _DECAY_MODULES) and "weight" in name else no_decay).append(p)
+    return [
+        {"params": decay, "weight_decay": weight_decay},
+        {"params": no_decay, "weight_decay": 0.0},
+    ]
+
+
+def cosine_lambda(total_steps: int, warmup_steps: int):
+    def f(step: int) -> float:
+        if step < warmup_steps:
+            return (step + 1) / warmup_steps
+        progress = (step - warmup_steps) / max(1, total_steps - warmup_steps)
+        return 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
+
+    return f
+
+
+def clip_gradients(model: torch.nn.Module, t: TrainConfig, history: list[float]) -> tuple[float, float]:
+    """Clip the global gradient norm at ``grad_clip``, or at the ``grad_clip_quantile`` of the finite
+    norms in ``history`` (the run's steps so far; this step's is appended); neither set: no clip
+    (limit inf). Returns (norm, limit)."""
+    params = [p for p in model.parameters() if p.grad is not None]
+    total = torch.nn.utils.get_total_norm([p.grad for p in params])
+    norm = float(total)
+    if t.grad_clip_quantile > 0:
+        if math.isfinite(norm):  # an fp16 overflow step (skipped by the scaler) is no scale to keep
+            history.append(norm)
+        limit = float(np.quantile(history, t.grad_clip_quantile)) if history else math.inf
+    else:
+        limit = t.grad_clip if t.grad_clip > 0 else math.inf
+    if limit < math.inf:
+        torch.nn.utils.clip_grads_with_norm_(params, limit, total)
+    return norm, limit
