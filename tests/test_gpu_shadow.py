@@ -18,9 +18,10 @@ from pctp_sumo.errors import PctpError
 from pctp_sumo.model import PRESETS, build_model
 from pctp_sumo.torch_floor import TORCH_FLOOR, check_torch
 from pctp_sumo.training import distributed as D
-from pctp_sumo.training import loop, train
+from pctp_sumo.training import loop, rng, train
 from pctp_sumo.training.checkpoint import LAST, load_checkpoint
 from pctp_sumo.training.config import TRAIN_PRESETS, RunConfig
+from pctp_sumo.training.optim import param_groups
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -42,7 +43,7 @@ def test_resume_restores_rng_on_the_cpu_whatever_the_training_device(data, tmp_p
     run = train(data, _cfg(), tmp_path / "run", progress=False)
     saved = load_checkpoint(run / "checkpoints" / LAST)
     model = build_model(PRESETS["tiny"], num_history=50, horizon=60)
-    optimizer = torch.optim.AdamW(loop.param_groups(model, 1e-4), lr=1e-3)
+    optimizer = torch.optim.AdamW(param_groups(model, 1e-4), lr=1e-3)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda step: 1.0)
     scaler = torch.amp.GradScaler("cpu", enabled=False)
     fit = loop._Fit(model, model, optimizer, scheduler, scaler, None, None, 1, None)
@@ -58,7 +59,7 @@ def test_resume_restores_rng_on_the_cpu_whatever_the_training_device(data, tmp_p
 def test_rng_state_that_is_not_cpu_bytes_is_refused_in_one_line():
     info = D.DistInfo(rank=0, world_size=1, local_rank=0, device=torch.device("cpu"))
     with pytest.raises(PctpError, match="RNG state must be a CPU uint8 tensor"):
-        loop._set_rng_state(info, torch.get_rng_state().to("meta"))
+        rng.set_rng_state(info, torch.get_rng_state().to("meta"))
 
 
 def test_torch_floor_is_checked_in_one_line_naming_both_versions():
