@@ -18,10 +18,12 @@ from pctp_sumo.errors import PctpError
 from pctp_sumo.model import PRESETS, build_model
 from pctp_sumo.torch_floor import TORCH_FLOOR, check_torch
 from pctp_sumo.training import distributed as D
-from pctp_sumo.training import loop, rng, train
+from pctp_sumo.training import rng, train
 from pctp_sumo.training.checkpoint import LAST, load_checkpoint
 from pctp_sumo.training.config import TRAIN_PRESETS, RunConfig
+from pctp_sumo.training.fit import Fit
 from pctp_sumo.training.optim import param_groups
+from pctp_sumo.training.progress import restore_progress
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -46,12 +48,12 @@ def test_resume_restores_rng_on_the_cpu_whatever_the_training_device(data, tmp_p
     optimizer = torch.optim.AdamW(param_groups(model, 1e-4), lr=1e-3)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda step: 1.0)
     scaler = torch.amp.GradScaler("cpu", enabled=False)
-    fit = loop._Fit(model, model, optimizer, scheduler, scaler, None, None, 1, None)
+    fit = Fit(model, model, optimizer, scheduler, scaler, None, None, 1, None)
     # A run on another device than the CPU: a checkpoint mapped to it holds RNG states that
     # torch.set_rng_state refuses (meta tensors have no data, as CUDA ones are not CPU bytes).
     elsewhere = D.DistInfo(rank=0, world_size=1, local_rank=0, device=torch.device("meta"))
     torch.manual_seed(12345)  # another state than the saved one
-    state = loop._restore(run / "checkpoints" / LAST, fit, elsewhere)
+    state = restore_progress(run / "checkpoints" / LAST, fit, elsewhere)
     assert state.epoch == 1 and state.step == saved["step"]
     assert torch.equal(torch.get_rng_state(), saved["rng"][0])
 

@@ -22,6 +22,10 @@ from dataclasses import dataclass, field
 
 import torch
 
+from pctp_sumo.data.batch import Batch
+from pctp_sumo.training import distributed as D
+from pctp_sumo.training.precision import autocast, to_float32
+
 BALANCE_RATE = 0.5  # share of log(m*_t / m_t) applied per measurement
 MAX_MULTIPLIER = 100.0  # a term whose gradient vanishes (e.g. nothing valid) cannot take the loss over
 
@@ -85,3 +89,18 @@ class LossBalance:
     def load_state_dict(self, state: Mapping[str, Mapping[str, float]]) -> None:
         self.multipliers = dict(state.get("multipliers", {}))
         self.last_norms = dict(state.get("last_norms", {}))
+
+
+def measure_balance(
+    model: torch.nn.Module, balance: LossBalance, batch: Batch, precision: str, info: D.DistInfo
+) -> None:
+    """Each loss term's encoder gradient norm on this batch (its own forward, outside DDP and
+    compilation, so that no gradient is accumulated or synchronised). With several processes the
+    gradients are averaged before the norm is taken, as DDP averages the step's: the norm is then
+    the whole batch's, and every process applies the same update."""
+    with autocast(info.device, precision):
+        pred = model(batch)
+    grads = encoder_grads(model, model.loss_terms(batch, to_float32(pred)))
+    keys = sorted(grads)
+    mean = D.all_reduce_sum(info, torch.stack([grads[k] for k in keys])) / info.world_size
+    balance.update({k: float(torch.linalg.vector_norm(g)) for k, g in zip(keys, mean)})

@@ -13,32 +13,30 @@ Methods with no weights (``cv``) are evaluated once and checkpointed, not fitted
 
 from __future__ import annotations
 
-import functools
-import itertools
+import logging
 import math
 import os
 import time
-from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
-from torch.nn.parallel import DistributedDataParallel
-from torch.utils.data import DataLoader, DistributedSampler
 
-from pctp_sumo.data.batch import Batch
+from pctp_sumo.constants import CHECKPOINT_DIR, RUN_CONFIG_FILE, RUN_LOG_FILE
 from pctp_sumo.data.cache import SceneCache, open_split
 from pctp_sumo.errors import PctpError
 from pctp_sumo.fileio import writable_dir
 from pctp_sumo.training import distributed as D
-from pctp_sumo.training.balance import LossBalance, encoder_grads
+from pctp_sumo.training.balance import measure_balance
 from pctp_sumo.training.checkpoint import BEST, LAST, load_checkpoint, save_checkpoint, write_log_csv
-from pctp_sumo.training.config import RunConfig, TrainConfig, resolve_config
+from pctp_sumo.training.config import RunConfig, resolve_config
+from pctp_sumo.training.fit import Fit, epoch_batches, setup_fit
 from pctp_sumo.training.memory import keep_freed_memory, use_huge_pages
-from pctp_sumo.training.optim import clip_gradients, cosine_lambda, param_groups
+from pctp_sumo.training.optim import clip_gradients
 from pctp_sumo.training.precision import autocast, resolve_precision, to_float32
-from pctp_sumo.training.rng import gather_rng, set_rng_state
+from pctp_sumo.training.progress import Progress, checkpoint_state, fresh_progress, restore_progress
+from pctp_sumo.training.rng import gather_rng
 from pctp_sumo.training.runlog import close_logger, progress_bar, run_logger, tensorboard_writer
 from pctp_sumo.training.start import (
     check_resume,
@@ -47,22 +45,7 @@ from pctp_sumo.training.start import (
     resume_config,
     write_run_config,
 )
-from pctp_sumo.training.torch_compile import compiled
 from pctp_sumo.training.validation import BEST_METRIC, evaluate_only, val_metrics
-
-
-def _open_data(data: Path, run: RunConfig, info: D.DistInfo, progress: bool) -> tuple[SceneCache, SceneCache]:
-    """Rank 0 builds the caches, then every rank opens its own lazy view."""
-    t = run.train
-    kw = dict(workers=t.cache_workers or None)
-    if info.is_main:
-        for split in ("train", t.val_split):
-            open_split(data, split, t.num_history, progress=progress, **kw)
-    D.barrier(info)
-    return (
-        open_split(data, "train", t.num_history, **kw),
-        open_split(data, t.val_split, t.num_history, **kw),
-    )
 
 
 def train(
@@ -79,7 +62,7 @@ def train(
     from pctp_sumo.model import build_model
 
     data, out = Path(data), Path(out)
-    if resume and (out / "config.json").is_file():
+    if resume and (out / RUN_CONFIG_FILE).is_file():
         run = resume_config(out, config, horizon, seed)  # a resumed run keeps its own config
     else:
         run = resolve_config("small" if config is None else config, horizon=horizon, seed=seed)
@@ -91,37 +74,28 @@ def train(
         D.cleanup(info)
 
 
-@dataclass
-class _Progress:
-    """Where a run stands: the next epoch, optimizer steps so far, the best val metric, the log rows."""
+@dataclass(frozen=True)
+class _Context:
+    """What stays fixed while a run trains: its config, folder, processes, logs and val split."""
 
-    epoch: int = 0
-    step: int = 0
-    best: float = math.inf
-    rows: list[dict[str, Any]] = field(default_factory=list)
-    grad_norms: list[float] = field(default_factory=list)  # each step's, for train.grad_clip_quantile
+    run: RunConfig
+    out: Path
+    info: D.DistInfo
+    log: logging.Logger
+    tb: Any  # a TensorBoard SummaryWriter, or None
+    val_set: SceneCache
+    horizon: int
 
-
-@dataclass
-class _Fit:
-    """The objects one training run steps: ``net`` is ``model`` as called (DDP and/or compiled)."""
-
-    model: torch.nn.Module
-    net: Any
-    optimizer: torch.optim.Optimizer
-    scheduler: torch.optim.lr_scheduler.LambdaLR
-    scaler: torch.amp.GradScaler
-    loader: DataLoader
-    sampler: DistributedSampler
-    steps_per_epoch: int  # optimizer steps in one epoch (train.steps_per_epoch, or a full pass)
-    balance: LossBalance | None  # train.loss_balance = "grad_norm": the loss terms' multipliers
+    @property
+    def ckpt_dir(self) -> Path:
+        return self.out / CHECKPOINT_DIR
 
 
 def _train(
     data: Path, run: RunConfig, out: Path, info: D.DistInfo, resume: bool, progress: bool, build_model
 ) -> Path:
     t = run.train
-    ckpt_dir = out / "checkpoints"
+    ckpt_dir = out / CHECKPOINT_DIR
     check_start(run, out, info, resume)
     torch.set_num_threads(t.threads or max(1, (os.cpu_count() or 1) // info.world_size))
     kept = t.keep_freed_memory and keep_freed_memory()
@@ -151,17 +125,17 @@ def _train(
     if not (bool(getattr(model, "trainable", True)) and n_params > 0):
         return evaluate_only(model, val_set, horizon, run, out, info, log)
 
-    fit = _setup_fit(model, train_set, horizon, t, info, log)
-    state = _restore(ckpt_dir / LAST, fit, info) if resume else _fresh(t, info)
-    tb = tensorboard_writer(out, info.is_main)
+    fit = setup_fit(model, train_set, horizon, t, info, log)
+    state = restore_progress(ckpt_dir / LAST, fit, info) if resume else fresh_progress(t, info)
+    ctx = _Context(run, out, info, log, tensorboard_writer(out, info.is_main), val_set, horizon)
     bar = progress_bar(run, fit.steps_per_epoch, state.epoch, progress and info.is_main)
     for epoch in range(state.epoch, t.epochs):
         t0 = time.perf_counter()
-        train_means = _train_epoch(fit, epoch, state, t, info, bar, log, ckpt_dir)
-        _end_of_epoch(fit, epoch, state, train_means, t0, run, val_set, horizon, out, info, log, tb)
+        train_means = _train_epoch(ctx, fit, state, epoch, bar)
+        _end_of_epoch(ctx, fit, state, epoch, train_means, t0)
     bar.close()
-    if tb is not None:
-        tb.close()
+    if ctx.tb is not None:
+        ctx.tb.close()
     if info.is_main and not (ckpt_dir / BEST).is_file():  # no finite val metric ever: best = last
         save_checkpoint(ckpt_dir / BEST, load_checkpoint(ckpt_dir / LAST))
     log.info("done")
@@ -169,91 +143,16 @@ def _train(
     return out
 
 
-def _setup_fit(
-    model: torch.nn.Module, train_set: SceneCache, horizon: int, t: TrainConfig, info: D.DistInfo, log
-) -> _Fit:
-    per_rank = t.batch_size // info.world_size
-    sampler = DistributedSampler(
-        train_set, num_replicas=info.world_size, rank=info.rank, shuffle=True, seed=t.seed, drop_last=False
-    )
-    loader = DataLoader(
-        train_set,
-        batch_size=per_rank,
-        sampler=sampler,
-        collate_fn=functools.partial(Batch.collate, horizon=horizon),
-        num_workers=t.num_workers,
-        persistent_workers=t.num_workers > 0,
-    )
-    # fused: one kernel per step for all parameters instead of ~10 ops per parameter tensor
-    optimizer = torch.optim.AdamW(param_groups(model, t.weight_decay), lr=t.lr, fused=True)
-    scheduler = torch.optim.lr_scheduler.LambdaLR(
-        optimizer, cosine_lambda(t.epochs * epoch_steps(t, len(loader)), t.warmup_steps)
-    )
-    # fp16 needs loss scaling (its range is narrow); bf16 has float32's range and does not.
-    scaler = torch.amp.GradScaler(info.device.type, enabled=t.precision == "fp16")
-    # Every method uses all its parameters in each step (checked for all methods and ablations).
-    net: Any = DistributedDataParallel(model) if info.enabled else model
-    if t.compile:
-        net = compiled(net, log.info)
-    balance = LossBalance() if t.loss_balance == "grad_norm" else None
-    return _Fit(
-        model, net, optimizer, scheduler, scaler, loader, sampler, epoch_steps(t, len(loader)), balance
-    )
-
-
-def epoch_steps(t: TrainConfig, batches_per_pass: int) -> int:
-    """Optimizer steps per epoch: ``train.steps_per_epoch`` if set, else one pass over the split."""
-    return t.steps_per_epoch or batches_per_pass
-
-
-def _fresh(t: TrainConfig, info: D.DistInfo) -> _Progress:
-    torch.manual_seed(t.seed + 1 + info.rank)  # dropout streams differ per rank, fixed per seed
-    return _Progress()
-
-
-def _restore(path: Path, fit: _Fit, info: D.DistInfo) -> _Progress:
-    """Model, optimizer, schedule, RNG and log as ``last.pt`` saved them at the end of an epoch.
-
-    The checkpoint is read onto the CPU: ``load_state_dict`` copies weights and optimizer state to
-    the parameters' device, and the RNG states must stay CPU byte tensors (``torch.set_rng_state``
-    and ``torch.cuda.set_rng_state`` take nothing else)."""
-    ckpt = load_checkpoint(path, map_location="cpu")
-    fit.model.load_state_dict(ckpt["model"])
-    fit.optimizer.load_state_dict(ckpt["optimizer"])
-    fit.scheduler.load_state_dict(ckpt["scheduler"])
-    if "scaler" in ckpt:
-        fit.scaler.load_state_dict(ckpt["scaler"])
-    set_rng_state(info, ckpt["rng"][info.rank] if info.rank < len(ckpt["rng"]) else ckpt["rng"][0])
-    if fit.balance is not None and "loss_balance" in ckpt:
-        fit.balance.load_state_dict(ckpt["loss_balance"])
-    return _Progress(
-        ckpt["epoch"], ckpt["step"], ckpt["best"], list(ckpt["log"]), list(ckpt.get("grad_norms", []))
-    )
-
-
-def _epoch_batches(fit: _Fit, epoch: int) -> Iterator[Batch]:
-    """The epoch's ``steps_per_epoch`` batches: the start of this epoch's shuffle, continued by
-    further shuffles (seeded by epoch and pass) when an epoch is longer than one pass."""
-
-    def passes() -> Iterator[Batch]:
-        for k in itertools.count():
-            fit.sampler.set_epoch(epoch if k == 0 else epoch * 1_000_003 + k)
-            yield from fit.loader
-
-    return itertools.islice(passes(), fit.steps_per_epoch)
-
-
-def _train_epoch(
-    fit: _Fit, epoch: int, state: _Progress, t: TrainConfig, info: D.DistInfo, bar, log, ckpt_dir: Path
-) -> dict[str, float]:
+def _train_epoch(ctx: _Context, fit: Fit, state: Progress, epoch: int, bar) -> dict[str, float]:
     """One pass over this rank's share of the train split; the per-term loss means over all ranks."""
+    t, info, ckpt_dir = ctx.run.train, ctx.info, ctx.ckpt_dir
     fit.net.train()
     sums: dict[str, float] = {}
     n_batches = 0
-    for i, batch in enumerate(_epoch_batches(fit, epoch)):
+    for i, batch in enumerate(epoch_batches(fit, epoch)):
         batch = batch.to(info.device)
         if fit.balance is not None and state.step % t.balance_every == 0:
-            _measure_balance(fit, batch, t, info)
+            measure_balance(fit.model, fit.balance, batch, t.precision, info)
         with autocast(info.device, t.precision):
             pred = fit.net(batch)
         loss, parts = fit.model.loss(
@@ -270,7 +169,7 @@ def _train_epoch(
                 f"{ckpt_dir.parent}: loss is not finite at epoch {epoch + 1}, step {state.step + 1} "
                 f"(batch {i + 1} of {fit.steps_per_epoch}; parts {parts}); stopped, {kept}"
             )
-            log.info(msg)
+            ctx.log.info(msg)
             raise PctpError(msg)
         fit.optimizer.zero_grad(set_to_none=True)
         fit.scaler.scale(loss).backward()
@@ -299,35 +198,12 @@ def _train_epoch(
     return means
 
 
-def _measure_balance(fit: _Fit, batch: Batch, t: TrainConfig, info: D.DistInfo) -> None:
-    """Each loss term's encoder gradient norm on this batch (its own forward, outside DDP and
-    compilation, so that no gradient is accumulated or synchronised). With several processes the
-    gradients are averaged before the norm is taken, as DDP averages the step's: the norm is then
-    the whole batch's, and every process applies the same update."""
-    with autocast(info.device, t.precision):
-        pred = fit.model(batch)
-    grads = encoder_grads(fit.model, fit.model.loss_terms(batch, to_float32(pred)))
-    keys = sorted(grads)
-    mean = D.all_reduce_sum(info, torch.stack([grads[k] for k in keys])) / info.world_size
-    fit.balance.update({k: float(torch.linalg.vector_norm(g)) for k, g in zip(keys, mean)})
-
-
 def _end_of_epoch(
-    fit: _Fit,
-    epoch: int,
-    state: _Progress,
-    train_means: dict[str, float],
-    t0: float,
-    run: RunConfig,
-    val_set: SceneCache,
-    horizon: int,
-    out: Path,
-    info: D.DistInfo,
-    log,
-    tb,
+    ctx: _Context, fit: Fit, state: Progress, epoch: int, train_means: dict[str, float], t0: float
 ) -> None:
-    """Val metrics (when due), the log row, ``last.pt`` (and ``best.pt`` on a new best), on rank 0."""
-    t = run.train
+    """Val metrics (when due), the log row, ``last.pt`` (and ``best.pt`` on a new best), on rank 0.
+    ``t0`` is the epoch's start (``time.perf_counter``)."""
+    run, info, t = ctx.run, ctx.info, ctx.run.train
     rng = gather_rng(info)
     if info.is_main:
         row: dict[str, Any] = {
@@ -337,7 +213,7 @@ def _end_of_epoch(
         }
         row.update(train_means)
         if (epoch + 1) % t.val_every == 0 or epoch + 1 == t.epochs:
-            row.update(val_metrics(fit.model, val_set, horizon, run, info.device, out))
+            row.update(val_metrics(fit.model, ctx.val_set, ctx.horizon, run, info.device, ctx.out))
         row["time_s"] = time.perf_counter() - t0
         if info.device.type == "cuda":  # this process's peak so far (allocator bytes, GiB)
             row["peak_mem_gib"] = torch.cuda.max_memory_allocated(info.device) / 2**30
@@ -345,30 +221,29 @@ def _end_of_epoch(
         metric = row.get(f"val_{BEST_METRIC}", math.nan)
         improved = math.isfinite(metric) and metric < state.best
         state.best = metric if improved else state.best
-        ckpt = {
-            "model": fit.model.state_dict(),
-            "optimizer": fit.optimizer.state_dict(),
-            "scheduler": fit.scheduler.state_dict(),
-            "epoch": epoch + 1,
-            "step": state.step,
-            "best": state.best,
-            "rng": rng,
-            "log": state.rows,
-            "grad_norms": state.grad_norms,
-        }
-        if fit.scaler.is_enabled():
-            ckpt["scaler"] = fit.scaler.state_dict()
-        if fit.balance is not None:
-            ckpt["loss_balance"] = fit.balance.state_dict()
-        ckpt_dir = out / "checkpoints"
-        save_checkpoint(ckpt_dir / LAST, ckpt)
+        ckpt = checkpoint_state(fit, state, epoch, rng)
+        save_checkpoint(ctx.ckpt_dir / LAST, ckpt)
         if improved:
-            save_checkpoint(ckpt_dir / BEST, ckpt)
-        write_log_csv(out / "log.csv", state.rows)
-        log.info(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()))
-        if tb is not None:
+            save_checkpoint(ctx.ckpt_dir / BEST, ckpt)
+        write_log_csv(ctx.out / RUN_LOG_FILE, state.rows)
+        ctx.log.info(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()))
+        if ctx.tb is not None:
             for k, v in row.items():
                 if isinstance(v, float) and k not in ("time_s",):
-                    tb.add_scalar(k.replace("_", "/", 1), v, epoch + 1)
-            tb.flush()
+                    ctx.tb.add_scalar(k.replace("_", "/", 1), v, epoch + 1)
+            ctx.tb.flush()
     D.barrier(info)
+
+
+def _open_data(data: Path, run: RunConfig, info: D.DistInfo, progress: bool) -> tuple[SceneCache, SceneCache]:
+    """Rank 0 builds the caches, then every rank opens its own lazy view."""
+    t = run.train
+    kw = dict(workers=t.cache_workers or None)
+    if info.is_main:
+        for split in ("train", t.val_split):
+            open_split(data, split, t.num_history, progress=progress, **kw)
+    D.barrier(info)
+    return (
+        open_split(data, "train", t.num_history, **kw),
+        open_split(data, t.val_split, t.num_history, **kw),
+    )
