@@ -17,8 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-import pyarrow.parquet as pq
-
+from pctp_sumo.data.manifest import read_manifest
 from pctp_sumo.generation import generate
 from pctp_sumo.generation.recipe import load_recipe
 from pctp_sumo.sim.demand import write_demand
@@ -42,7 +41,9 @@ def plain_sumo_seconds(recipe_path: str | None, dataset: Path) -> tuple[float, f
     """
     recipe, base = load_recipe(recipe_path)
     nets = {n.name: n for n in (resolve_network(ref, base) for ref in recipe.networks)}
-    runs = pq.read_table(dataset / "manifest.parquet").to_pandas()
+    runs = read_manifest(dataset)
+    if runs is None:
+        raise SystemExit(f"{dataset}: no manifest.parquet; generate the dataset first")
     runs = runs.groupby("run_id", sort=True).first()
     sim_s = demand_s = cpu_s = 0.0
     with tempfile.TemporaryDirectory() as tmp:

@@ -26,9 +26,9 @@ from typing import Final
 
 import numpy as np
 import orjson
-import pyarrow.parquet as pq
 
 from pctp_sumo.constants import BEHAVIOUR_HORIZONS_S, SPLITS
+from pctp_sumo.data.manifest import read_manifest
 from pctp_sumo.errors import PctpError
 from pctp_sumo.fileio import check_owned_dir, replace_owned_dir
 from pctp_sumo.scenarios.manifest import behaviour_column
@@ -191,21 +191,13 @@ def _num_observed(data: Path) -> int:
 def _labels(data: Path) -> dict[str, tuple[str, dict[int, str]]]:
     """scenario id → (full-future behaviour label, {horizon s: label over that horizon}) from the
     manifest; the per-horizon labels are absent in datasets made before they were recorded."""
-    path = data / "manifest.parquet"
-    if not path.is_file():
+    t = read_manifest(data, ["scenario_id", "focal_behaviour", *(behaviour_column(s) for s in HORIZONS_S)])
+    if t is None:
         return {}
-    try:
-        names = pq.read_schema(path).names
-        cols = [behaviour_column(s) for s in HORIZONS_S if behaviour_column(s) in names]
-        t = pq.read_table(path, columns=["scenario_id", "focal_behaviour", *cols])
-    except Exception as e:  # noqa: BLE001 -- pyarrow raises several types for a broken file
-        raise PctpError(f"{path}: not a readable manifest: {e}") from None
-    per_h = {s: t.column(behaviour_column(s)).to_pylist() for s in HORIZONS_S if behaviour_column(s) in cols}
+    per_h = {s: t[behaviour_column(s)].tolist() for s in HORIZONS_S if behaviour_column(s) in t.columns}
     return {
-        sid: (label, {s: v[i] for s, v in per_h.items() if v[i] is not None})
-        for i, (sid, label) in enumerate(
-            zip(t.column("scenario_id").to_pylist(), t.column("focal_behaviour").to_pylist())
-        )
+        sid: (label, {s: v[i] for s, v in per_h.items() if isinstance(v[i], str)})
+        for i, (sid, label) in enumerate(zip(t["scenario_id"].tolist(), t["focal_behaviour"].tolist()))
     }
 
 

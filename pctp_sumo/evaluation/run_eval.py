@@ -34,7 +34,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from pctp_sumo.constants import MANIFEST_FILE, STEP_HZ
+from pctp_sumo.constants import STEP_HZ
+from pctp_sumo.data.manifest import read_manifest
 from pctp_sumo.errors import PctpError
 from pctp_sumo.evaluation.submission import write_submission
 from pctp_sumo.fileio import atomic_path, atomic_write, writable_file
@@ -68,14 +69,10 @@ class EvalResult:
 def focal_behaviours(data_root: Path | None, scenario_ids: Sequence[str]) -> list[str] | None:
     """Each row's focal behaviour label from ``<data>/manifest.parquet``; None without a manifest
     (real AV2 data) or without a behaviour column."""
-    if data_root is None or not (data_root / MANIFEST_FILE).is_file():
+    if data_root is None:
         return None
-    path = data_root / MANIFEST_FILE
-    try:
-        manifest = pd.read_parquet(path)
-    except Exception as e:  # pyarrow raises several types for a broken file
-        raise PctpError(f"{path}: not a readable manifest: {e}") from None
-    if BEHAVIOUR_COLUMN not in manifest.columns or "scenario_id" not in manifest.columns:
+    manifest = read_manifest(data_root, ["scenario_id", BEHAVIOUR_COLUMN])
+    if manifest is None or BEHAVIOUR_COLUMN not in manifest.columns or "scenario_id" not in manifest.columns:
         return None
     labels = dict(zip(manifest["scenario_id"].astype(str), manifest[BEHAVIOUR_COLUMN].astype(str)))
     return [labels.get(str(s), "unknown") for s in scenario_ids]

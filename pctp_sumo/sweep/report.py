@@ -327,13 +327,13 @@ def _convergence_section(r: _Report) -> list[str]:
 
 def _datasheet_section(r: _Report) -> list[str]:
     """The datasheet of the data the cells used (``pctp-sumo stats``), made once into the report."""
-    from pctp_sumo.constants import MANIFEST_FILE
+    from pctp_sumo.data.manifest import has_manifest
     from pctp_sumo.datasheet import run_stats
 
     data = Path(r.spec.data.path)
     sheet = r.out / "datasheet"
     if not (sheet / "datasheet.md").is_file():
-        if not (data / MANIFEST_FILE).is_file():
+        if not has_manifest(data):
             return []
         run_stats(data, sheet, progress=False)
     figs = sorted(p.name for p in sheet.glob("*.png"))

@@ -37,7 +37,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from pctp_sumo.constants import CELL_ROWS_FILE, MANIFEST_FILE
+from pctp_sumo.constants import CELL_ROWS_FILE
+from pctp_sumo.data.manifest import has_manifest, read_manifest
 from pctp_sumo.errors import PctpError
 from pctp_sumo.evaluation.run_eval import focal_behaviours, json_ready
 from pctp_sumo.fileio import atomic_path, atomic_write, cache_dir
@@ -86,7 +87,7 @@ def _recorded_future(data: Path, split: str) -> int:
 def ensure_data(spec: SweepSpec, spec_path: Path, progress: bool) -> Path:
     """The dataset folder, generated from the recipe when it has no manifest yet (resumable)."""
     data = Path(spec.data.path)
-    if not (data / MANIFEST_FILE).is_file():
+    if not has_manifest(data):
         if spec.data.recipe is None:
             raise PctpError(f"{spec_path}: data.path = {data} has no dataset and no data.recipe to make one")
         from pctp_sumo.generation import generate
@@ -168,9 +169,8 @@ def _focal_tracks(data: Path, split: str) -> dict[str, str]:
     scenario files' ``focal_track_id`` column."""
     import pyarrow.parquet as pq
 
-    manifest = data / MANIFEST_FILE
-    if manifest.is_file() and {"scenario_id", "focal_track_id"} <= set(pq.read_schema(manifest).names):
-        m = pd.read_parquet(manifest, columns=["scenario_id", "focal_track_id"])
+    m = read_manifest(data, ["scenario_id", "focal_track_id"])
+    if m is not None and {"scenario_id", "focal_track_id"} <= set(m.columns):
         return dict(zip(m["scenario_id"].astype(str), m["focal_track_id"].astype(str)))
 
     from pctp_sumo.data.reader import list_scenarios
