@@ -27,7 +27,7 @@ from typing import Final
 import numpy as np
 import orjson
 
-from pctp_sumo.constants import BEHAVIOUR_HORIZONS_S, SPLITS
+from pctp_sumo.constants import AV2_HISTORY_STEPS, BEHAVIOUR_HORIZONS_S, DATASET_INFO_FILE, SPLITS
 from pctp_sumo.data.manifest import read_manifest
 from pctp_sumo.errors import PctpError
 from pctp_sumo.fileio import check_owned_dir, replace_owned_dir
@@ -178,14 +178,14 @@ def _scenario_folders(data: Path) -> list[tuple[str, Path]]:
 
 
 def _num_observed(data: Path) -> int:
-    """History length: the recipe's (dataset.json), else AV2's 50."""
-    info = data / "dataset.json"
+    """History length: the recipe's (dataset.json), else AV2's."""
+    info = data / DATASET_INFO_FILE
     if info.is_file():
         try:
             return int(orjson.loads(info.read_bytes())["recipe"]["window"]["history"])
         except (orjson.JSONDecodeError, KeyError, TypeError, ValueError):
             raise PctpError(f"{info}: not a pctp-sumo dataset.json (no recipe.window.history)") from None
-    return 50
+    return AV2_HISTORY_STEPS
 
 
 def _labels(data: Path) -> dict[str, tuple[str, dict[int, str]]]:
@@ -381,7 +381,7 @@ def _plots(t: Tally, out: Path) -> list[tuple[str, str]]:
 
 
 def _provenance(data: Path) -> str:
-    info = data / "dataset.json"
+    info = data / DATASET_INFO_FILE
     if not info.is_file():
         return ""
     d = orjson.loads(info.read_bytes())

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pctp_sumo.constants import AV2_HISTORY_STEPS
 from pctp_sumo.data.batch import FIELD_GROUPS, SceneFeatures
 from pctp_sumo.data.features import FEATURES_VERSION, build_features
 from pctp_sumo.data.reader import ScenarioFiles, list_scenarios, read_map, read_scenario
@@ -73,7 +74,7 @@ def default_cache_root(data: Path) -> Path:
 def ensure_cache(
     data: str | Path,
     split: str,
-    num_history: int = 50,
+    num_history: int = AV2_HISTORY_STEPS,
     *,
     workers: int | None = None,
     cache_root: str | Path | None = None,
@@ -257,7 +258,7 @@ class SceneCache:
 def open_split(
     data: str | Path,
     split: str,
-    num_history: int = 50,
+    num_history: int = AV2_HISTORY_STEPS,
     *,
     workers: int | None = None,
     cache_root: str | Path | None = None,

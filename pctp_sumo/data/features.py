@@ -27,6 +27,7 @@ import math
 import numpy as np
 import torch
 
+from pctp_sumo.constants import AV2_HISTORY_STEPS
 from pctp_sumo.data.batch import (
     EDGE_LEFT,
     EDGE_PRED,
@@ -53,7 +54,9 @@ def wrap_angle(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
-def build_features(scenario: Scenario, static_map: StaticMap, num_history: int = 50) -> SceneFeatures:
+def build_features(
+    scenario: Scenario, static_map: StaticMap, num_history: int = AV2_HISTORY_STEPS
+) -> SceneFeatures:
     """Features of one scenario; the future keeps every recorded step (horizons are cut at collate)."""
     agents = _agent_features(scenario, num_history)
     return SceneFeatures(scenario_id=scenario.scenario_id, **agents, **_map_features(static_map))

@@ -21,7 +21,7 @@ import orjson
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from pctp_sumo.constants import map_file, scenario_file
+from pctp_sumo.constants import AV2_HISTORY_STEPS, map_file, scenario_file
 from pctp_sumo.errors import PctpError
 from pctp_sumo.scenarios.types import (
     DrivableArea,
@@ -89,7 +89,7 @@ def list_scenarios(root: str | Path, split: str) -> list[ScenarioFiles]:
     return out
 
 
-def read_scenario(path: str | Path, num_observed: int = 50) -> Scenario:
+def read_scenario(path: str | Path, num_observed: int = AV2_HISTORY_STEPS) -> Scenario:
     """Read ``scenario_<id>.parquet`` into a ``Scenario`` (tracks sorted by id, states by timestep)."""
     path = Path(path)
     try:

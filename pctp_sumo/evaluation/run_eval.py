@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from pctp_sumo.constants import STEP_HZ
+from pctp_sumo.constants import EVAL_DIR, STEP_HZ
 from pctp_sumo.data.manifest import read_manifest
 from pctp_sumo.errors import PctpError
 from pctp_sumo.evaluation.submission import write_submission
@@ -237,7 +237,7 @@ def evaluate_run(
     checkpoint_path(run_dir, "best")
     info = read_run_info(run_dir)
     if out is None:
-        metrics_path = run_dir / "eval" / split / "metrics.csv"
+        metrics_path = run_dir / EVAL_DIR / split / "metrics.csv"
         sub_path = metrics_path.with_name("submission.parquet")
     else:
         metrics_path = Path(out)

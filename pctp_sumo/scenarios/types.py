@@ -19,7 +19,7 @@ from enum import IntEnum, StrEnum
 
 import numpy as np
 
-from pctp_sumo.constants import STEP_HZ, STEP_NS  # noqa: F401 (STEP_HZ: part of this module's API)
+from pctp_sumo.constants import AV2_HISTORY_STEPS, STEP_HZ, STEP_NS  # noqa: F401 (STEP_HZ: part of this module's API)
 
 AV_TRACK_ID = "AV"
 
@@ -120,7 +120,7 @@ class Scenario:
     city_name: str
     start_timestamp_ns: int
     num_timestamps: int
-    num_observed: int = 50
+    num_observed: int = AV2_HISTORY_STEPS
 
     @property
     def end_timestamp_ns(self) -> int:

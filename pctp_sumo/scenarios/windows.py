@@ -17,7 +17,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pctp_sumo.constants import BEHAVIOUR_HORIZONS_S, MAX_WINDOW_STEPS, STEP_HZ
+from pctp_sumo.constants import (
+    AV2_FUTURE_STEPS,
+    AV2_HISTORY_STEPS,
+    BEHAVIOUR_HORIZONS_S,
+    MAX_WINDOW_STEPS,
+    STEP_HZ,
+)
 from pctp_sumo.scenarios.categories import DYNAMIC, behaviour, track_category
 from pctp_sumo.scenarios.record import RunRecord
 from pctp_sumo.scenarios.types import (
@@ -37,8 +43,8 @@ NAMESPACE = uuid.UUID("6f0c4d52-3c1e-4b8e-9a65-2f4e1f1a9c7d")
 class WindowRecipe:
     """How scenarios are cut. Steps are 0.1 s; distances metres; noise is a std in metres."""
 
-    history: int = 50
-    future: int = 60
+    history: int = AV2_HISTORY_STEPS
+    future: int = AV2_FUTURE_STEPS
     stride: int = 10
     focal_per_window: int = 2
     observation_range: float = 100.0

@@ -20,13 +20,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from pctp_sumo.constants import CELL_ROWS_FILE, STEP_HZ
+from pctp_sumo.constants import CELL_ROWS_FILE, HEADLINE_METRICS, SELECTION_METRIC, STEP_HZ
 from pctp_sumo.fileio import atomic_path
 from pctp_sumo.metrics.paired import PairedDifference, bootstrap_gap_change, paired_differences
 from pctp_sumo.sweep import plots
 from pctp_sumo.sweep.spec import PlanItem
 
-PAIRED_METRICS = ("brier_minFDE_6", "minFDE_6", "minADE_6", "MR_6")
+# The headline metrics with the selection metric first: brier-minFDE, minFDE, minADE, MR.
+PAIRED_METRICS = tuple(HEADLINE_METRICS[i] for i in (2, 1, 0, 3))
+assert PAIRED_METRICS[0] == SELECTION_METRIC
 CURVE_METRIC = "val_brier_minFDE_6"
 # focal behaviour labels of the manifest, grouped as the study reads them
 BEHAVIOUR_GROUPS = {
@@ -332,7 +334,7 @@ def reading(
     table: pd.DataFrame, gaps: pd.DataFrame | None = None, metric: str = "brier_minFDE_6"
 ) -> list[str]:
     """Plain statements read off the focal-agent CIs of PCTP − QCNet-style: a difference is called
-    only where its CI excludes zero; the issue's target (PCTP ahead by ≥ 3 % at 6 s and by more at
+    only where its CI excludes zero; the study's target (PCTP ahead by ≥ 3 % at 6 s and by more at
     12 s, CIs excluding 0) is checked as stated; whether the gap changes with the horizon is read
     off the paired gap-change CIs (``gap_change_table``, one sentence per longer horizon) where there
     are any. Each variant family in the table (schedules, ablations) gets one sentence against its

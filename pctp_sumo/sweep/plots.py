@@ -13,9 +13,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from pctp_sumo.constants import HEADLINE_METRICS
 from pctp_sumo.fileio import atomic_path  # noqa: E402
 
-MAIN_METRICS = ("minADE_6", "minFDE_6", "brier_minFDE_6", "MR_6")
+MAIN_METRICS = HEADLINE_METRICS
 LABELS = {
     "minADE_6": "minADE$_6$ (m)",
     "minFDE_6": "minFDE$_6$ (m)",

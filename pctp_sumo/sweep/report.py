@@ -26,16 +26,16 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from pctp_sumo.constants import STEP_HZ
+from pctp_sumo.constants import HEADLINE_METRICS, STEP_HZ, SWEEP_LOG_FILE
 from pctp_sumo.evaluation.run_eval import CONVENTIONS
 from pctp_sumo.fileio import atomic_path, atomic_write
 from pctp_sumo.metrics import metric_columns
 from pctp_sumo.sweep import plots
-from pctp_sumo.sweep.paired_report import convergence_sections, paired_sections, reading
+from pctp_sumo.sweep.paired_report import PAIRED_METRICS, convergence_sections, paired_sections, reading
 from pctp_sumo.sweep.spec import PlanItem, SweepSpec, schedule_label
 
-TABLE_METRICS = ("minADE_6", "minFDE_6", "brier_minFDE_6", "MR_6", "minADE_1", "minFDE_1")
-GAIN_METRICS = ("minADE_6", "minFDE_6", "brier_minFDE_6", "MR_6")
+TABLE_METRICS = (*HEADLINE_METRICS, "minADE_1", "minFDE_1")
+GAIN_METRICS = HEADLINE_METRICS
 METRICS = metric_columns()
 
 
@@ -431,7 +431,7 @@ def _family_section(r: _Report, family: str, title: str, png: str, explain: list
     labels = list(dict.fromkeys(fam["label"]))
     fam_h = sorted(set(fam["horizon_s"]))
     lines = [f"## {title}", "", f"![{family}]({png})", "", *explain]
-    for m in ("brier_minFDE_6", "minFDE_6", "minADE_6", "MR_6"):
+    for m in PAIRED_METRICS:
         lines += [f"**{m}**", "", _grid(fam, m, labels, fam_h, "{:.3f}"), ""]
     return lines
 
@@ -581,7 +581,7 @@ def _compute_section(r: _Report) -> list[str]:
         f"Summed over the {len(cells)} finished cells: {train_s / 3600:.2f} h training + "
         f"{eval_s / 3600:.2f} h scoring (one process each; {r.spec.workers} ran side by side)."
     )
-    log = r.runs / "sweep_log.json" if r.runs is not None else None
+    log = r.runs / SWEEP_LOG_FILE if r.runs is not None else None
     if log is not None and log.is_file():
         runs = json.loads(log.read_text()).get("invocations", [])
         wall = sum(x["wall_seconds"] for x in runs)

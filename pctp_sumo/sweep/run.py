@@ -37,7 +37,16 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from pctp_sumo.constants import CELL_ROWS_FILE
+from pctp_sumo.constants import (
+    CELL_ROWS_FILE,
+    CELL_RUN_DIR,
+    CHECKPOINT_DIR,
+    LAST_CHECKPOINT,
+    METRICS_FILE,
+    RUN_CONFIG_FILE,
+    RUN_LOG_FILE,
+    SWEEP_LOG_FILE,
+)
 from pctp_sumo.data.manifest import has_manifest, read_manifest
 from pctp_sumo.errors import PctpError
 from pctp_sumo.evaluation.run_eval import focal_behaviours, json_ready
@@ -115,7 +124,7 @@ def _train_seconds(run_dir: Path, fallback: float) -> float:
     """The run's training time over all its invocations (sum of ``log.csv``'s per-epoch ``time_s``)."""
     from pctp_sumo.training.checkpoint import read_log_csv
 
-    times = [float(r["time_s"]) for r in read_log_csv(run_dir / "log.csv") if r.get("time_s")]
+    times = [float(r["time_s"]) for r in read_log_csv(run_dir / RUN_LOG_FILE) if r.get("time_s")]
     return sum(times) if times else fallback
 
 
@@ -153,8 +162,8 @@ def _check_run_config(spec: SweepSpec, cell: Cell, cell_dir: Path) -> None:
     from pctp_sumo.training.config import config_changes
     from pctp_sumo.training.runinfo import read_run_info
 
-    run_dir = cell_dir / "run"
-    if not (run_dir / "config.json").is_file():
+    run_dir = cell_dir / CELL_RUN_DIR
+    if not (run_dir / RUN_CONFIG_FILE).is_file():
         return
     diff = config_changes(read_run_info(run_dir).run, cell_config(spec, cell), cell.seed)
     if diff:
@@ -211,7 +220,7 @@ def _val_curve(run_dir: Path) -> list[dict[str, float]]:
     from pctp_sumo.training.checkpoint import read_log_csv
 
     curve = []
-    for r in read_log_csv(run_dir / "log.csv"):
+    for r in read_log_csv(run_dir / RUN_LOG_FILE):
         vals = {k: float(v) for k, v in r.items() if k.startswith("val_") and v not in ("", None)}
         if vals:
             curve.append({"step": int(float(r["step"])), **vals})
@@ -223,12 +232,12 @@ def run_cell(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path, progress: 
     ``metrics.json`` (focal agents, or all scored with ``all_scored``) and returns the latter."""
     from pctp_sumo.training import predict, train
 
-    done = cell_dir / "metrics.json"
+    done = cell_dir / METRICS_FILE
     _check_settings(cell_dir, cell_settings(spec, cell, data))
     _check_run_config(spec, cell, cell_dir)
     if done.is_file():
         return _read_json(done)
-    run_dir = cell_dir / "run"
+    run_dir = cell_dir / CELL_RUN_DIR
     t0 = time.perf_counter()
     train(
         data=data,
@@ -237,7 +246,7 @@ def run_cell(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path, progress: 
         horizon=cell.horizon,
         device=spec.device,
         seed=cell.seed,
-        resume=(run_dir / "checkpoints" / "last.pt").is_file(),
+        resume=(run_dir / CHECKPOINT_DIR / LAST_CHECKPOINT).is_file(),
         progress=progress,
     )
     train_s = time.perf_counter() - t0
@@ -271,7 +280,7 @@ def run_cell(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path, progress: 
 def _steps(run_dir: Path) -> int:
     from pctp_sumo.training.checkpoint import read_log_csv
 
-    log = read_log_csv(run_dir / "log.csv")
+    log = read_log_csv(run_dir / RUN_LOG_FILE)
     return int(float(log[-1]["step"])) if log else 0
 
 
@@ -313,7 +322,7 @@ def _run_pool(
         open_split(data, split, history, progress=progress)
     todo = {}
     for key, cell in cells.items():
-        if (runs / key / "metrics.json").is_file():
+        if (runs / key / METRICS_FILE).is_file():
             try:  # a finished cell made under other settings is listed, as a crashed one is
                 results[key] = run_cell(spec, cell, runs / key, data, progress=False)
             except PctpError as e:
@@ -347,7 +356,7 @@ def _run_pool(
             raise
 
 
-SWEEP_LOG = "sweep_log.json"
+SWEEP_LOG = SWEEP_LOG_FILE
 
 
 def _log_invocation(runs: Path, started: str, seconds: float, cells_run: int, workers: int) -> None:
@@ -378,7 +387,7 @@ def run_sweep(
     failed: dict[str, str] = {}
     if only_report:
         for key in cells:
-            f = runs / key / "metrics.json"
+            f = runs / key / METRICS_FILE
             if f.is_file():
                 results[key] = _read_json(f)
         if not results:
@@ -386,11 +395,11 @@ def run_sweep(
     else:
         data = ensure_data(spec, spec_path, progress)
         started, t0 = time.strftime("%Y-%m-%dT%H:%M:%S"), time.perf_counter()
-        before = sum((runs / k / "metrics.json").is_file() for k in cells)
+        before = sum((runs / k / METRICS_FILE).is_file() for k in cells)
         try:
             if spec.workers == 1:
                 for i, (key, cell) in enumerate(cells.items(), 1):
-                    state = "done" if (runs / key / "metrics.json").is_file() else "running"
+                    state = "done" if (runs / key / METRICS_FILE).is_file() else "running"
                     if progress:
                         print(f"[{i}/{len(cells)}] {key}: {state}", flush=True)
                     try:
@@ -401,7 +410,7 @@ def run_sweep(
             else:
                 _run_pool(spec, cells, runs, data, results, failed, progress)
         finally:  # an interrupted invocation's time counts too
-            done = sum((runs / k / "metrics.json").is_file() for k in cells)
+            done = sum((runs / k / METRICS_FILE).is_file() for k in cells)
             _log_invocation(runs, started, time.perf_counter() - t0, done - before, spec.workers)
     # The report is written whatever failed: it lists the failed cells and what they left uncomputed.
     write_report(spec, spec_path, items, results, out, failed, runs=runs)

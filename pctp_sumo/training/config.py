@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any, Literal, get_args
 
 from pctp_sumo.config import load_dataclass, read_toml, to_dict
+from pctp_sumo.constants import AV2_HISTORY_STEPS
 from pctp_sumo.errors import PctpError
 from pctp_sumo.model import PRESETS as MODEL_PRESETS
 from pctp_sumo.model import ModelConfig
@@ -45,7 +46,7 @@ class TrainConfig:
     grad_clip_quantile: float = 0.0
     seed: int = 2023
     horizon: int | None = None  # future steps to predict; None = all recorded (60 for AV2)
-    num_history: int = 50  # observed steps (AV2: 50); the feature cache is per history length
+    num_history: int = AV2_HISTORY_STEPS  # observed steps; the feature cache is per history length
     val_split: str = "val"
     val_batch_size: int = 32
     val_every: int = 1  # epochs between val evaluations (the last epoch is always evaluated)
@@ -184,7 +185,7 @@ def resolve_config(
 # default changes what existing runs did must be added here; otherwise resuming an older run, or a
 # sweep reusing an older cell, would silently train or count it under the new behaviour.
 LEGACY_MODEL_VALUES: dict[str, Any] = {
-    "nll_scale_power": 0.0,  # the plain Laplace NLL, before the β-NLL (17 Dec 2026)
+    "nll_scale_power": 0.0,  # the plain Laplace NLL, the default before the β-NLL
 }
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
+from pctp_sumo.constants import TENSORBOARD_DIR, TRAIN_LOG_FILE
 from pctp_sumo.training.config import RunConfig
 
 
@@ -16,7 +17,7 @@ def run_logger(out: Path, enabled: bool) -> logging.Logger:
         log.removeHandler(h)
         h.close()
     if enabled:
-        h = logging.FileHandler(out / "train.log")
+        h = logging.FileHandler(out / TRAIN_LOG_FILE)
         h.setFormatter(logging.Formatter("%(asctime)s %(message)s"))
         log.addHandler(h)
     else:
@@ -31,7 +32,7 @@ def tensorboard_writer(out: Path, enabled: bool):
         from torch.utils.tensorboard import SummaryWriter
     except ImportError:  # tensorboard is optional
         return None
-    return SummaryWriter(str(out / "tensorboard"))
+    return SummaryWriter(str(out / TENSORBOARD_DIR))
 
 
 def progress_bar(run: RunConfig, steps_per_epoch: int, start_epoch: int, enabled: bool):

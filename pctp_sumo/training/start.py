@@ -13,6 +13,7 @@ import torch
 
 from pctp_sumo import __version__
 from pctp_sumo.config import to_dict
+from pctp_sumo.constants import CHECKPOINT_DIR, RUN_CONFIG_FILE
 from pctp_sumo.data.cache import SceneCache
 from pctp_sumo.errors import PctpError
 from pctp_sumo.training import distributed as D
@@ -37,7 +38,7 @@ def check_start(run: RunConfig, out: Path, info: D.DistInfo, resume: bool) -> No
     if t.batch_size % info.world_size:
         raise PctpError(f"train.batch_size = {t.batch_size} is not divisible by {info.world_size} processes")
     check_precision(t.precision, info.device)
-    ckpt_dir = out / "checkpoints"
+    ckpt_dir = out / CHECKPOINT_DIR
     if resume and not (ckpt_dir / LAST).is_file():
         raise PctpError(f"{ckpt_dir / LAST}: nothing to resume (no last checkpoint in {out})")
     if not resume and (ckpt_dir / LAST).is_file():
@@ -90,7 +91,7 @@ def resolve_horizon(data: Path, t: TrainConfig, train_set: SceneCache, val_set: 
 
 def write_run_config(out, data, run, horizon, train_set, val_set, info, n_params) -> None:
     write_json(
-        out / "config.json",
+        out / RUN_CONFIG_FILE,
         {
             **to_dict(run),
             "data": str(data.resolve()),

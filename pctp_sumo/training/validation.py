@@ -10,6 +10,7 @@ from typing import Any
 
 import torch
 
+from pctp_sumo.constants import CHECKPOINT_DIR, RUN_LOG_FILE, SELECTION_METRIC
 from pctp_sumo.data.cache import SceneCache
 from pctp_sumo.metrics import compute_metrics
 from pctp_sumo.metrics.av2 import check_predictions
@@ -19,7 +20,7 @@ from pctp_sumo.training.config import RunConfig
 from pctp_sumo.training.predict import collect_predictions
 from pctp_sumo.training.runlog import close_logger
 
-BEST_METRIC = "brier_minFDE_6"
+BEST_METRIC = SELECTION_METRIC  # lowest on val: best.pt
 
 
 def val_metrics(model, val: SceneCache, horizon: int, run: RunConfig, device, out: Path) -> dict[str, float]:
@@ -48,8 +49,8 @@ def evaluate_only(model, val_set, horizon, run, out, info, log) -> Path:
             "log": [row],
         }
         for name in (LAST, BEST):
-            save_checkpoint(out / "checkpoints" / name, state)
-        write_log_csv(out / "log.csv", [row])
+            save_checkpoint(out / CHECKPOINT_DIR / name, state)
+        write_log_csv(out / RUN_LOG_FILE, [row])
         log.info(
             f"{run.model.method} has no weights: evaluated only; "
             + " ".join(f"{k}={v:.4g}" for k, v in row.items() if isinstance(v, float))

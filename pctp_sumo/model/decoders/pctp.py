@@ -36,6 +36,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from pctp_sumo.constants import STEP_S
 from pctp_sumo.data.batch import Batch
 from pctp_sumo.model.config import ModelConfig
 from pctp_sumo.model.decoders.common import (
@@ -51,8 +52,6 @@ from pctp_sumo.model.layers.linear import Linear
 from pctp_sumo.model.layers.mlp import MLPLayer
 from pctp_sumo.model.pivots import PivotLayout
 from pctp_sumo.model.prediction import Prediction
-
-STEP_S = 0.1  # seconds per future step (the time input of per-pivot queries is in seconds)
 
 
 class PctpDecoder(nn.Module):
