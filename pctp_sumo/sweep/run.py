@@ -52,22 +52,7 @@ from pctp_sumo.errors import PctpError
 from pctp_sumo.evaluation.run_eval import focal_behaviours, json_ready
 from pctp_sumo.fileio import atomic_path, atomic_write, cache_dir
 from pctp_sumo.metrics import metric_columns, nested_metrics, score_predictions
-from pctp_sumo.sweep.spec import Cell, SweepSpec, load_spec, plan, steps
-
-
-def cell_config(spec: SweepSpec, cell: Cell) -> dict[str, Any]:
-    """The training config of a cell, in the form ``pctp_sumo.training.train`` accepts (a TOML's
-    content: preset plus [model] and [train] overrides)."""
-    model = {
-        **spec.model,
-        **dict(cell.model),
-        "method": cell.method,
-        "pivot_schedule": list(cell.schedule),
-        "use_pp": cell.use_pp,
-        "use_msp": cell.use_msp,
-        "use_ptp": cell.use_ptp,
-    }
-    return {"preset": spec.preset, "model": model, "train": dict(spec.train)}
+from pctp_sumo.sweep.spec import Cell, SweepSpec, cell_config, load_spec, plan, steps
 
 
 def _write_json(path: Path, data: Any) -> None:

@@ -151,7 +151,25 @@ def load_spec(path: str | Path) -> SweepSpec:
                 raise PctpError(f"{path}: {name}: {s} s is not a positive whole number of 0.1 s steps")
             if name != "horizons_s" and s not in spec.horizons_s:
                 raise PctpError(f"{path}: {name}: {s} s is not one of horizons_s")
+    check_cell_configs(spec, path)
     return spec
+
+
+def check_cell_configs(spec: SweepSpec, path: Path) -> None:
+    """Resolve every cell's training config (preset, [model], [train], the cell's settings) as its
+    run will, so that an unknown key or an impossible value in the spec fails when it loads, before
+    any data is generated or any cell trains."""
+    from pctp_sumo.training.config import resolve_config
+
+    seen: set[str] = set()
+    for item in plan(spec):
+        if item.cell.key in seen:
+            continue
+        seen.add(item.cell.key)
+        try:
+            resolve_config(cell_config(spec, item.cell), horizon=item.cell.horizon, seed=item.cell.seed)
+        except PctpError as e:
+            raise PctpError(f"{path}: cell {item.cell.key}: {str(e).replace('<config>: ', '')}") from None
 
 
 def steps(seconds: float) -> int:
@@ -192,3 +210,18 @@ def plan(spec: SweepSpec) -> list[PlanItem]:
                 PlanItem("ablations", abl.name, cell(steps(s), "pctp", spec.schedule, n, abl)) for n in seeds
             ]
     return items
+
+
+def cell_config(spec: SweepSpec, cell: Cell) -> dict[str, Any]:
+    """The training config of a cell, in the form ``pctp_sumo.training.train`` accepts (a TOML's
+    content: preset plus [model] and [train] overrides)."""
+    model = {
+        **spec.model,
+        **dict(cell.model),
+        "method": cell.method,
+        "pivot_schedule": list(cell.schedule),
+        "use_pp": cell.use_pp,
+        "use_msp": cell.use_msp,
+        "use_ptp": cell.use_ptp,
+    }
+    return {"preset": spec.preset, "model": model, "train": dict(spec.train)}
