@@ -3,7 +3,7 @@ another: for every horizon both have, each method of sweep A against the same me
 against every other method of A and of B, as focal brier-minFDE6 and minFDE6 differences with
 bootstrap 95 % CIs over scenes and seeds, and the min-over-modes error at 1 s.
 
-    PCTP_SUMO_CACHE=/work/cache python eval/compare_sweeps.py eval/budget_3x.toml eval/budget_1x.toml
+    PCTP_SUMO_CACHE=STUDY_CACHE python eval/compare_sweeps.py eval/budget_3x.toml eval/budget_1x.toml
 
 Both sweeps must have scored their cells (``pctp-sumo sweep SPEC`` writes each cell's
 ``rows.parquet`` and ``metrics.json``); an unscored cell is left out, with a line saying so. Pairing

@@ -1,7 +1,7 @@
 #!/bin/sh
-# Same-accuracy check of the numerics-altering speed options (issue 8): the `small` preset on the
+# Same-accuracy check of the numerics-altering speed options: the `small` preset on the
 # demo data for a few epochs, 3 seeds, each option on and off; prints val brier-minFDE6 per run.
-#   flock /work/cpu.lock sh benchmarks/accuracy/run.sh DATA OUTDIR [variants...]
+#   sh benchmarks/accuracy/run.sh DATA OUTDIR [variants...]
 set -e
 DATA=$1; OUT=$2; shift 2
 HERE=$(dirname "$0")
