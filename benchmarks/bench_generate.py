@@ -1,6 +1,11 @@
 """Generation speed: scenarios/s with 1 and 2 workers, and the ratio to plain SUMO on the same traffic.
 
     python benchmarks/bench_generate.py [--scenarios 1200] [--recipe datasets/av2mix.toml] [--workers 2]
+    python benchmarks/bench_generate.py --versus datasets/cities.toml [--recipe default] [--scenarios 200]
+
+``--versus OTHER``: generate the same number of scenarios from the recipe and from OTHER, one worker
+each, alternately in this one run, and print OTHER's speed as a ratio of the recipe's (``default`` is
+the embedded default recipe).
 
 "Plain SUMO" re-runs the simulations of the 1-worker dataset (same networks, demand, seeds, warm-up
 and recorded lengths, from its manifest) under libsumo with no queries and no output, one after
@@ -19,8 +24,8 @@ from pathlib import Path
 
 from pctp_sumo.data.manifest import read_manifest
 from pctp_sumo.generation import generate
+from pctp_sumo.generation.job import run_demand
 from pctp_sumo.generation.recipe import load_recipe
-from pctp_sumo.sim.demand import write_demand
 from pctp_sumo.sim.networks import build_network, resolve_network
 from pctp_sumo.sim.runner import simulate
 
@@ -53,9 +58,7 @@ def plain_sumo_seconds(recipe_path: str | None, dataset: Path) -> tuple[float, f
             d.mkdir()
             record_s = r.run_recorded_steps / 10.0
             t0 = time.perf_counter()
-            routes = write_demand(
-                net, recipe.demand_for(r.network), int(r.run_seed), recipe.warmup_s + record_s, d
-            )
+            routes = run_demand(recipe, nets[r.network], net, int(r.run_seed), recipe.warmup_s + record_s, d)
             t1, c1 = time.perf_counter(), cpu_now()
             simulate(net, routes, int(r.run_seed), recipe.warmup_s, record_s, plain=True)
             sim_s += time.perf_counter() - t1
@@ -73,12 +76,41 @@ def timed_generate(
     return time.perf_counter() - t0, cpu_now() - c0, summary["scenarios"], summary["disk_bytes"]
 
 
+def versus(recipe: str | None, other: str | None, scenarios: int, rounds: int = 2) -> None:
+    """Scenarios/s of ``other`` against ``recipe``, one worker each, alternating over ``rounds``
+    (so that a change in the machine's load hits both alike), networks built before timing."""
+    names = [recipe or "<embedded default>", other or "<embedded default>"]
+    wall, cpu, count = [0.0, 0.0], [0.0, 0.0], [0, 0]
+    tmp = Path(tempfile.mkdtemp(prefix="bench-gen-"))
+    try:
+        for i, r in enumerate((recipe, other)):
+            timed_generate(r, min(scenarios, 12), 1, tmp / f"warm{i}")
+        for k in range(rounds):
+            for i, r in enumerate((recipe, other)):
+                w, c, n, _ = timed_generate(r, scenarios, 1, tmp / f"r{k}-{i}")
+                wall[i], cpu[i], count[i] = wall[i] + w, cpu[i] + c, count[i] + n
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    for i in (0, 1):
+        print(f"{names[i]}: {count[i]} scenarios in {wall[i]:.2f} s = {count[i] / wall[i]:.2f} scenarios/s "
+              f"({count[i] / cpu[i]:.2f} scenarios per CPU second), 1 worker")  # fmt: skip
+    speed, per_cpu = (count[1] / wall[1]) / (count[0] / wall[0]), (count[1] / cpu[1]) / (count[0] / cpu[0])
+    print(f"ratio {names[1]} / {names[0]}: {speed:.2f}x scenarios/s wall, {per_cpu:.2f}x per CPU second")
+    print(f"load average while measuring: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--recipe", default=str(REPO / "datasets" / "av2mix.toml"), help="dataset recipe")
     ap.add_argument("--scenarios", type=int, default=1200, help="total, split as the recipe says")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--versus", default=None, help="a second recipe to compare with (see above)")
     args = ap.parse_args()
+    if args.versus is not None:
+        recipe, other = (None if r == "default" else r for r in (args.recipe, args.versus))
+        print(f"cpus={os.cpu_count()} scenarios={args.scenarios} per recipe and round, 2 rounds")
+        versus(recipe, other, args.scenarios)
+        return
     print(f"cpus={os.cpu_count()} recipe={args.recipe or '<embedded default>'} scenarios={args.scenarios}")
     tmp = Path(tempfile.mkdtemp(prefix="bench-gen-"))
     try:

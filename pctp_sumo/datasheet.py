@@ -33,6 +33,7 @@ from pctp_sumo.errors import PctpError
 from pctp_sumo.fileio import check_owned_dir, replace_owned_dir
 from pctp_sumo.scenarios.manifest import behaviour_column
 from pctp_sumo.scenarios.types import STEP_HZ, Scenario, Track, TrackCategory
+from pctp_sumo.sim.networks import network_source
 
 EXCESS_M = 1.0
 TURN_RAD = 0.4
@@ -110,6 +111,8 @@ class Tally:
     bad_tracks: int = 0
     bad_focal: int = 0
     worst: list[tuple[float, str, str, int]] = field(default_factory=list)
+    # per network (the scenario's city_name): (tracks, lane segments) of each scene
+    networks: dict[str, list[tuple[int, int]]] = field(default_factory=dict)
 
     def add(
         self,
@@ -122,6 +125,7 @@ class Tally:
         self.scenes += 1
         self.tracks.append(len(sc.tracks))
         self.lanes.append(lanes)
+        self.networks.setdefault(sc.city_name, []).append((len(sc.tracks), lanes))
         self.crosswalks.append(crosswalks)
         static = False
         for tr in sc.tracks:
@@ -418,6 +422,13 @@ def datasheet_markdown(t: Tally, data: Path, figs: list[tuple[str, str]]) -> str
         p = lambda x, q=95: f"{np.percentile(np.abs(x), q):.2f}" if len(x) else "–"  # noqa: E731
         lines.append(f"| {kind} | {n} | {n / max(t.scenes, 1):.1f} | "
                      f"{s.mean() if len(s) else 0:.1f}, {p(s)} | {p(a)} | {p(y)} |")  # fmt: skip
+    head = "| network | scenes | tracks per scene | lane segments per scene | source |"
+    lines += ["", "## Networks", "", head, "|---|---|---|---|---|"]
+    for name, rows in sorted(t.networks.items()):
+        tr, ln = np.mean([r[0] for r in rows]), np.mean([r[1] for r in rows])
+        lines.append(
+            f"| {name} | {len(rows)} | {tr:.1f} | {ln:.1f} | {network_source(name) or 'a user network'} |"
+        )
     lines += ["", "## Track categories", "", "| category | tracks | per scene |", "|---|---|---|"]
     for c in TrackCategory:
         lines.append(f"| {c.name} | {t.categories[c.name]} | {t.categories[c.name] / max(t.scenes, 1):.1f} |")

@@ -23,6 +23,7 @@ from pctp_sumo.scenarios.record import RunRecord
 from pctp_sumo.scenarios.windows import PreparedRun, cut_scenarios
 from pctp_sumo.sim.demand import write_demand
 from pctp_sumo.sim.networks import NetworkRecipe, build_network
+from pctp_sumo.sim.packaged import shipped_routes
 from pctp_sumo.sim.runner import simulate
 
 
@@ -53,6 +54,16 @@ def _more_steps(steps: int, count: int, quota: int, recipe: DatasetRecipe) -> in
     return math.ceil((quota - count) * windows / count * 1.1) * w.stride
 
 
+def run_demand(
+    recipe: DatasetRecipe, network: NetworkRecipe, net: Path, seed: int, end_s: float, folder: Path
+) -> list[Path]:
+    """The SUMO route files of one run on ``network`` (built as ``net``): the recipe's randomTrips
+    demand for it, and its shipped calibrated routes where it has them."""
+    own = shipped_routes(network.kind, network.path, network.name)
+    shipped = None if own is None else (own, recipe.shipped_for(network.name))
+    return write_demand(net, recipe.demand_for(network.name), seed, end_s, folder, shipped=shipped)
+
+
 def execute(task: RunTask) -> tuple[str, int]:
     """Run the task; return (run_id, scenarios written)."""
     recipe, out = task.recipe, task.out
@@ -63,12 +74,8 @@ def execute(task: RunTask) -> tuple[str, int]:
         net = build_network(task.network)
         netmap = network_map(net)
         record_s = recipe.record_s_for(task.quota)
-        routes = write_demand(
-            net,
-            recipe.demand_for(task.network.name),
-            task.seed,
-            recipe.warmup_s + record_s,
-            staging / "sumo",
+        routes = run_demand(
+            recipe, task.network, net, task.seed, recipe.warmup_s + record_s, staging / "sumo"
         )
         prepared: list[PreparedRun] = []
 

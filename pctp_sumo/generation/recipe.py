@@ -19,6 +19,7 @@ from pctp_sumo.constants import MAX_RUN_SIMULATED_S
 from pctp_sumo.errors import PctpError
 from pctp_sumo.scenarios.windows import WindowRecipe
 from pctp_sumo.sim.demand import DemandRecipe
+from pctp_sumo.sim.shipped import ShippedRoutes
 
 
 @dataclass(frozen=True)
@@ -55,9 +56,11 @@ class DatasetRecipe:
 
     ``networks`` are names in ``networks/`` or paths to ``.toml``/``.net.xml``/``.osm`` files (relative
     to the recipe); runs cycle through them. ``network_demand`` replaces ``demand`` for the named
-    networks. Each run simulates ``warmup_s`` seconds, then records ``record_margin`` × the minimum
-    time that its quota of scenarios needs (some windows yield fewer focal agents), and goes on
-    recording while it cannot yet cut its quota, up to ``record_limit`` × that minimum.
+    networks; ``shipped_routes`` says, per network name, how a network's own calibrated routes
+    (RESCO's) are used (unlisted networks use them at scale 1). Each run simulates ``warmup_s``
+    seconds, then records ``record_margin`` × the minimum time that its quota of scenarios needs
+    (some windows yield fewer focal agents), and goes on recording while it cannot yet cut its
+    quota, up to ``record_limit`` × that minimum.
     """
 
     name: str
@@ -70,6 +73,7 @@ class DatasetRecipe:
     record_limit: float = 4.0
     demand: DemandRecipe = field(default_factory=DemandRecipe)
     network_demand: dict[str, DemandRecipe] = field(default_factory=dict)
+    shipped_routes: dict[str, ShippedRoutes] = field(default_factory=dict)
     window: WindowRecipe = field(default_factory=WindowRecipe)
 
     def __post_init__(self) -> None:
@@ -105,6 +109,9 @@ class DatasetRecipe:
 
     def demand_for(self, network: str) -> DemandRecipe:
         return self.network_demand.get(network, self.demand)
+
+    def shipped_for(self, network: str) -> ShippedRoutes:
+        return self.shipped_routes.get(network, ShippedRoutes())
 
     def digest(self) -> str:
         """A short content hash: part of every scenario id, so two recipes never share ids."""

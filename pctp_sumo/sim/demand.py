@@ -26,6 +26,7 @@ from types import ModuleType
 import numpy as np
 
 from pctp_sumo.errors import PctpError
+from pctp_sumo.sim.shipped import ShippedRoutes, write_shipped
 from pctp_sumo.sim.toolchain import sumo_home
 
 #: SUMO vClass, its vType defaults (length, width in metres; max speed in m/s; gui shape is irrelevant).
@@ -187,12 +188,21 @@ def write_parking(net: Path, per_100m: float, seed: int, folder: Path) -> tuple[
     return add, rou
 
 
-def write_demand(net: Path, recipe: DemandRecipe, seed: int, end_s: float, folder: Path) -> list[Path]:
+def write_demand(
+    net: Path,
+    recipe: DemandRecipe,
+    seed: int,
+    end_s: float,
+    folder: Path,
+    shipped: tuple[Path, ShippedRoutes] | None = None,
+) -> list[Path]:
     """Write the vType file and the routes of all classes into ``folder``; return SUMO's route files.
 
     randomTrips draws trips per class (``--no-validate``), then one duarouter call routes them all
     with the vType distributions, dropping trips it cannot route. A class the network cannot carry is
     skipped; a network on which nothing can be routed raises PctpError naming duarouter's reason.
+    ``shipped`` (the network's own route file and how to use it, ``sim.shipped``) adds its scaled
+    departures to duarouter's input and replaces randomTrips for the classes it names.
     """
     rt = _random_trips()
     vtypes = folder / "vtypes.add.xml"
@@ -201,9 +211,15 @@ def write_demand(net: Path, recipe: DemandRecipe, seed: int, end_s: float, folde
     ped_types.write_text(vtypes_xml(recipe, seed, ["pedestrian"]))
     trips: list[Path] = []
     walks: list[Path] = []
+    replaced: tuple[str, ...] = ()
+    if shipped is not None and shipped[1].scale > 0:
+        own = folder / "shipped.trips.xml"
+        if write_shipped(shipped[0], shipped[1], seed, end_s, own) > 0:
+            trips.append(own)
+        replaced = shipped[1].replaces
     for k, cls in enumerate(CLASSES):
         rate = recipe.rate(cls)
-        if rate <= 0 or (cls == "pedestrian" and not has_sidewalks(net)):
+        if rate <= 0 or cls in replaced or (cls == "pedestrian" and not has_sidewalks(net)):
             continue
         out = folder / f"{cls}.trips.xml"
         args = ["-n", str(net), "-o", str(out), "-b", "0", "-e", f"{end_s:.1f}", "-p", f"{1.0 / rate:.4f}",

@@ -4,7 +4,9 @@ tools, cached.
 
 A recipe names a ``kind``: ``grid``/``spider``/``rand`` go through ``netgenerate``; ``roundabout`` and
 ``highway`` are written as plain nodes/edges XML and go through ``netconvert`` (``--roundabouts.guess``,
-``--ramps.guess``); ``file`` takes a user's ``.net.xml`` as is or an ``.osm`` through ``netconvert``.
+``--ramps.guess``); ``file`` takes a user's ``.net.xml`` as is or an ``.osm`` through ``netconvert``;
+``sumo_example`` and ``resco`` name a network shipped by an installed package (``sim.packaged``). A
+gzipped ``.net.xml.gz`` is unpacked once into the cache, so every later stage reads plain XML.
 The built ``.net.xml`` is cached under ``$PCTP_SUMO_CACHE`` (default ``~/.cache/pctp-sumo``) by a content
 hash of (recipe, SUMO version, input file bytes), written to a temporary name and renamed, so two
 workers building the same network never see each other's half-written file.
@@ -12,12 +14,13 @@ workers building the same network never see each other's half-written file.
 
 from __future__ import annotations
 
+import gzip
 import hashlib
 import math
 import os
 import subprocess
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
@@ -25,7 +28,8 @@ import orjson
 
 from pctp_sumo.config import load_dataclass, read_toml, to_dict
 from pctp_sumo.errors import PctpError
-from pctp_sumo.fileio import cache_dir
+from pctp_sumo.fileio import atomic_write, cache_dir
+from pctp_sumo.sim.packaged import NET_SUFFIXES, PACKAGED_KINDS, packaged_network, shipped_routes
 from pctp_sumo.sim.toolchain import sumo_home, sumo_version
 
 NETWORKS_DIR = Path(__file__).resolve().parents[1] / "networks"  # a link in a checkout, files in a wheel
@@ -37,11 +41,18 @@ class NetworkRecipe:
 
     Kind-specific fields are ignored by other kinds: ``grid_*`` (grid), ``spider_*`` (spider),
     ``rand_*`` (rand), ``arms``/``ring_radius``/``arm_length`` (roundabout), ``highway_*`` (highway),
-    ``path`` (file: a ``.net.xml`` or ``.osm``, relative to the recipe file).
+    ``path`` (file: a ``.net.xml``, ``.net.xml.gz`` or ``.osm``, relative to the recipe file;
+    sumo_example: a file under the SUMO wheel's ``tools/game/``; resco: a RESCO folder of sumo-rl).
+    ``netconvert``: extra options with which a given ``.net.xml`` is rebuilt through netconvert into
+    the cache (e.g. ``--geometry.remove`` to merge pieces of one road, ``--remove-edges.by-type`` to
+    drop service roads), so that a network finer than AV2's maps has AV2's lane segments per scene;
+    empty: the file is used as it is. Not for a network whose shipped routes name its edges.
+    ``source``: where a real network (and its demand) comes from and under which licence, quoted in
+    datasheets; it does not change the network.
     """
 
     name: str
-    kind: Literal["grid", "spider", "rand", "roundabout", "highway", "file"]
+    kind: Literal["grid", "spider", "rand", "roundabout", "highway", "file", "sumo_example", "resco"]
     seed: int = 1
     lanes: int = 2
     speed: float = 13.89
@@ -64,30 +75,42 @@ class NetworkRecipe:
     highway_ramps: int = 2
     highway_speed: float = 30.0
     path: str = ""
+    netconvert: list[str] = field(default_factory=list)
+    source: str = ""
 
     def __post_init__(self) -> None:
         if not self.name or "_" in self.name or "/" in self.name:
             raise ValueError(f"network name {self.name!r} must be non-empty, without '_' or '/'")
         if self.lanes < 1 or self.grid_number < 2 or self.spider_arms < 3 or self.arms < 3:
             raise ValueError(f"network {self.name!r}: lanes >= 1, grid_number >= 2, arms >= 3 required")
-        if self.kind == "file" and not self.path:
-            raise ValueError(f"network {self.name!r}: kind 'file' needs a path")
+        if self.kind in ("file", *PACKAGED_KINDS) and not self.path:
+            raise ValueError(f"network {self.name!r}: kind {self.kind!r} needs a path")
+        if self.netconvert and self.kind == "resco":
+            raise ValueError(f"network {self.name!r}: netconvert options would break its shipped routes")
 
 
 def load_network_recipe(path: str | Path) -> NetworkRecipe:
     """Read ``networks/NAME.toml``; a relative ``path`` inside it is resolved against the file."""
     path = Path(path)
     recipe = load_dataclass(NetworkRecipe, read_toml(path), str(path))
-    if recipe.path and not Path(recipe.path).is_absolute():
+    if recipe.kind == "file" and recipe.path and not Path(recipe.path).is_absolute():
         recipe = NetworkRecipe(**{**to_dict(recipe), "path": str((path.parent / recipe.path).resolve())})
     return recipe
 
 
 def resolve_network(ref: str, base: Path | None = None) -> NetworkRecipe:
     """A network named in a dataset recipe: a bare name (``networks/NAME.toml``), a ``.toml`` path, or a
-    user's ``.net.xml`` / ``.osm`` file."""
+    user's ``.net.xml`` / ``.net.xml.gz`` / ``.osm`` file. A packaged network whose package or file is
+    missing fails here, before anything is built."""
+    recipe = _resolve(ref, base)
+    if recipe.kind in PACKAGED_KINDS:
+        packaged_network(recipe.kind, recipe.path, recipe.name)
+    return recipe
+
+
+def _resolve(ref: str, base: Path | None) -> NetworkRecipe:
     candidates = [Path(ref)] + ([base / ref] if base is not None else [])
-    if ref.endswith((".net.xml", ".osm", ".osm.xml")):
+    if ref.endswith((*NET_SUFFIXES, ".osm", ".osm.xml")):
         for c in candidates:
             if c.is_file():
                 stem = c.name.split(".")[0].replace("_", "-") or "user"
@@ -105,27 +128,71 @@ def resolve_network(ref: str, base: Path | None = None) -> NetworkRecipe:
     raise PctpError(f"unknown network {ref!r}; known: {', '.join(known)} (or a .toml/.net.xml/.osm path)")
 
 
-def recipe_hash(recipe: NetworkRecipe) -> str:
-    h = hashlib.sha256(orjson.dumps(to_dict(recipe), option=orjson.OPT_SORT_KEYS))
-    h.update(sumo_version().encode())
+def source_file(recipe: NetworkRecipe) -> Path | None:
+    """The input file a network is read from (a user's file or a packaged one), or None if it is
+    generated."""
     if recipe.kind == "file":
+        return Path(recipe.path)
+    if recipe.kind in PACKAGED_KINDS:
+        return packaged_network(recipe.kind, recipe.path, recipe.name)
+    return None
+
+
+def network_source(name: str) -> str:
+    """A built-in network's ``source`` line (how a generated one is made); "" for a user's network."""
+    path = NETWORKS_DIR / f"{name}.toml"
+    if "/" in name or not path.is_file():
+        return ""
+    recipe = load_network_recipe(path)
+    return (
+        recipe.source or f"synthetic: built by SUMO's {_TOOL.get(recipe.kind, 'netconvert')} ({recipe.kind})"
+    )
+
+
+_TOOL = {"grid": "netgenerate", "spider": "netgenerate", "rand": "netgenerate"}
+
+
+def recipe_hash(recipe: NetworkRecipe) -> str:
+    fields = to_dict(recipe)
+    del fields["source"]  # a note, not an input
+    if not fields["netconvert"]:
+        del fields["netconvert"]  # so networks without it keep the hash (and cache entry) they had
+    h = hashlib.sha256(orjson.dumps(fields, option=orjson.OPT_SORT_KEYS))
+    h.update(sumo_version().encode())
+    # the input bytes (and a RESCO network's shipped routes, which its runs' demand is cut from)
+    for src in (source_file(recipe), shipped_routes(recipe.kind, recipe.path, recipe.name)):
+        if src is None:
+            continue
         try:
-            h.update(Path(recipe.path).read_bytes())
+            h.update(src.read_bytes())
         except OSError as e:
-            raise PctpError(f"network {recipe.name!r}: cannot read {recipe.path}: {e.strerror}") from None
+            raise PctpError(f"network {recipe.name!r}: cannot read {src}: {e.strerror}") from None
     return h.hexdigest()[:16]
+
+
+def _gunzip(src: Path, out: Path) -> Path:
+    try:
+        data = gzip.decompress(src.read_bytes())
+    except (OSError, EOFError, gzip.BadGzipFile) as e:
+        raise PctpError(f"network file {src}: not a readable gzip file: {e}") from None
+    atomic_write(out, data)
+    return out
 
 
 def build_network(recipe: NetworkRecipe) -> Path:
     """The recipe's ``.net.xml`` (built on first use, then served from the cache)."""
-    if recipe.kind == "file" and recipe.path.endswith(".net.xml"):
-        if not Path(recipe.path).is_file():
-            raise PctpError(f"network file {recipe.path} not found")
-        return Path(recipe.path)
+    src = source_file(recipe)
+    if src is not None and src.name.endswith(NET_SUFFIXES):
+        if not src.is_file():
+            raise PctpError(f"network file {src} not found")
+        if src.name.endswith(".net.xml") and not recipe.netconvert:
+            return src
     out = cache_dir() / "networks" / f"{recipe.name}-{recipe_hash(recipe)}.net.xml"
     if out.is_file():
         return out
     out.parent.mkdir(parents=True, exist_ok=True)
+    if src is not None and src.name.endswith(".gz") and not recipe.netconvert:
+        return _gunzip(src, out)
     with tempfile.TemporaryDirectory(dir=out.parent, prefix=".build-") as tmp:
         tmp_net = Path(tmp) / "net.net.xml"
         _run_tool(_build_command(recipe, Path(tmp), tmp_net), recipe)
@@ -174,13 +241,17 @@ def _build_command(recipe: NetworkRecipe, tmp: Path, net: Path) -> list[str]:
         extra = ["--roundabouts.guess"] if recipe.kind == "roundabout" else ["--ramps.guess"]
         return [str(bin_dir / "netconvert"), "-n", str(tmp / "n.nod.xml"), "-e", str(tmp / "e.edg.xml"),
                 *extra, *_common_options(recipe), "-o", str(net)]  # fmt: skip
+    if recipe.kind != "file" or recipe.path.endswith(NET_SUFFIXES):  # a given network, rebuilt
+        src = source_file(recipe)
+        return [str(bin_dir / "netconvert"), "-s", str(src), *recipe.netconvert, "--no-warnings",
+                "-o", str(net)]  # fmt: skip
     # kind == "file", an OSM extract
     if not Path(recipe.path).is_file():
         raise PctpError(f"network file {recipe.path} not found")
     typemap = sumo_home() / "data" / "typemap" / "osmNetconvert.typ.xml"
     return [str(bin_dir / "netconvert"), "--osm-files", recipe.path, "--type-files", str(typemap),
             "--geometry.remove", "--ramps.guess", "--junctions.join", "--roundabouts.guess",
-            *_common_options(recipe), "-o", str(net)]  # fmt: skip
+            *_common_options(recipe), *recipe.netconvert, "-o", str(net)]  # fmt: skip
 
 
 def _run_tool(cmd: list[str], recipe: NetworkRecipe) -> None:
