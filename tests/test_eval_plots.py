@@ -246,9 +246,11 @@ def test_scene_draws_every_scored_track_from_its_own_position(write_scenario, tm
         start = tracks[tid].position[tracks[tid].timesteps < h][-1, :2]
         for ln in modes[3 * row : 3 * row + 3]:
             np.testing.assert_allclose(ln.get_xydata()[0], start)
-    # only the focal row's modes are labelled
+    # only the focal row's modes are labelled, ranked and given pivots; the others are thinner
     legend = [t.get_text() for t in ax.get_legend().get_texts()]
     assert len([t for t in legend if t.startswith("mode")]) == 3
+    assert len(ax.texts) == 3 and len([ln for ln in ax.lines if ln.get_zorder() == 8]) == 3 * 2
+    assert max(ln.get_linewidth() for ln in modes[3:]) < min(ln.get_linewidth() for ln in modes[:3])
 
 
 def test_animation_has_a_frame_per_step_and_writes_a_gif(write_scenario, tmp_path: Path) -> None:

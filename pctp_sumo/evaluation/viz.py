@@ -181,23 +181,25 @@ def draw_ground_truth(ax: plt.Axes, scenario: Scenario, horizon: int | None) -> 
     return gt
 
 
-def draw_predictions(ax: plt.Axes, preds, row: int, start: np.ndarray, with_legend: bool) -> np.ndarray:
+def draw_predictions(ax: plt.Axes, preds, row: int, start: np.ndarray, focal: bool) -> np.ndarray:
     """The K futures of row ``row`` of map-frame ``preds``, drawn from ``start`` (the track's position at
-    the last observed step), most probable first, with each level's pivots; ``with_legend``: label each
-    mode with its probability (for the focal row)."""
+    the last observed step), most probable first. The focal row (``focal``) also gets each level's
+    pivots, each mode's probability in the legend and its rank at its endpoint; other rows are drawn
+    thinner, without pivots, so that the focal agent's prediction stays readable."""
     loc, prob = preds.loc[row], preds.prob[row]
     order = np.argsort(-prob, kind="stable")
     p_max = float(prob.max())
     for rank, k in enumerate(order):
         colour = MODE_COLOURS[rank % len(MODE_COLOURS)]
-        w = 0.3 + 0.7 * float(prob[k]) / p_max
+        w = (0.3 + 0.7 * float(prob[k]) / p_max) * (1.0 if focal else 0.4)
         line = np.concatenate([start[None, :2], loc[k]])
-        label = f"mode {rank + 1}: p = {prob[k]:.2f}" if with_legend else None
+        label = f"mode {rank + 1}: p = {prob[k]:.2f}" if focal else None
         ax.plot(line[:, 0], line[:, 1], color=colour, lw=0.8 + 2.2 * w, alpha=0.35 + 0.6 * w, zorder=7,
                 label=label)  # fmt: skip
-        if with_legend:
-            ax.annotate(str(rank + 1), loc[k, -1], xytext=(2, 2), textcoords="offset points", fontsize=7,
-                        color=colour, fontweight="bold", zorder=9)  # fmt: skip
+        if not focal:
+            continue
+        ax.annotate(str(rank + 1), loc[k, -1], xytext=(2, 2), textcoords="offset points", fontsize=7,
+                    color=colour, fontweight="bold", zorder=9)  # fmt: skip
         for level, piv in enumerate(preds.pivots or []):
             marker = PIVOT_MARKERS[min(level, len(PIVOT_MARKERS) - 1)]
             size = max(9 - 2.5 * level, 3.5)
@@ -247,13 +249,16 @@ def _title(scenario: Scenario, preds, info) -> str:
 
 
 def _draw_all_predictions(ax: plt.Axes, scenario: Scenario, preds) -> list[np.ndarray]:
-    """Every row of ``preds`` from its track's last observed position; the focal row gets the legend."""
+    """Every row of ``preds`` from its track's last observed position; returns the focal row's points."""
     tracks = {t.track_id: t for t in scenario.tracks}
     h, pts = scenario.num_observed, []
     for row, tid in enumerate(preds.track_ids):
         track = tracks[tid]
         start = track.position[track.timesteps < h][-1]
-        pts.append(draw_predictions(ax, preds, row, start, with_legend=tid == scenario.focal_track_id))
+        focal = tid == scenario.focal_track_id
+        drawn = draw_predictions(ax, preds, row, start, focal)
+        if focal:  # the view frames the focal agent's prediction, not every scored one's
+            pts.append(drawn)
     return pts
 
 
