@@ -70,6 +70,7 @@ def test_every_cell_scores_the_same_agents(study: dict[str, Path]) -> None:
         rows = pd.read_parquet(cell / "rows.parquet")
         assert rows.groupby("scenario_id")["is_focal"].sum().eq(1).all()  # one focal agent per scene
         assert rows["scenario_id"].nunique() == n_test
+        assert rows["run_id"].str.startswith("test-").all() and (rows["window_start"] >= 0).all()
         keys.add(tuple(sorted(zip(rows["scenario_id"], rows["track_id"]))))
     assert len(keys) == 1  # pctp, qcnet, cv and the ablation: identical agents
 
@@ -92,6 +93,7 @@ def test_report_pairs_methods_on_the_same_scenes_and_seeds(study: dict[str, Path
     main_rows = paired[(paired["comparison"] == "pctp vs baseline") & (paired["subset"] == "focal")]
     assert set(main_rows["b"]) == {"qcnet", "cv"}
     assert (main_rows["rows"] == n_test).all() and (main_rows["seeds"] == 2).all()
+    assert (main_rows["unit"] == "run").all() and (main_rows["clusters"] >= 1).all()
     assert ((main_rows["ci_low"] <= main_rows["diff"]) & (main_rows["diff"] <= main_rows["ci_high"])).all()
     abl = paired[paired["comparison"] == "ablations"]
     assert set(zip(abl["a"], abl["b"])) >= {("reference", "full"), ("reference", "qcnet")}

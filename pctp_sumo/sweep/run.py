@@ -176,18 +176,40 @@ def _focal_tracks(data: Path, split: str) -> dict[str, str]:
     return out
 
 
+def _scene_places(data: Path) -> dict[str, tuple[str, int]]:
+    """scenario id → (run id, window start step) from the manifest (empty for real AV2 data)."""
+    import pyarrow.parquet as pq
+
+    manifest = data / MANIFEST_FILE
+    if not manifest.is_file() or not {"run_id", "window_start"} <= set(pq.read_schema(manifest).names):
+        return {}
+    m = pd.read_parquet(manifest, columns=["scenario_id", "run_id", "window_start"])
+    return {str(c): (str(r), int(w)) for c, r, w in zip(m["scenario_id"], m["run_id"], m["window_start"])}
+
+
 def cell_rows(preds: Any, data: Path, split: str) -> pd.DataFrame:
     """One row per scored agent of a cell's predictions: its K = 6 metrics, whether it is the scene's
-    focal agent, and the scene's focal behaviour (over the recorded future) from the manifest. The
-    paired analysis joins these on (scenario_id, track_id) across cells of the same seed."""
+    focal agent, the scene's focal behaviour (over the recorded future), and its simulation run and
+    window start (the paired intervals' clusters) from the manifest. The paired analysis joins these
+    on (scenario_id, track_id) across cells of the same seed."""
     from pctp_sumo.metrics.av2 import row_metrics
 
     focal = _focal_tracks(data, split)
+    places = _scene_places(data)
     behaviour = focal_behaviours(data, preds.scenario_ids) or ["unknown"] * len(preds)
     r6 = row_metrics(preds.loc, preds.prob, preds.target, preds.target_valid, ks=(6,))[6]
+    place_cols = (
+        {
+            "run_id": [places[str(s)][0] for s in preds.scenario_ids],
+            "window_start": np.array([places[str(s)][1] for s in preds.scenario_ids], dtype=np.int64),
+        }
+        if places
+        else {}
+    )
     return pd.DataFrame(
         {
             "scenario_id": [str(s) for s in preds.scenario_ids],
+            **place_cols,
             "track_id": [str(s) for s in preds.track_ids],
             "object_type": [str(s) for s in preds.object_types],
             "is_focal": [focal.get(str(s)) == str(k) for s, k in zip(preds.scenario_ids, preds.track_ids)],
