@@ -138,7 +138,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("eval", help="evaluate a trained run")
     p.add_argument("--run", type=_path, required=True, help="run folder written by `train`")
-    p.add_argument("--split", choices=("val", "test"), default="val")
+    p.add_argument("--split", choices=("val", "test", "dev"), default="val")
     p.add_argument("--data", type=_path, default=None, help="dataset folder (default: the run's)")
     p.add_argument("--out", type=_path, default=None, help="metrics file (.csv or .parquet; JSON beside)")
     p.add_argument("--all-scored", action="store_true", help="score all scored agents, not only focal")

@@ -27,8 +27,9 @@ SELECTION_METRIC: Final = "brier_minFDE_6"
 # it: AV2's 6 s and the longer horizons of the horizon study.
 BEHAVIOUR_HORIZONS_S: Final = (3, 6, 9, 12)
 
-# Dataset splits, in plan order (generation seeds runs by the split's index, so the order is fixed).
-SPLITS: Final = ("train", "val", "test")
+# Dataset splits, in plan order (generation seeds runs by the split's index, so the order is fixed;
+# ``dev``, the split for design choices, came last so that the others kept their seeds).
+SPLITS: Final = ("train", "val", "test", "dev")
 
 # A window longer than this (history + future, or a stride) is refused: 6000 steps are 10 minutes,
 # fifty times AV2's 11 s scenarios, and the recorded states of a run grow with the window length.

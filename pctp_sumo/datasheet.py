@@ -31,6 +31,7 @@ from pctp_sumo.constants import AV2_HISTORY_STEPS, BEHAVIOUR_HORIZONS_S, DATASET
 from pctp_sumo.data.manifest import read_manifest
 from pctp_sumo.errors import PctpError
 from pctp_sumo.fileio import check_owned_dir, replace_owned_dir
+from pctp_sumo.scenarios.independence import SplitIndependence, independence_lines, split_independence
 from pctp_sumo.scenarios.manifest import behaviour_column
 from pctp_sumo.scenarios.types import STEP_HZ, Scenario, Track, TrackCategory
 from pctp_sumo.sim.networks import network_source
@@ -89,6 +90,7 @@ class Tally:
     """Everything the datasheet shows, accumulated scenario by scenario."""
 
     scenes: int = 0
+    independence: list[SplitIndependence] = field(default_factory=list)  # per split, from the manifest
     tracks: list[int] = field(default_factory=list)
     lanes: list[int] = field(default_factory=list)
     crosswalks: list[int] = field(default_factory=list)
@@ -205,6 +207,13 @@ def _labels(data: Path) -> dict[str, tuple[str, dict[int, str]]]:
     }
 
 
+def _independence(data: Path) -> list[SplitIndependence]:
+    """Per split: runs, windows, the largest share of one run (empty without a manifest)."""
+    cols = ["split", "run_id", "window_start", "history", "future"]
+    m = read_manifest(data, cols)
+    return split_independence(m) if m is not None and set(cols) <= set(m.columns) else []
+
+
 def _map_counts(path: Path) -> tuple[int, int]:
     try:
         doc = orjson.loads(path.read_bytes())
@@ -223,7 +232,7 @@ def collect(data: str | Path) -> Tally:
     folders = _scenario_folders(data)
     num_observed = _num_observed(data)
     labels = _labels(data)
-    tally = Tally()
+    tally = Tally(independence=_independence(data))
     for _, folder in folders:
         sid = folder.name
         parquet, amap = folder / f"scenario_{sid}.parquet", folder / f"log_map_archive_{sid}.json"
@@ -407,6 +416,18 @@ def datasheet_markdown(t: Tally, data: Path, figs: list[tuple[str, str]]) -> str
         "|---|---|---|",
         *[f"| {a} | {b} | {c} |" for a, b, c in summary_rows(t)],
         "",
+        *(
+            [
+                "## Independence by split",
+                "",
+                "The simulation run is the unit of independence: its scenes share its traffic.",
+                "",
+                *independence_lines(t.independence),
+                "",
+            ]
+            if t.independence
+            else []
+        ),
         "Impossible step: between consecutive 0.1 s steps of one track, the box moves more than 1 m "
         "beyond 0.1 s × its reported speed, or its heading turns more than 0.4 rad while it moves "
         "faster than 1 m/s.",
@@ -503,5 +524,7 @@ def run_stats(data: str | Path, out: str | Path | None = None, progress: bool = 
         width = max(len(a) for a, _, _ in summary_rows(tally))
         for a, b, _ in summary_rows(tally):
             print(f"{a:<{width}}  {b}")
+        for line in independence_lines(tally.independence) if tally.independence else []:
+            print(line)
         print(f"datasheet -> {out / 'datasheet.md'}", file=sys.stderr)
     return tally

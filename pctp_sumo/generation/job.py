@@ -20,7 +20,7 @@ from pctp_sumo.generation.recipe import DatasetRecipe
 from pctp_sumo.scenarios.export import write_scenario_files
 from pctp_sumo.scenarios.manifest import write_shard
 from pctp_sumo.scenarios.record import RunRecord
-from pctp_sumo.scenarios.windows import PreparedRun, cut_scenarios
+from pctp_sumo.scenarios.windows import PreparedRun, WindowRecipe, cut_scenarios
 from pctp_sumo.sim.demand import write_demand
 from pctp_sumo.sim.networks import NetworkRecipe, build_network
 from pctp_sumo.sim.packaged import shipped_routes
@@ -41,13 +41,12 @@ class RunTask:
     out: Path
 
 
-def _more_steps(steps: int, count: int, quota: int, recipe: DatasetRecipe) -> int:
+def _more_steps(steps: int, count: int, quota: int, w: WindowRecipe) -> int:
     """Steps to record further so that a run with ``count`` scenarios in ``steps`` reaches ``quota``
     (0 once it has): the shortfall in windows at the yield per window so far, plus 10 %, so that one
     extension usually suffices (each costs a full snapshot and window choice) without overshooting."""
     if count >= quota:
         return 0
-    w = recipe.window
     windows = max((steps - w.steps) // w.stride + 1, 1)
     if count == 0:
         return max(steps // 2, w.stride)
@@ -73,34 +72,35 @@ def execute(task: RunTask) -> tuple[str, int]:
     try:
         net = build_network(task.network)
         netmap = network_map(net)
-        record_s = recipe.record_s_for(task.quota)
+        record_s = recipe.record_s_for(task.quota, task.split)
+        window = recipe.window_for(task.split)
         routes = run_demand(
             recipe, task.network, net, task.seed, recipe.warmup_s + record_s, staging / "sumo"
         )
         prepared: list[PreparedRun] = []
 
         def more(r: RunRecord) -> int:
-            prepared[:] = [PreparedRun(r, recipe.window, task.seed)]
-            return _more_steps(r.num_steps, prepared[0].count, task.quota, recipe)
+            prepared[:] = [PreparedRun(r, window, task.seed)]
+            return _more_steps(r.num_steps, prepared[0].count, task.quota, window)
 
         rec = simulate(
             net, routes, task.seed, recipe.warmup_s, record_s, more=more,
             max_record_s=record_s * recipe.record_limit / recipe.record_margin,
         )  # fmt: skip
         assert rec is not None
-        prefix = f"{recipe.digest()}/{task.run_id}"
+        prefix = f"{recipe.split_digest(task.split)}/{task.run_id}"
         staged = staging / task.split
         infos = []
         for scenario, points, info in cut_scenarios(
-            rec, recipe.window, prefix, task.network.name, task.seed, task.quota, prepared[0]
+            rec, window, prefix, task.network.name, task.seed, task.quota, prepared[0]
         ):
-            map_bytes = netmap.local_map_json(points, recipe.window.map_radius)
+            map_bytes = netmap.local_map_json(points, window.map_radius)
             write_scenario_files(staged / scenario.scenario_id, scenario, map_bytes)
             infos.append(info)
         shard = staging / "shard.parquet"
         write_shard(
             shard, infos, split=task.split, network=task.network.name, run_id=task.run_id,
-            run_seed=task.seed, history=recipe.window.history, future=recipe.window.future,
+            run_seed=task.seed, history=window.history, future=window.future,
             recorded_steps=rec.num_steps,
         )  # fmt: skip
         final = out / task.split

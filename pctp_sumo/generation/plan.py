@@ -38,8 +38,10 @@ from pctp_sumo.sim.toolchain import sumo_version
 MAX_WAVES = 6
 
 
-def run_seed(master: int, split: str, index: int) -> int:
-    return int(np.random.SeedSequence([master, SPLITS.index(split), index]).generate_state(1)[0] % 2**31)
+def run_seed(master: int, split: str, index: int, stream: int = 0) -> int:
+    """The simulation seed of run ``index`` of ``split``; ``stream`` > 0 draws from another stream."""
+    entropy = [master, SPLITS.index(split), index] + ([stream] if stream else [])
+    return int(np.random.SeedSequence(entropy).generate_state(1)[0] % 2**31)
 
 
 def plan_runs(
@@ -63,8 +65,9 @@ def plan_runs(
             if short <= 0:
                 break
             wave_pending, got = False, 0
-            min_quota = max(1, recipe.scenarios_per_run // 3)
-            runs = max(math.ceil(short / recipe.scenarios_per_run), min(len(nets), short // min_quota))
+            per_run_max = recipe.scenarios_per_run_for(split)
+            min_quota = max(1, per_run_max // 3)
+            runs = max(math.ceil(short / per_run_max), min(len(nets), short // min_quota))
             per_run = math.ceil(short / max(runs, 1))
             while short > 0:
                 quota = min(short, per_run)
@@ -76,7 +79,16 @@ def plan_runs(
                     wave_pending = True
                     net = nets[(k + s) % len(nets)]
                     tasks.append(
-                        RunTask(run_id, split, k, net, run_seed(recipe.seed, split, k), quota, recipe, out)
+                        RunTask(
+                            run_id,
+                            split,
+                            k,
+                            net,
+                            run_seed(recipe.seed, split, k, recipe.stream_for(split)),
+                            quota,
+                            recipe,
+                            out,
+                        )  # fmt: skip
                     )
                 short -= quota
                 k += 1
@@ -232,8 +244,9 @@ def _generate_locked(
     summary = {"scenarios": total, **counts, "seconds": elapsed, "disk_bytes": _disk_bytes(out)}
     if progress:
         print(
-            f"pctp-sumo generate: {total} scenarios (train {counts['train']}, val {counts['val']}, "
-            f"test {counts['test']}) in {elapsed:.1f} s = {total / max(elapsed, 1e-9):.1f} scenarios/s, "
+            f"pctp-sumo generate: {total} scenarios ("
+            + ", ".join(f"{s} {counts[s]}" for s in SPLITS if counts[s] or s != "dev")
+            + f") in {elapsed:.1f} s = {total / max(elapsed, 1e-9):.1f} scenarios/s, "
             f"{summary['disk_bytes'] / 1e6:.1f} MB on disk -> {out}",
             file=sys.stderr,
         )

@@ -2,6 +2,14 @@
 
 A recipe is a frozen dataclass loaded strictly (unknown keys are errors). The embedded default
 (``pctp_sumo/recipes/default.toml``) is used when no recipe is given.
+
+A split may cut its runs its own way (``[splits.<name>]``: window stride, focal agents per window,
+scenarios per run), so that the evaluation splits are made of many short runs with non-overlapping
+windows while ``train`` keeps overlapping ones. A split with its own settings draws its runs from its
+own seed stream (``stream``), so it shares no simulation run with the same split of a recipe that cuts
+it the recipe-wide way. Scenario ids hash the recipe-wide settings (everything but ``splits`` and the
+dev count) plus the split's own settings if any: adding or changing an evaluation split leaves the
+train split's bytes as they were.
 """
 
 from __future__ import annotations
@@ -11,43 +19,66 @@ import math
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
+from typing import Any, Final
 
 import orjson
 
 from pctp_sumo.config import load_dataclass, read_toml, to_dict
-from pctp_sumo.constants import MAX_RUN_SIMULATED_S
+from pctp_sumo.constants import MAX_RUN_SIMULATED_S, SPLITS
 from pctp_sumo.errors import PctpError
 from pctp_sumo.scenarios.windows import WindowRecipe
 from pctp_sumo.sim.demand import DemandRecipe
 from pctp_sumo.sim.shipped import ShippedRoutes
 
+EVAL_SPLITS: Final = ("val", "test", "dev")  # the splits that are scored, never trained on
+
 
 @dataclass(frozen=True)
 class SplitCounts:
-    """Scenarios per split."""
+    """Scenarios per split (``dev``: the split for design choices; 0 = none)."""
 
     train: int = 400
     val: int = 50
     test: int = 50
+    dev: int = 0
 
     def __post_init__(self) -> None:
-        if min(self.train, self.val, self.test) < 0 or self.total == 0:
+        if min(self.train, self.val, self.test, self.dev) < 0 or self.total == 0:
             raise ValueError("scenarios: counts must be >= 0 and not all zero")
 
     @property
     def total(self) -> int:
-        return self.train + self.val + self.test
+        return self.train + self.val + self.test + self.dev
 
     def scaled(self, total: int) -> SplitCounts:
-        """The same proportions with ``total`` scenarios in all (val/test get at least 1 if non-zero)."""
+        """The same proportions with ``total`` scenarios in all (each non-zero evaluation split gets at
+        least 1)."""
         if total < 1:
             raise PctpError(f"--scenarios must be >= 1, got {total}")
-        val = round(total * self.val / self.total) if self.val else 0
-        test = round(total * self.test / self.total) if self.test else 0
-        if total >= 3:
-            val, test = max(val, 1 if self.val else 0), max(test, 1 if self.test else 0)
-        train = max(total - val - test, 0)
-        return SplitCounts(train, val, total - train - val)
+        ev = {s: round(total * getattr(self, s) / self.total) if getattr(self, s) else 0 for s in EVAL_SPLITS}
+        if total >= len(EVAL_SPLITS) + 1:
+            ev = {s: max(n, 1 if getattr(self, s) else 0) for s, n in ev.items()}
+        train = max(total - sum(ev.values()), 0)
+        return SplitCounts(train, ev["val"], ev["test"], ev["dev"])
+
+
+@dataclass(frozen=True)
+class SplitSettings:
+    """How one split's runs are cut where it departs from the recipe: window ``stride`` (steps; at
+    least history + future makes the windows non-overlapping), ``focal_per_window`` and
+    ``scenarios_per_run`` (None: the recipe's), and the seed ``stream`` its run seeds are drawn from
+    (0 is the recipe-wide stream)."""
+
+    stride: int | None = None
+    focal_per_window: int | None = None
+    scenarios_per_run: int | None = None
+    stream: int = 1
+
+    def __post_init__(self) -> None:
+        if self.scenarios_per_run is not None and self.scenarios_per_run < 1:
+            raise ValueError("splits: scenarios_per_run must be >= 1")
+        if self.stream < 0:
+            raise ValueError("splits: stream must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -75,10 +106,16 @@ class DatasetRecipe:
     network_demand: dict[str, DemandRecipe] = field(default_factory=dict)
     shipped_routes: dict[str, ShippedRoutes] = field(default_factory=dict)
     window: WindowRecipe = field(default_factory=WindowRecipe)
+    splits: dict[str, SplitSettings] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not self.networks:
             raise ValueError("networks: at least one network is required")
+        unknown = sorted(set(self.splits) - set(SPLITS))
+        if unknown:
+            raise ValueError(f"splits: unknown split(s) {', '.join(unknown)} (known: {', '.join(SPLITS)})")
+        for split in self.splits:
+            self.window_for(split)  # a bad stride or focal count fails here, naming the window
         if (
             self.scenarios_per_run < 1
             or self.warmup_s < 0
@@ -87,7 +124,9 @@ class DatasetRecipe:
             raise ValueError(
                 "scenarios_per_run >= 1, warmup_s >= 0 and 1 <= record_margin <= record_limit required"
             )
-        longest = self.warmup_s + self.record_s * self.record_limit / self.record_margin
+        longest = self.warmup_s + max(
+            self.record_s_for(self.scenarios_per_run_for(sp), sp) for sp in SPLITS
+        ) * (self.record_limit / self.record_margin)
         if longest > MAX_RUN_SIMULATED_S:
             raise ValueError(
                 f"a run could simulate up to {longest:.3g} s (warmup_s + the recording that "
@@ -99,12 +138,37 @@ class DatasetRecipe:
     def record_s(self) -> float:
         return self.record_s_for(self.scenarios_per_run)
 
-    def record_s_for(self, quota: int) -> float:
-        """Seconds a run with ``quota`` scenarios records first: ``record_margin`` × the minimum its
-        windows need. Sized by the run's own quota, not ``scenarios_per_run``, so the shorter runs
-        that split a count evenly do not simulate time they never cut."""
-        windows = math.ceil(max(quota, 1) / self.window.focal_per_window)
-        steps = self.window.steps + (windows - 1) * self.window.stride
+    def window_for(self, split: str) -> WindowRecipe:
+        """The window recipe of ``split``: the recipe's, with the split's own stride and focal count."""
+        own = self.splits.get(split)
+        if own is None:
+            return self.window
+        changes: dict[str, Any] = {}
+        if own.stride is not None:
+            changes["stride"] = own.stride
+        if own.focal_per_window is not None:
+            changes["focal_per_window"] = own.focal_per_window
+        try:
+            return replace(self.window, **changes)
+        except ValueError as e:
+            raise ValueError(f"splits.{split}: {e}") from None
+
+    def scenarios_per_run_for(self, split: str) -> int:
+        own = self.splits.get(split)
+        return own.scenarios_per_run if own and own.scenarios_per_run else self.scenarios_per_run
+
+    def stream_for(self, split: str) -> int:
+        """The seed stream of ``split``'s runs (0 unless the split has its own settings)."""
+        own = self.splits.get(split)
+        return own.stream if own else 0
+
+    def record_s_for(self, quota: int, split: str = "train") -> float:
+        """Seconds a run of ``split`` with ``quota`` scenarios records first: ``record_margin`` × the
+        minimum its windows need. Sized by the run's own quota, not ``scenarios_per_run``, so the
+        shorter runs that split a count evenly do not simulate time they never cut."""
+        w = self.window_for(split)
+        windows = math.ceil(max(quota, 1) / w.focal_per_window)
+        steps = w.steps + (windows - 1) * w.stride
         return math.ceil(steps * self.record_margin) / 10.0
 
     def demand_for(self, network: str) -> DemandRecipe:
@@ -114,8 +178,28 @@ class DatasetRecipe:
         return self.shipped_routes.get(network, ShippedRoutes())
 
     def digest(self) -> str:
-        """A short content hash: part of every scenario id, so two recipes never share ids."""
-        return hashlib.sha256(orjson.dumps(to_dict(self), option=orjson.OPT_SORT_KEYS)).hexdigest()[:16]
+        """A short content hash of the whole recipe (the dataset folder's marker); a recipe without
+        ``splits`` or a dev count hashes as it did before they existed."""
+        data = to_dict(self)
+        if not data["splits"]:
+            del data["splits"]
+        if not data["scenarios"]["dev"]:
+            del data["scenarios"]["dev"]
+        return _hash(data)
+
+    def split_digest(self, split: str) -> str:
+        """The hash in ``split``'s scenario ids: the recipe-wide settings (without ``splits`` and the
+        dev count, which do not change the other splits' runs), plus the split's own settings. For a
+        recipe without either it equals ``digest()``."""
+        wide = to_dict(self)
+        del wide["splits"]
+        del wide["scenarios"]["dev"]
+        own = self.splits.get(split)
+        return _hash(wide if own is None else {**wide, "split": split, "own": to_dict(own)})
+
+
+def _hash(data: Any) -> str:
+    return hashlib.sha256(orjson.dumps(data, option=orjson.OPT_SORT_KEYS)).hexdigest()[:16]
 
 
 def load_recipe(path: str | Path | None) -> tuple[DatasetRecipe, Path | None]:

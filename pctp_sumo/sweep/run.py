@@ -178,12 +178,9 @@ def _focal_tracks(data: Path, split: str) -> dict[str, str]:
 
 def _scene_places(data: Path) -> dict[str, tuple[str, int]]:
     """scenario id → (run id, window start step) from the manifest (empty for real AV2 data)."""
-    import pyarrow.parquet as pq
-
-    manifest = data / MANIFEST_FILE
-    if not manifest.is_file() or not {"run_id", "window_start"} <= set(pq.read_schema(manifest).names):
+    m = read_manifest(data, ["scenario_id", "run_id", "window_start"])
+    if m is None or not {"run_id", "window_start"} <= set(m.columns):
         return {}
-    m = pd.read_parquet(manifest, columns=["scenario_id", "run_id", "window_start"])
     return {str(c): (str(r), int(w)) for c, r, w in zip(m["scenario_id"], m["run_id"], m["window_start"])}
 
 

@@ -64,7 +64,7 @@ class SweepSpec:
     ablation_seeds: tuple[int, ...] | None = None  # default: seeds
     seeds: tuple[int, ...] = (0,)
     runs: str | None = None  # where the cells go (default $PCTP_SUMO_CACHE/sweeps/<spec name>; ~ expands)
-    split: Literal["val", "test"] = "val"
+    split: Literal["val", "test", "dev"] = "val"  # the scored split: dev for design choices, test once
     all_scored: bool = False  # score every scored agent, not only the focal one
     device: str = "cpu"
     workers: int = 1  # cells trained side by side (processes); give each train.threads = 1
