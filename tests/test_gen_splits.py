@@ -15,8 +15,9 @@ import pytest
 from pctp_sumo.cli import main
 from pctp_sumo.errors import PctpError
 from pctp_sumo.generation import generate
-from pctp_sumo.generation.plan import run_seed
+from pctp_sumo.generation.plan import plan_runs, run_seed
 from pctp_sumo.generation.recipe import SplitCounts, SplitSettings, load_recipe
+from pctp_sumo.sim.networks import resolve_network
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = REPO / "datasets" / "tiny.toml"
@@ -103,3 +104,25 @@ def test_bad_split_settings_name_the_split(tmp_path: Path) -> None:
     (tmp_path / "r.toml").write_text(TINY.read_text() + "\n[splits.test]\nfocal_per_window = 0\n")
     with pytest.raises(PctpError, match="splits.test"):
         load_recipe(tmp_path / "r.toml")
+
+
+@pytest.mark.parametrize("recipe_path", [REPO / "datasets" / "long12s.toml", None])
+def test_shipped_recipes_plan_independent_scored_splits_and_the_same_train(
+    recipe_path, tmp_path: Path
+) -> None:
+    recipe, base = load_recipe(recipe_path)
+    nets = [resolve_network(r, base) for r in recipe.networks]
+    tasks, _ = plan_runs(recipe, nets, tmp_path, {})
+    for split in ("val", "test", "dev"):
+        mine = [t for t in tasks if t.split == split]
+        w = recipe.window_for(split)
+        assert {t.quota for t in mine} == {5} and len(mine) == getattr(recipe.scenarios, split) // 5
+        assert w.stride >= w.history + w.future and w.focal_per_window == 1
+    if recipe_path is not None:
+        assert len([t for t in tasks if t.split == "test"]) >= 200
+    # the same recipe without split settings or dev: the train runs and ids as before
+    before = replace(recipe, splits={}, scenarios=replace(recipe.scenarios, dev=0))
+    old_tasks, _ = plan_runs(before, nets, tmp_path, {})
+    train = [(t.run_id, t.seed, t.quota, t.network) for t in tasks if t.split == "train"]
+    assert train == [(t.run_id, t.seed, t.quota, t.network) for t in old_tasks if t.split == "train"]
+    assert recipe.split_digest("train") == before.digest()

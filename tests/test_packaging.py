@@ -112,5 +112,6 @@ def test_wheel_installs_and_generates_the_default_recipe(tmp_path: Path) -> None
     )
     assert res.returncode == 0, res.stderr[-2000:]
     manifest = pq.read_table(out / "manifest.parquet")
-    assert manifest.num_rows == 6 and set(manifest.column("split").to_pylist()) == {"train", "val", "test"}
+    splits = set(manifest.column("split").to_pylist())
+    assert manifest.num_rows == 6 and splits == {"train", "val", "test", "dev"}
     assert len(set(manifest.column("network").to_pylist())) >= 2  # the default mix, from package data
