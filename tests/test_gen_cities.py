@@ -35,8 +35,16 @@ REAL = sorted(
 )
 
 
+def test_the_cities_recipe_is_embedded_and_named_by_its_name(tmp_path: Path, monkeypatch) -> None:
+    assert load_recipe("cities")[0] == load_recipe(REPO / "datasets" / "cities.toml")[0]
+    assert load_recipe("default")[0] == load_recipe(None)[0]
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(PctpError, match=r"recipe 'citties' not found: .*cities, default"):
+        load_recipe("citties")
+
+
 def test_the_cities_recipe_mixes_five_real_networks() -> None:
-    recipe, base = load_recipe(REPO / "datasets" / "cities.toml")
+    recipe, base = load_recipe("cities")
     kinds = {resolve_network(n, base).kind for n in recipe.networks}
     assert len(recipe.networks) >= 5 and kinds <= set(packaged.PACKAGED_KINDS)
     assert {n for n, _ in REAL} >= set(recipe.networks)
@@ -121,7 +129,7 @@ def test_missing_sumo_rl_is_one_line_and_exit_2(tmp_path: Path, monkeypatch, cap
     with pytest.raises(PctpError, match="needs the optional package sumo-rl"):
         build_network(resolve_network("cologne3"))
     out = tmp_path / "out"
-    rc = cli.main(["generate", "--recipe", str(REPO / "datasets" / "cities.toml"), "--out", str(out)])
+    rc = cli.main(["generate", "--recipe", "cities", "--out", str(out)])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1
     assert "sumo-rl" in err and "pip install 'pctp-sumo[cities]'" in err

@@ -202,14 +202,28 @@ def _hash(data: Any) -> str:
     return hashlib.sha256(orjson.dumps(data, option=orjson.OPT_SORT_KEYS)).hexdigest()[:16]
 
 
+def embedded_recipes() -> list[str]:
+    """Names of the recipes shipped in the package (``pctp_sumo/recipes/NAME.toml``)."""
+    folder = resources.files("pctp_sumo.recipes")
+    return sorted(p.name[: -len(".toml")] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
 def load_recipe(path: str | Path | None) -> tuple[DatasetRecipe, Path | None]:
-    """The recipe at ``path`` (or the embedded default) and the folder its relative paths start from."""
-    if path is None:
-        text = resources.files("pctp_sumo.recipes").joinpath("default.toml").read_text()
+    """The recipe at ``path`` (or the embedded default) and the folder its relative paths start from.
+
+    A bare name that is no file (``cities``, ``default``) names an embedded recipe.
+    """
+    name = "default" if path is None else str(path)
+    if path is None or (not Path(path).exists() and name in embedded_recipes()):
         import tomllib
 
-        return load_dataclass(DatasetRecipe, tomllib.loads(text), "<embedded default recipe>"), None
+        text = resources.files("pctp_sumo.recipes").joinpath(f"{name}.toml").read_text()
+        return load_dataclass(DatasetRecipe, tomllib.loads(text), f"<embedded {name} recipe>"), None
     path = Path(path)
+    if not path.exists() and path.suffix != ".toml":
+        raise PctpError(
+            f"recipe {name!r} not found: neither a file nor one of {', '.join(embedded_recipes())}"
+        )
     return load_dataclass(DatasetRecipe, read_toml(path), str(path)), path.parent
 
 
