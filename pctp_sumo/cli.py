@@ -14,6 +14,7 @@ same way: checkpoints stay, a sweep logs the time it ran, and the same command r
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import typing
@@ -21,6 +22,8 @@ from pathlib import Path
 
 from pctp_sumo import __version__
 from pctp_sumo.errors import PctpError
+
+DEVICE_HELP = "cpu, cuda (cuda:N) or auto: cuda where torch sees a card, else cpu (default: auto)"
 
 
 def _cmd_generate(args: argparse.Namespace) -> None:
@@ -37,6 +40,16 @@ def _cmd_generate(args: argparse.Namespace) -> None:
     )
 
 
+def _device(args: argparse.Namespace) -> str:
+    """``--device``, with ``auto`` (the default) resolved and said in one line (by rank 0 alone)."""
+    from pctp_sumo.training.device import resolve_device
+
+    device, why = resolve_device(args.device)
+    if why and os.environ.get("RANK", "0") == "0":
+        print(why, file=sys.stderr)
+    return device
+
+
 def _cmd_train(args: argparse.Namespace) -> None:
     from pctp_sumo.training import train
 
@@ -45,7 +58,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
         config=args.config,
         out=args.out,
         horizon=args.horizon,
-        device=args.device,
+        device=_device(args),
         seed=args.seed,
         resume=args.resume,
         progress=not args.quiet,
@@ -55,13 +68,26 @@ def _cmd_train(args: argparse.Namespace) -> None:
 def _cmd_eval(args: argparse.Namespace) -> None:
     from pctp_sumo.evaluation import evaluate_run
 
-    evaluate_run(run_dir=args.run, split=args.split, out=args.out, data=args.data, all_scored=args.all_scored)
+    evaluate_run(
+        run_dir=args.run,
+        split=args.split,
+        out=args.out,
+        data=args.data,
+        all_scored=args.all_scored,
+        device=_device(args),
+    )
 
 
 def _cmd_sweep(args: argparse.Namespace) -> None:
     from pctp_sumo.sweep import run_sweep
 
-    run_sweep(spec_path=args.spec, out=args.out, only_report=args.report_only, progress=not args.quiet)
+    run_sweep(
+        spec_path=args.spec,
+        out=args.out,
+        only_report=args.report_only,
+        progress=not args.quiet,
+        device=args.device,  # None: the spec's (auto by default), said by the sweep
+    )
 
 
 def _cmd_viz(args: argparse.Namespace) -> None:
@@ -74,6 +100,7 @@ def _cmd_viz(args: argparse.Namespace) -> None:
         all_scored=args.all_scored,
         animate=args.animate,
         fps=args.fps,
+        device=_device(args) if args.run is not None else "cpu",
     )
     print(f"wrote {out}")
 
@@ -130,7 +157,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", type=_path, required=True, help="run folder")
     p.add_argument("--horizon", type=int, default=None, help="future steps to predict")
-    p.add_argument("--device", default="cpu", help="cpu or cuda")
+    p.add_argument("--device", default="auto", help=DEVICE_HELP)
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--resume", action="store_true", help="continue from the run's last checkpoint")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -142,12 +169,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", type=_path, default=None, help="dataset folder (default: the run's)")
     p.add_argument("--out", type=_path, default=None, help="metrics file (.csv or .parquet; JSON beside)")
     p.add_argument("--all-scored", action="store_true", help="score all scored agents, not only focal")
+    p.add_argument("--device", default="auto", help=DEVICE_HELP)
     p.set_defaults(func=_cmd_eval)
 
     p = sub.add_parser("sweep", help="train and evaluate a grid of horizons × methods × schedules")
     p.add_argument("spec", type=_path, help="eval/NAME.toml")
     p.add_argument("--out", type=_path, default=None, help="report folder (default: eval/reports/NAME)")
     p.add_argument("--report-only", action="store_true", help="rebuild the report from finished cells")
+    p.add_argument(
+        "--device", default=None, help="cpu, cuda or auto for training and scoring (default: the spec's)"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_sweep)
 
@@ -163,6 +194,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--all-scored", action="store_true", help="predictions of every scored track")
     p.add_argument("--animate", action="store_true", help="an animation over the scenario's steps")
     p.add_argument("--fps", type=int, default=10, help="animation frames per second (default 10: real time)")
+    p.add_argument("--device", default="auto", help=DEVICE_HELP)
     p.set_defaults(func=_cmd_viz)
     return parser
 

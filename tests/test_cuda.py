@@ -14,12 +14,14 @@ import torch
 from pctp_sumo.cli import main
 from pctp_sumo.training import predict
 from pctp_sumo.training.checkpoint import read_log_csv
+from pctp_sumo.training.tf32 import set_tf32
 
 pytestmark = pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
 
 CUDA = torch.device("cuda")
 # fp32 on the GPU against the CPU: the same operations with other kernels and summation orders (TF32
-# stays off, PyTorch's default for matmuls), so after a whole forward the loss agrees to ~1e-5 and
+# off for matmuls and cuDNN, as ``[train] tf32 = false`` sets it; PyTorch's own default has cuDNN's
+# GRU on TF32, ~1e-3 per product), so after a whole forward the loss agrees to ~1e-5 and
 # gradients point the same way; a device mix-up (a tensor left on the CPU, a buffer not moved) fails
 # with an error, a wrong kernel by far more.
 FP32_LOSS_RTOL = 1e-4
@@ -29,6 +31,11 @@ FP32_GRAD_COS = 0.999
 LOW_LOSS_RTOL = 0.02
 LOW_GRAD_COS = 0.99
 LOW_CLS_GRAD_COS = 0.8
+
+
+@pytest.fixture(autouse=True)
+def ieee_float32():
+    set_tf32(False)
 
 
 @pytest.fixture(scope="module")

@@ -17,8 +17,9 @@ import torch
 from pctp_sumo.errors import PctpError
 from pctp_sumo.model import PRESETS, build_model
 from pctp_sumo.torch_floor import TORCH_FLOOR, check_torch
+from pctp_sumo.training import balance, rng, train
 from pctp_sumo.training import distributed as D
-from pctp_sumo.training import rng, train
+from pctp_sumo.training.balance import LossBalance, encoder_grads
 from pctp_sumo.training.checkpoint import LAST, load_checkpoint
 from pctp_sumo.training.config import TRAIN_PRESETS, RunConfig
 from pctp_sumo.training.fit import Fit
@@ -77,3 +78,122 @@ def test_pyproject_states_the_same_torch_floor():
     deps = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
     (torch_dep,) = [d for d in deps if re.match(r"torch\b", d)]
     assert torch_dep == f"torch>={TORCH_FLOOR[0]}.{TORCH_FLOOR[1]}"
+
+
+class _RecordGru(torch.overrides.TorchFunctionMode):
+    """Records, for every ``torch.gru`` call, whether autocast was on and the input's dtype."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.calls: list[tuple[bool, torch.dtype]] = []
+
+    def __torch_function__(self, func, types, args=(), kwargs=None):
+        if getattr(func, "__name__", "") == "gru":
+            self.calls.append((torch.is_autocast_enabled("cpu"), args[0].dtype))
+        return func(*args, **(kwargs or {}))
+
+
+@pytest.mark.parametrize("method", ["pctp", "qcnet"])
+def test_gru_runs_in_float32_with_autocast_off_under_bf16(synthetic_batch, tiny_model, method):
+    """CUDA autocast would run the GRU in fp16 whatever its dtype (cuDNN's autocast wrapper); the
+    decoders leave autocast before it. CPU autocast shows the same call."""
+    model = tiny_model(method).eval()
+    batch = synthetic_batch(num_scenes=2, num_agents=4, num_polygons=8)
+    with _RecordGru() as seen, torch.autocast("cpu", dtype=torch.bfloat16):
+        model(batch)
+    assert seen.calls and set(seen.calls) == {(False, torch.float32)}
+
+
+def test_grad_norm_balance_measures_unscaled_norms_when_the_scaler_is_on(
+    synthetic_batch, tiny_model, monkeypatch
+):
+    """With fp16's gradient scaler on, each term is backpropagated times the scale (2^16 here), so
+    that small fp16 gradients do not underflow, and the balance's norms are the unscaled ones."""
+    batch = synthetic_batch(num_scenes=2, num_agents=4, num_polygons=8)
+    cpu = D.DistInfo(rank=0, world_size=1, local_rank=0, device=torch.device("cpu"))
+    backpropagated: list[dict[str, float]] = []
+
+    def spy(model, terms):
+        backpropagated.append({k: float(v) for k, v in terms.items()})
+        return encoder_grads(model, terms)
+
+    monkeypatch.setattr(balance, "encoder_grads", spy)
+    plain, scaled = LossBalance(), LossBalance()
+    scaler = torch.amp.GradScaler("cpu", init_scale=2.0**16)
+    balance.measure_balance(tiny_model("pctp").eval(), plain, batch, "fp32", cpu)
+    balance.measure_balance(tiny_model("pctp").eval(), scaled, batch, "fp32", cpu, scaler=scaler)
+    for k, v in backpropagated[0].items():
+        assert backpropagated[1][k] == pytest.approx(v * 2.0**16, rel=1e-6), k
+    assert plain.last_norms and set(scaled.last_norms) == set(plain.last_norms)
+    for k, v in plain.last_norms.items():
+        assert scaled.last_norms[k] == pytest.approx(v, rel=1e-5), k
+
+
+@pytest.mark.parametrize("offset", [1e4, -3e4])
+def test_radius_edges_do_not_depend_on_where_the_map_lies(offset):
+    """The same scenes 10-30 km from the origin give the same edges: coordinates are shifted to each
+    group before the distances (on a 1/4 m grid, exact in float32 there and after the shift)."""
+    from pctp_sumo.model.layers.graph import radius_edges
+
+    g = torch.Generator().manual_seed(0)
+    pos = torch.randint(0, 800, (600, 2), generator=g).float() / 4  # 0-200 m, 1/4 m grid
+    group = torch.randint(0, 6, (600,), generator=g)
+    near = radius_edges(pos, group, pos, group, 50.0, 32, exclude_self=True)
+    far = radius_edges(pos + offset, group, pos + offset, group, 50.0, 32, exclude_self=True)
+    assert near.shape[1] > 1000 and torch.equal(near, far)
+
+
+def test_tf32_setting_switches_matmuls_and_cudnn_together():
+    from pctp_sumo.training.tf32 import set_tf32, tf32_enabled
+
+    try:
+        set_tf32(True)
+        assert tf32_enabled()
+        set_tf32(False)
+        assert not tf32_enabled()
+        rnn = getattr(torch.backends.cudnn, "rnn", None)  # torch >= 2.9: cuDNN's own setting
+        assert rnn is None or rnn.fp32_precision == "ieee"
+    finally:
+        set_tf32(False)
+    assert TRAIN_PRESETS["paper"].tf32 is False  # fp32 presets stay IEEE float32 unless asked
+
+
+def test_auto_device_is_cuda_where_torch_sees_a_card_and_says_so(monkeypatch):
+    from pctp_sumo.training.device import resolve_device
+
+    assert resolve_device("cpu") == ("cpu", None) and resolve_device("cuda:1") == ("cuda:1", None)
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert resolve_device("auto") == ("cpu", None)
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "get_device_name", lambda index=0: "Some Card")
+    device, line = resolve_device("auto")
+    assert device == "cuda" and line.startswith("device: cuda (Some Card;") and "\n" not in line
+
+
+@pytest.mark.parametrize(
+    "command",
+    [["eval", "--run", "r"], ["viz", "s"], ["sweep", "s.toml"], ["train", "--data", "d", "--out", "o"]],
+)
+def test_every_model_command_takes_a_device(command):
+    from pctp_sumo.cli import build_parser
+
+    parser = build_parser()
+    assert parser.parse_args([*command, "--device", "cpu"]).device == "cpu"
+    assert parser.parse_args(command).device == (None if command[0] == "sweep" else "auto")
+
+
+def test_loader_workers_and_pinning_default_on_cuda_only():
+    from pctp_sumo.training.config import LOADER_WORKERS_CUDA, config_changes, loader_workers
+
+    paper = TRAIN_PRESETS["paper"]
+    assert loader_workers(paper, "cuda") == LOADER_WORKERS_CUDA > 0 and loader_workers(paper, "cpu") == 0
+    assert loader_workers(dataclasses.replace(paper, num_workers=3), "cpu") == 3 and paper.pin_memory
+    # how a run is fed is not part of what it is: a run resumes (a sweep cell is reused) under other values
+    saved = RunConfig(model=PRESETS["tiny"], train=TRAIN_PRESETS["tiny"], preset="tiny")
+    given = dataclasses.replace(
+        saved, train=dataclasses.replace(saved.train, num_workers=2, pin_memory=False)
+    )
+    assert config_changes(saved, given, None) == ""
+    assert "lr" in config_changes(
+        saved, dataclasses.replace(saved, train=dataclasses.replace(saved.train, lr=1.0)), None
+    )

@@ -44,3 +44,21 @@ def test_two_process_torchrun_matches_one_process(tmp_path, write_dataset, train
             assert float(two[0][key]) == pytest.approx(float(one[0][key]), rel=1e-4), key
     # only rank 0 writes: one log line per epoch
     assert (tmp_path / "ddp" / "train.log").read_text().count("epoch=") == 2
+
+
+def test_a_failure_on_rank_0_alone_stops_every_rank_with_one_line(tmp_path, write_dataset):
+    """Rank 0 alone builds the feature caches: a broken scenario file there must stop rank 1 too
+    (told through on_main's status broadcast), not leave it waiting in a collective."""
+    data = write_dataset(tmp_path / "ds", {"train": 4, "val": 2})
+    broken = sorted((data / "train").glob("*/scenario_*.parquet"))[0]
+    broken.write_bytes(b"not parquet")
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--standalone"]
+    cmd += ["-m", "pctp_sumo.cli", "train", "--data", str(data), "--config", "tiny"]
+    cmd += ["--out", str(tmp_path / "ddp"), "--quiet"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=240, env=env)
+    assert res.returncode != 0
+    errors = [line for line in res.stderr.splitlines() if line.startswith("pctp-sumo train: error:")]
+    assert len(errors) == 2, res.stderr[-3000:]
+    assert any(broken.name in line for line in errors)  # rank 0's own error names the file
+    assert any("rank 0 failed while building the feature caches" in line for line in errors)

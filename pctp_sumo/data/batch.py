@@ -193,6 +193,16 @@ class Batch:
             scenario_ids=[s.scenario_id for s in scenes], track_ids=[s.track_ids for s in scenes], **out
         )
 
+    def pin_memory(self) -> Batch:
+        """The batch with its tensors in page-locked memory (what ``DataLoader(pin_memory=True)``
+        calls), so that ``to(cuda)`` copies them asynchronously."""
+        pinned = {
+            f.name: getattr(self, f.name).pin_memory()
+            for f in fields(self)
+            if isinstance(getattr(self, f.name), torch.Tensor)
+        }
+        return replace(self, **pinned)
+
     def to(self, device: torch.device | str) -> Batch:
         moved = {
             f.name: getattr(self, f.name).to(device, non_blocking=True)

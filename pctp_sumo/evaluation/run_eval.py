@@ -229,8 +229,10 @@ def evaluate_run(
     data: str | Path | None = None,
     all_scored: bool = False,
     quiet: bool = False,
+    device: str = "auto",
 ) -> EvalResult:
-    """Evaluate ``run_dir``'s best checkpoint on ``split``; print the table unless ``quiet``."""
+    """Evaluate ``run_dir``'s best checkpoint on ``split`` on ``device`` (cpu, cuda[:N], or auto: cuda
+    where available); print the table unless ``quiet``."""
     from pctp_sumo.training.runinfo import checkpoint_path, read_run_info  # imports torch
 
     run_dir = Path(run_dir)
@@ -246,7 +248,7 @@ def evaluate_run(
     from pctp_sumo.training import predict
 
     data_root = Path(data) if data is not None else info.data
-    preds = predict(run_dir, split=split, data=data_root, all_scored=all_scored)
+    preds = predict(run_dir, split=split, data=data_root, all_scored=all_scored, device=device)
     meta = {"run": str(run_dir), "split": split, "all_scored": all_scored}
     if data_root is not None:
         meta["data"] = str(data_root)

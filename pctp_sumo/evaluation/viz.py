@@ -83,15 +83,18 @@ def scenario_files(scenario_dir: Path) -> tuple[str, Path, Path]:
     return sid, parquet, map_json
 
 
-def _predict(run_dir: Path, scenario: Scenario, static_map: StaticMap, all_scored: bool):
-    """The run's map-frame predictions for the focal (or every scored) track of ``scenario``."""
+def _predict(run_dir: Path, scenario: Scenario, static_map: StaticMap, all_scored: bool, device: str):
+    """The run's map-frame predictions for the focal (or every scored) track of ``scenario``, made
+    on ``device`` (cpu, cuda[:N], or auto: cuda where available)."""
     from dataclasses import replace
 
     from pctp_sumo.data.features import build_features
     from pctp_sumo.training import load_run
+    from pctp_sumo.training.device import resolve_device
     from pctp_sumo.training.predict import collect_predictions
 
-    model, info = load_run(run_dir)
+    device = resolve_device(device)[0]
+    model, info = load_run(run_dir, device=device)
     horizon, num_history = info.horizon, info.num_history
     if scenario.num_observed != num_history:
         scenario = replace(scenario, num_observed=num_history)
@@ -104,7 +107,7 @@ def _predict(run_dir: Path, scenario: Scenario, static_map: StaticMap, all_score
             target=np.concatenate([scene.target, np.zeros((n, pad, 2), np.float32)], 1),
             target_valid=np.concatenate([scene.target_valid, np.zeros((n, pad), bool)], 1),
         )
-    preds = collect_predictions(model, [scene], horizon, all_scored=all_scored)
+    preds = collect_predictions(model, [scene], horizon, all_scored=all_scored, device=device)
     return preds.to_map_frame(), info
 
 
@@ -341,10 +344,12 @@ def visualize(
     all_scored: bool = False,
     animate: bool = False,
     fps: int = ANIMATION_FPS,
+    device: str = "auto",
 ) -> Path:
     """Draw the scenario (and the run's predictions) to ``out``: a PNG at the last observed step (default
     ``<scenario_id>.png``), or with ``animate`` a GIF/MP4 over every step (default ``<scenario_id>.gif``).
-    ``all_scored``: the predictions of every scored track, not only the focal one."""
+    ``all_scored``: the predictions of every scored track, not only the focal one; ``device``: where
+    the model predicts (cpu, cuda[:N], or auto: cuda where available)."""
     from pctp_sumo.data.reader import read_map, read_scenario
 
     sid, parquet, map_json = scenario_files(Path(scenario_dir))
@@ -354,7 +359,7 @@ def visualize(
     _check_out(out, animate)
     scenario, static_map = read_scenario(parquet), read_map(map_json)
     preds, info = (
-        (None, None) if run_dir is None else _predict(Path(run_dir), scenario, static_map, all_scored)
+        (None, None) if run_dir is None else _predict(Path(run_dir), scenario, static_map, all_scored, device)
     )
     if animate:
         fig, frame, steps = scene_animation(scenario, static_map, preds, info)

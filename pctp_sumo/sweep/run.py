@@ -254,7 +254,7 @@ def run_cell(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path, progress: 
         progress=progress,
     )
     train_s = time.perf_counter() - t0
-    scored = predict(run_dir, split=spec.split, data=data, all_scored=True)
+    scored = predict(run_dir, split=spec.split, data=data, all_scored=True, device=spec.device)
     rows = cell_rows(scored, data, spec.split)
     preds = scored if spec.all_scored else scored.subset(rows["is_focal"].to_numpy())
     table = score_predictions(preds, focal_behaviours(data, preds.scenario_ids))
@@ -376,13 +376,24 @@ def _log_invocation(runs: Path, started: str, seconds: float, cells_run: int, wo
 
 
 def run_sweep(
-    spec_path: str | Path, out: str | Path | None = None, only_report: bool = False, progress: bool = True
+    spec_path: str | Path,
+    out: str | Path | None = None,
+    only_report: bool = False,
+    progress: bool = True,
+    device: str | None = None,
 ) -> Path:
-    """Run every unfinished cell of the spec, then write the report; returns the report folder."""
+    """Run every unfinished cell of the spec, then write the report; returns the report folder.
+    ``device`` (cpu, cuda[:N] or auto) overrides the spec's for training and scoring alike; the
+    device never changes which cells count as done."""
     from pctp_sumo.sweep.report import write_report
+    from pctp_sumo.training.device import resolve_device
 
     spec_path = Path(spec_path)
     spec = load_spec(spec_path)
+    chosen, why = resolve_device(device or spec.device)
+    if why and progress and not only_report:
+        print(why, flush=True)
+    spec = dataclasses.replace(spec, device=chosen)
     out = Path(out) if out is not None else spec_path.parent / "reports" / spec_path.stem
     items = plan(spec)
     cells = {it.cell.key: it.cell for it in items}

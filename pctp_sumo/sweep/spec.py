@@ -66,7 +66,7 @@ class SweepSpec:
     runs: str | None = None  # where the cells go (default $PCTP_SUMO_CACHE/sweeps/<spec name>; ~ expands)
     split: Literal["val", "test", "dev"] = "val"  # the scored split: dev for design choices, test once
     all_scored: bool = False  # score every scored agent, not only the focal one
-    device: str = "cpu"
+    device: str = "auto"  # cpu, cuda[:N], or auto: cuda where available (`sweep --device` overrides)
     workers: int = 1  # cells trained side by side (processes); give each train.threads = 1
     model: dict[str, Any] = field(default_factory=dict)  # [model] overrides on top of the preset
     train: dict[str, Any] = field(default_factory=dict)  # [train] overrides on top of the preset

@@ -92,15 +92,35 @@ class LossBalance:
 
 
 def measure_balance(
-    model: torch.nn.Module, balance: LossBalance, batch: Batch, precision: str, info: D.DistInfo
+    model: torch.nn.Module,
+    balance: LossBalance,
+    batch: Batch,
+    precision: str,
+    info: D.DistInfo,
+    scaler: torch.amp.GradScaler | None = None,
 ) -> None:
     """Each loss term's encoder gradient norm on this batch (its own forward, outside DDP and
     compilation, so that no gradient is accumulated or synchronised). With several processes the
     gradients are averaged before the norm is taken, as DDP averages the step's: the norm is then
-    the whole batch's, and every process applies the same update."""
+    the whole batch's, and every process applies the same update.
+
+    With an enabled ``scaler`` (fp16) each term is backpropagated times its scale, as the step's loss
+    is (fp16's small gradients would underflow to zero otherwise), and its gradient divided by it
+    again: the norms are those of the unscaled gradients. A scale that overflows gives non-finite
+    norms, which ``LossBalance.update`` leaves out."""
     with autocast(info.device, precision):
         pred = model(batch)
-    grads = encoder_grads(model, model.loss_terms(batch, to_float32(pred)))
+    terms = model.loss_terms(batch, to_float32(pred))
+    scale = (
+        scaler.scale(torch.ones((), device=info.device))
+        if scaler is not None and scaler.is_enabled()
+        else None
+    )
+    if scale is not None:
+        terms = {k: v * scale for k, v in terms.items()}
+    grads = encoder_grads(model, terms)
+    if scale is not None:
+        grads = {k: g / scale for k, g in grads.items()}
     keys = sorted(grads)
     mean = D.all_reduce_sum(info, torch.stack([grads[k] for k in keys])) / info.world_size
     balance.update({k: float(torch.linalg.vector_norm(g)) for k, g in zip(keys, mean)})

@@ -15,13 +15,15 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, get_args
+from typing import Any, Final, Literal, get_args
 
 from pctp_sumo.config import load_dataclass, read_toml, to_dict
 from pctp_sumo.constants import AV2_HISTORY_STEPS
 from pctp_sumo.errors import PctpError
 from pctp_sumo.model import PRESETS as MODEL_PRESETS
 from pctp_sumo.model import ModelConfig
+
+LOADER_WORKERS_CUDA: Final = 2  # train.num_workers = -1 on CUDA: batches collated beside the step
 
 Precision = Literal["auto", "fp32", "bf16", "fp16"]
 PRECISIONS: tuple[str, ...] = get_args(Precision)
@@ -54,7 +56,11 @@ class TrainConfig:
     # first N batches of that epoch's shuffle, so val (and the resumable checkpoint) come every N
     # steps whatever the split's size -- learning curves with a point every N steps.
     steps_per_epoch: int = 0
-    num_workers: int = 0  # DataLoader worker processes per training process
+    # DataLoader worker processes per training process; -1: LOADER_WORKERS_CUDA on CUDA, 0 on the CPU
+    # (where the workers would take cores from the step). The batches and the numbers do not depend
+    # on it.
+    num_workers: int = -1
+    pin_memory: bool = True  # on CUDA: batches in page-locked memory, copied to the card asynchronously
     cache_workers: int = 0  # feature-building processes (0 = CPU count)
     threads: int = 0  # torch intra-op threads per process (0 = CPU count // processes)
     # Autocast dtype of the forward pass; weights, optimizer state and the loss stay float32. "bf16"
@@ -62,6 +68,10 @@ class TrainConfig:
     # have native bf16 (a CUDA card with bf16, a CPU with AMX), fp32 elsewhere (without AMX the CPU
     # emulates bf16 and the step is slower; training.precision.resolve_precision has the measurements).
     precision: Precision = "fp32"
+    # CUDA only: let float32 matmuls and cuDNN (the GRU) use TF32 tensor cores (10 mantissa bits, on
+    # Ampere and later), for fp32 runs and for what autocast leaves in float32. False: IEEE float32
+    # everywhere (PyTorch's own default has cuDNN on TF32); pctp_sumo.training.tf32.
+    tf32: bool = False
     compile: bool = False  # torch.compile the model (dynamic shapes); eager with a log line if it cannot
     # Keep memory a step frees for the next step (glibc malloc: no mmap for large blocks, trim above 2
     # GiB; pctp_sumo.training.memory): no page faults on every step's large tensors, for a higher peak
@@ -80,7 +90,9 @@ class TrainConfig:
         for name in ("epochs", "batch_size", "val_batch_size", "val_every", "num_history", "balance_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"train.{name} must be at least 1, got {getattr(self, name)}")
-        for name in ("num_workers", "cache_workers", "threads", "warmup_steps", "steps_per_epoch"):
+        if self.num_workers < -1:
+            raise ValueError(f"train.num_workers must be -1 (auto) or more, got {self.num_workers}")
+        for name in ("cache_workers", "threads", "warmup_steps", "steps_per_epoch"):
             if getattr(self, name) < 0:
                 raise ValueError(f"train.{name} must not be negative, got {getattr(self, name)}")
         if self.lr <= 0 or self.weight_decay < 0 or self.grad_clip < 0:
@@ -197,6 +209,13 @@ def run_config_from_dict(data: dict[str, Any], source: str) -> RunConfig:
     return load_dataclass(RunConfig, data, source)
 
 
+# Settings that decide how a run is executed, never its numbers (batches and their order do not depend
+# on them): a run may resume, and a sweep cell be reused, under other values.
+_EXECUTION_ONLY: Final = frozenset(
+    {("train", "num_workers"), ("train", "pin_memory"), ("train", "cache_workers")}
+)
+
+
 def config_changes(
     saved: RunConfig, config: str | Path | RunConfig | dict[str, Any], seed: int | None
 ) -> str:
@@ -209,6 +228,13 @@ def config_changes(
         f"{table}.{key} {a[table][key]!r} → {b[table].get(key)!r}"
         for table in ("model", "train")
         for key in a[table]
-        if a[table][key] != b[table].get(key)
+        if a[table][key] != b[table].get(key) and (table, key) not in _EXECUTION_ONLY
     ]
     return "; ".join(diff[:3]) + ("; …" if len(diff) > 3 else "")
+
+
+def loader_workers(t: TrainConfig, device_type: str) -> int:
+    """DataLoader workers for ``t`` on a device of ``device_type`` (``num_workers = -1``: auto)."""
+    if t.num_workers >= 0:
+        return t.num_workers
+    return LOADER_WORKERS_CUDA if device_type == "cuda" else 0

@@ -6,13 +6,24 @@ without them this is a single process and every helper is a no-op. Backend: gloo
 
 from __future__ import annotations
 
+import datetime
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Final, TypeVar
 
 import torch
 import torch.distributed as dist
 
 from pctp_sumo.errors import PctpError
+
+# How long a collective may wait for the other processes. Rank 0 alone builds the feature caches and
+# runs validation while the others wait in ``on_main``'s broadcast; a cache build on a large split
+# takes far longer than NCCL's default 10 minutes, so the limit is generous. A failure on rank 0 does
+# not wait for it: ``on_main`` tells every process at once.
+COLLECTIVE_TIMEOUT: Final = datetime.timedelta(hours=3)
+
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -46,7 +57,11 @@ def setup(device: str) -> DistInfo:
     else:
         raise PctpError(f"--device {device!r}: expected cpu or cuda")
     if world > 1 and not dist.is_initialized():
-        dist.init_process_group("nccl" if dev.type == "cuda" else "gloo")
+        dist.init_process_group(
+            "nccl" if dev.type == "cuda" else "gloo",
+            timeout=COLLECTIVE_TIMEOUT,
+            device_id=dev if dev.type == "cuda" else None,  # binds NCCL's communicator to this card
+        )
     return DistInfo(rank, world, local, dev)
 
 
@@ -83,3 +98,30 @@ def broadcast_object(info: DistInfo, obj: object) -> object:
     box = [obj]
     dist.broadcast_object_list(box, src=0)
     return box[0]
+
+
+def on_main(info: DistInfo, work: Callable[[], T], what: str) -> T | None:
+    """Run ``work`` on rank 0 while the other processes wait, then tell every process whether it
+    failed: rank 0 re-raises its own error, the others raise one ``PctpError`` line naming rank 0's
+    (so that no process waits in a collective for a rank that has stopped). Returns ``work``'s value
+    on rank 0, None elsewhere."""
+    if not info.enabled:
+        return work()
+    result: T | None = None
+    error: BaseException | None = None
+    if info.is_main:
+        try:
+            result = work()
+        except Exception as e:  # any failure: the others must hear of it
+            error = e
+    box = [
+        None
+        if error is None
+        else f"{type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}"
+    ]
+    dist.broadcast_object_list(box, src=0)
+    if error is not None:
+        raise error
+    if box[0] is not None:
+        raise PctpError(f"rank 0 failed while {what} ({box[0]}); rank {info.rank} stopped too")
+    return result

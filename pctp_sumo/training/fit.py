@@ -17,7 +17,7 @@ from pctp_sumo.data.batch import Batch
 from pctp_sumo.data.cache import SceneCache
 from pctp_sumo.training import distributed as D
 from pctp_sumo.training.balance import LossBalance
-from pctp_sumo.training.config import TrainConfig
+from pctp_sumo.training.config import TrainConfig, loader_workers
 from pctp_sumo.training.optim import cosine_lambda, param_groups
 from pctp_sumo.training.torch_compile import compiled
 
@@ -41,6 +41,7 @@ def setup_fit(
     model: torch.nn.Module, train_set: SceneCache, horizon: int, t: TrainConfig, info: D.DistInfo, log
 ) -> Fit:
     per_rank = t.batch_size // info.world_size
+    workers = loader_workers(t, info.device.type)
     sampler = DistributedSampler(
         train_set, num_replicas=info.world_size, rank=info.rank, shuffle=True, seed=t.seed, drop_last=False
     )
@@ -49,8 +50,9 @@ def setup_fit(
         batch_size=per_rank,
         sampler=sampler,
         collate_fn=functools.partial(Batch.collate, horizon=horizon),
-        num_workers=t.num_workers,
-        persistent_workers=t.num_workers > 0,
+        num_workers=workers,
+        persistent_workers=workers > 0,
+        pin_memory=t.pin_memory and info.device.type == "cuda",
     )
     # fused: one kernel per step for all parameters instead of ~10 ops per parameter tensor
     optimizer = torch.optim.AdamW(param_groups(model, t.weight_decay), lr=t.lr, fused=True)

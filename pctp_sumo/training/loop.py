@@ -31,6 +31,7 @@ from pctp_sumo.training import distributed as D
 from pctp_sumo.training.balance import measure_balance
 from pctp_sumo.training.checkpoint import BEST, LAST, load_checkpoint, save_checkpoint, write_log_csv
 from pctp_sumo.training.config import RunConfig, resolve_config
+from pctp_sumo.training.device import AUTO, resolve_device
 from pctp_sumo.training.fit import Fit, epoch_batches, setup_fit
 from pctp_sumo.training.memory import keep_freed_memory, use_huge_pages
 from pctp_sumo.training.optim import clip_gradients
@@ -45,6 +46,7 @@ from pctp_sumo.training.start import (
     resume_config,
     write_run_config,
 )
+from pctp_sumo.training.tf32 import set_tf32
 from pctp_sumo.training.validation import BEST_METRIC, evaluate_only, val_metrics
 
 
@@ -53,12 +55,13 @@ def train(
     config: str | Path | RunConfig | None = None,
     out: str | Path = "runs/run",
     horizon: int | None = None,
-    device: str = "cpu",
+    device: str = AUTO,
     seed: int | None = None,
     resume: bool = False,
     progress: bool = True,
 ) -> Path:
-    """Train (or, with ``resume``, continue) a run in ``out``; return the run folder."""
+    """Train (or, with ``resume``, continue) a run in ``out`` on ``device`` (cpu, cuda[:N], or auto:
+    cuda where available); return the run folder."""
     from pctp_sumo.model import build_model
 
     data, out = Path(data), Path(out)
@@ -67,7 +70,7 @@ def train(
     else:
         run = resolve_config("small" if config is None else config, horizon=horizon, seed=seed)
     writable_dir(out, "run folder", create=False)  # before any data is read or written
-    info = D.setup(device)
+    info = D.setup(resolve_device(device)[0])
     try:
         return _train(data, run, out, info, resume, progress, build_model)
     finally:
@@ -98,6 +101,8 @@ def _train(
     ckpt_dir = out / CHECKPOINT_DIR
     check_start(run, out, info, resume)
     torch.set_num_threads(t.threads or max(1, (os.cpu_count() or 1) // info.world_size))
+    if info.device.type == "cuda":
+        set_tf32(t.tf32)
     kept = t.keep_freed_memory and keep_freed_memory()
     huge = t.huge_pages and use_huge_pages()
 
@@ -109,16 +114,20 @@ def _train(
     torch.manual_seed(t.seed)
     model = build_model(run.model, num_history=t.num_history, horizon=horizon).to(info.device)
     n_params = sum(p.numel() for p in model.parameters())
-    if info.is_main:
+
+    def start_folder() -> None:
         ckpt_dir.mkdir(parents=True, exist_ok=True)
         if not resume:
             write_run_config(out, data, run, horizon, train_set, val_set, info, n_params)
+
+    D.on_main(info, start_folder, "writing the run folder")
     log = run_logger(out, info.is_main)
     log.info(
         f"{'resume' if resume else 'start'}: {run.preset} {run.model.method}, {n_params} parameters, "
         f"horizon {horizon}, {len(train_set)} train / {len(val_set)} val scenes, "
         f"{info.world_size} process(es) on {info.device}, {resolve_precision(t.precision, info.device)}"
         + (" (precision auto)" if t.precision == "auto" else "")
+        + (f", tf32 {'on' if t.tf32 else 'off'}" if info.device.type == "cuda" else "")
         + ("" if kept or not t.keep_freed_memory else "; train.keep_freed_memory: no glibc mallopt here")
         + ("" if huge or not t.huge_pages else "; train.huge_pages: transparent huge pages are off here")
     )
@@ -152,7 +161,7 @@ def _train_epoch(ctx: _Context, fit: Fit, state: Progress, epoch: int, bar) -> d
     for i, batch in enumerate(epoch_batches(fit, epoch)):
         batch = batch.to(info.device)
         if fit.balance is not None and state.step % t.balance_every == 0:
-            measure_balance(fit.model, fit.balance, batch, t.precision, info)
+            measure_balance(fit.model, fit.balance, batch, t.precision, info, fit.scaler)
         with autocast(info.device, t.precision):
             pred = fit.net(batch)
         loss, parts = fit.model.loss(
@@ -205,7 +214,8 @@ def _end_of_epoch(
     ``t0`` is the epoch's start (``time.perf_counter``)."""
     run, info, t = ctx.run, ctx.info, ctx.run.train
     rng = gather_rng(info)
-    if info.is_main:
+
+    def validate_and_save() -> None:
         row: dict[str, Any] = {
             "epoch": epoch + 1,
             "step": state.step,
@@ -232,17 +242,20 @@ def _end_of_epoch(
                 if isinstance(v, float) and k not in ("time_s",):
                     ctx.tb.add_scalar(k.replace("_", "/", 1), v, epoch + 1)
             ctx.tb.flush()
-    D.barrier(info)
+
+    D.on_main(info, validate_and_save, f"validating and checkpointing epoch {epoch + 1}")
 
 
 def _open_data(data: Path, run: RunConfig, info: D.DistInfo, progress: bool) -> tuple[SceneCache, SceneCache]:
     """Rank 0 builds the caches, then every rank opens its own lazy view."""
     t = run.train
     kw = dict(workers=t.cache_workers or None)
-    if info.is_main:
+
+    def build() -> None:
         for split in ("train", t.val_split):
             open_split(data, split, t.num_history, progress=progress, **kw)
-    D.barrier(info)
+
+    D.on_main(info, build, "building the feature caches")
     return (
         open_split(data, "train", t.num_history, **kw),
         open_split(data, t.val_split, t.num_history, **kw),

@@ -21,7 +21,9 @@ from pctp_sumo.data.features import to_map_frame
 from pctp_sumo.errors import PctpError
 from pctp_sumo.scenarios.types import OBJECT_TYPES, TrackCategory
 from pctp_sumo.training.checkpoint import load_checkpoint
+from pctp_sumo.training.device import AUTO, resolve_device
 from pctp_sumo.training.runinfo import RunInfo, read_run_info
+from pctp_sumo.training.tf32 import set_tf32
 
 
 @dataclass
@@ -196,10 +198,14 @@ def predict(
     data: str | Path | None = None,
     all_scored: bool = False,
     batch_size: int = 32,
-    device: str = "cpu",
+    device: str = AUTO,
 ) -> Predictions:
-    """Predictions of a run's best checkpoint on ``split`` of ``data`` (default: the run's dataset)."""
+    """Predictions of a run's best checkpoint on ``split`` of ``data`` (default: the run's dataset), on
+    ``device`` (cpu, cuda[:N], or auto: cuda where available)."""
+    device = resolve_device(device)[0]
     model, info = load_run(run_dir, device=device)
+    if torch.device(device).type == "cuda":
+        set_tf32(info.run.train.tf32)  # the float32 the run trained in
     root = data if data is not None else info.data
     if root is None:
         raise PctpError(f"{info.path}: records no dataset; pass --data")

@@ -35,7 +35,7 @@ def val_metrics(model, val: SceneCache, horizon: int, run: RunConfig, device, ou
 
 
 def evaluate_only(model, val_set, horizon, run, out, info, log) -> Path:
-    if info.is_main:
+    def evaluate_and_save() -> None:
         row: dict[str, Any] = {"epoch": 0, "step": 0, "lr": 0.0}
         t0 = time.perf_counter()
         row.update(val_metrics(model, val_set, horizon, run, info.device, out))
@@ -55,6 +55,7 @@ def evaluate_only(model, val_set, horizon, run, out, info, log) -> Path:
             f"{run.model.method} has no weights: evaluated only; "
             + " ".join(f"{k}={v:.4g}" for k, v in row.items() if isinstance(v, float))
         )
-    D.barrier(info)
+
+    D.on_main(info, evaluate_and_save, "evaluating")
     close_logger(log)
     return out

@@ -163,7 +163,12 @@ class PointSequenceEmbedder(nn.Module):
         """``points`` (N, K, P, 2) → (N, K, H)."""
         n, k, p, _ = points.shape
         e = self.y_emb(points.reshape(-1, 2)).view(n * k, p, -1)
-        _, last = self.gru(e, self.h0.expand(1, n * k, -1).contiguous())
+        # The GRU runs in float32 with autocast off, whatever the precision: CUDA autocast sends RNNs to
+        # cuDNN in fp16 even when its dtype is bf16 (ATen's cudnn/AutocastRNN.cpp hard-codes kHalf),
+        # and bf16 runs have no gradient scaler for fp16's narrow range. It is a small part of a step
+        # (P points of N·K sequences, one layer).
+        with torch.autocast(points.device.type, enabled=False):
+            _, last = self.gru(e.float(), self.h0.expand(1, n * k, -1).contiguous())
         return last.view(n, k, -1)
 
 

@@ -89,13 +89,24 @@ def radius_edges(
     far = torch.finfo(pos_src.dtype).max / 4
     ps = pos_src.new_full((num_groups, max_s, 2), 0.0)
     pd = pos_dst.new_full((num_groups, max_d, 2), 0.0)
-    ps[group_src, slot_s] = pos_src
-    pd[group_dst, slot_d] = pos_dst
+    # Coordinates relative to each group's lower-left source corner: cdist's matrix-product path takes
+    # differences of squared norms, which at map coordinates (km from the origin) lose the centimetres
+    # to metres a radius compares. The corner is a source's own x and y, so the shift is exact on
+    # exact coordinates, and the edges do not depend on where the map lies.
+    corner = pos_src.new_zeros((num_groups, 2)).scatter_reduce(
+        0, group_src.unsqueeze(1).expand(-1, 2), pos_src, "amin", include_self=False
+    )
+    ps[group_src, slot_s] = pos_src - corner[group_src]
+    pd[group_dst, slot_d] = pos_dst - corner[group_dst]
     src_id = torch.full((num_groups, max_s), -1, dtype=torch.long, device=device)
     dst_id = torch.full((num_groups, max_d), -1, dtype=torch.long, device=device)
     src_id[group_src, slot_s] = torch.arange(len(pos_src), device=device)
     dst_id[group_dst, slot_d] = torch.arange(len(pos_dst), device=device)
-    dist = torch.cdist(pd, ps)  # (G, max_d, max_s)
+    # (G, max_d, max_s). On CUDA the direct differences: the product path would run in TF32 (10 mantissa
+    # bits: metres of error at 100 m) wherever TF32 matmuls are on; on the CPU the product path, which
+    # is 1.5-3x faster there and has no TF32.
+    mode = "donot_use_mm_for_euclid_dist" if pd.is_cuda else "use_mm_for_euclid_dist_if_necessary"
+    dist = torch.cdist(pd, ps, compute_mode=mode)
     invalid = (src_id < 0).unsqueeze(1) | (dst_id < 0).unsqueeze(2)
     if exclude_self:
         self_id = dst_id if dst_self is None else torch.where(dst_id >= 0, dst_self[dst_id.clamp(min=0)], -2)
