@@ -13,15 +13,15 @@ keeps the seeds and agents both sides scored (``pair_rows``).
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import pandas as pd
 
-from pctp_sumo.constants import STEP_HZ
+from pctp_sumo.constants import METRICS_FILE, STEP_HZ
 from pctp_sumo.metrics.paired import paired_differences
 from pctp_sumo.sweep.paired_report import load_rows
 from pctp_sumo.sweep.report import first_second, results_frame
+from pctp_sumo.sweep.result import read_cell_result
 from pctp_sumo.sweep.run import default_runs
 from pctp_sumo.sweep.spec import load_spec, plan
 
@@ -39,9 +39,9 @@ def main_grid(spec_path: Path) -> tuple[dict[Key, pd.DataFrame], dict[Key, float
     rows = {(label, h): df[df["is_focal"]] for (_, label, h), df in load_rows(items, runs).items()}
     results = {}
     for item in items:
-        metrics = runs / item.cell.key / "metrics.json"
+        metrics = runs / item.cell.key / METRICS_FILE
         if metrics.is_file():
-            results[item.cell.key] = json.loads(metrics.read_text())
+            results[item.cell.key] = read_cell_result(metrics)
         else:
             print(f"{spec_path.stem}: {item.cell.key} is not scored yet; left out")
     first = first_second(results_frame(items, results))

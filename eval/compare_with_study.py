@@ -22,8 +22,11 @@ from pathlib import Path
 
 import pandas as pd
 
+from pctp_sumo.constants import EVAL_DIR, METRICS_FILE
 from pctp_sumo.fileio import atomic_path
 from pctp_sumo.metrics.paired import paired_differences
+from pctp_sumo.metrics.record import MetricsRecord
+from pctp_sumo.sweep.result import read_cell_result
 from pctp_sumo.sweep.run import cell_rows, default_runs
 from pctp_sumo.sweep.spec import load_spec, plan
 from pctp_sumo.training import predict
@@ -45,13 +48,16 @@ def focal(frames: list[tuple[int, pd.DataFrame]]) -> pd.DataFrame:
     return rows[rows["is_focal"]]
 
 
+def eval_metrics(run: Path) -> MetricsRecord:
+    """The scores ``pctp-sumo eval --split test`` wrote for ``run``."""
+    path = run / EVAL_DIR / "test" / METRICS_FILE
+    return MetricsRecord.from_json(json.loads(path.read_text()), str(path))
+
+
 def scored_runs(runs: dict[int, Path], data: Path) -> tuple[pd.DataFrame, list[float]]:
     """Seed → scored run folder: the focal rows of all seeds, and each run's min-over-modes error at
     1 s (from its ``pctp-sumo eval`` metrics)."""
-    first_s = [
-        json.loads((r / "eval/test/metrics.json").read_text())["by_horizon_s"]["1"]["minFDE_6"]
-        for r in runs.values()
-    ]
+    first_s = [eval_metrics(r).at_seconds(1)["minFDE_6"] for r in runs.values()]
     return focal([(s, run_rows(r, data)) for s, r in runs.items()]), first_s
 
 
@@ -95,7 +101,7 @@ def main() -> None:
             frames = [(s, pd.read_parquet(c / "rows.parquet")) for s, c in zip(runs, cells)]
             rivals[f"study {method}"] = focal(frames)
             first_s[method] = [
-                json.loads((c / "metrics.json").read_text())["by_cut"]["10"]["minFDE_6"] for c in cells
+                read_cell_result(c / METRICS_FILE).metrics.at_seconds(1)["minFDE_6"] for c in cells
             ]
         for name, pattern in others.items():
             theirs = {s: Path(pattern.format(h=h, s=s)) for s in runs}

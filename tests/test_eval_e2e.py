@@ -60,7 +60,7 @@ def test_sweep_writes_a_report_with_every_cell(swept: dict[str, Path]) -> None:
     for png in ("metric_vs_horizon.png", "gain_vs_horizon.png", "schedules.png", "metric_vs_cut.png"):
         assert (report / png).read_bytes()[:4] == b"\x89PNG"
     res = json.loads((swept["cells"] / "h030-pctp-s1_2_6-seed0" / "metrics.json").read_text())
-    assert list(res["by_cut"]) == ["10", "20", "30"] and res["rows"] == 4
+    assert list(res["by_horizon_s"]) == ["1", "2", "3"] and res["rows"] == 4 and res["horizon_steps"] == 30
 
 
 def test_rerun_skips_finished_cells(swept: dict[str, Path], capsys: pytest.CaptureFixture) -> None:
@@ -77,7 +77,7 @@ def test_eval_reproduces_the_cell_and_writes_a_submission(swept: dict[str, Path]
     out = tmp_path / "m.csv"
     assert main(["eval", "--run", str(cell / "run"), "--out", str(out)]) == 0
     payload = json.loads(out.with_suffix(".json").read_text())
-    cell_metrics = json.loads((cell / "metrics.json").read_text())["by_cut"]["60"]
+    cell_metrics = json.loads((cell / "metrics.json").read_text())["by_horizon_s"]["6"]
     assert payload["metrics"]["minFDE_6"] == pytest.approx(cell_metrics["minFDE_6"], abs=1e-9)
     for name in ("by_behaviour", "by_object_type"):  # each breakdown partitions the focal agents
         assert sum(g["count"] for g in payload[name].values()) == payload["metrics"]["count"] == 4

@@ -10,6 +10,7 @@ import pytest
 
 from pctp_sumo.errors import PctpError
 from pctp_sumo.sweep.report import write_report
+from pctp_sumo.sweep.result import CellResult
 from pctp_sumo.sweep.run import cell_config
 from pctp_sumo.sweep.spec import Cell, load_spec, plan
 
@@ -90,7 +91,7 @@ def test_bad_specs_are_clear_errors(tmp_path: Path, change: tuple[str, str], mes
     assert str(path) in str(e.value)
 
 
-def _fake_result(cell: Cell) -> dict:
+def _fake_result(cell: Cell) -> CellResult:
     """Metrics that grow with the horizon; PCTP 10 % better than qcnet, cv twice as bad."""
     factor = {"pctp": 0.9, "qcnet": 1.0, "cv": 2.0}[cell.method] * (1 + 0.01 * cell.seed)
     by_cut = {}
@@ -110,13 +111,14 @@ def _fake_result(cell: Cell) -> dict:
         by_cut[str(cut)] = m
     full = by_cut[str(cell.horizon)]
     by_behaviour = {"straight": {**full, "count": 30}, "left_turn": {**full, "minFDE_6": None, "count": 10}}
-    return {
+    record = {
         "by_cut": by_cut,
         "rows": 40,
         "train_seconds": 12.0,
         "key": cell.key,
         "by_behaviour": by_behaviour,
     }
+    return CellResult.from_json(record, "fake")  # the layout of cells written before by_horizon_s
 
 
 def test_report_from_finished_cells(tmp_path: Path) -> None:

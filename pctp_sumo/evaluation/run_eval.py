@@ -42,7 +42,7 @@ from pctp_sumo.fileio import atomic_path, atomic_write, writable_file
 from pctp_sumo.metrics import (
     DEFAULT_KS,
     MISS_THRESHOLD_M,
-    nested_metrics,
+    MetricsRecord,
     score_predictions,
     terminal_summary,
 )
@@ -143,7 +143,8 @@ def evaluate_predictions(
         return EvalResult(pd.DataFrame(), None, json_path, sub_path)
     table = score_predictions(preds, behaviours, ks)
     write_table(table, metrics_path)
-    payload = {**info, "ground_truth": True, "conventions": CONVENTIONS, **nested_metrics(table)}
+    record = MetricsRecord.from_table(table, rows=len(prob))
+    payload = {**info, "ground_truth": True, "conventions": CONVENTIONS, **record.to_json()}
     payload["step_diagnostics"] = step_diagnostics(loc, as_numpy(preds.target), valid)
     atomic_write(json_path, json.dumps(json_ready(payload), indent=2))
     return EvalResult(table, metrics_path, json_path, sub_path)

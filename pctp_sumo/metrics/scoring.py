@@ -63,20 +63,3 @@ def score_predictions(
         groups,
         ks,
     )
-
-
-def nested_metrics(df: pd.DataFrame) -> dict[str, Any]:
-    """The long table as nested dicts: ``metrics`` (all rows, full horizon), ``by_horizon_s``,
-    ``by_<breakdown>`` (full horizon)."""
-    cols = [c for c in df.columns if c not in ("breakdown", "group", "horizon_steps", "horizon_s")]
-    full = df["horizon_steps"].max()
-    overall = df[df["breakdown"] == "all"]
-    out: dict[str, Any] = {
-        "metrics": overall[overall["horizon_steps"] == full][cols].iloc[0].to_dict(),
-        "by_horizon_s": {f"{r.horizon_s:g}": {c: getattr(r, c) for c in cols} for r in overall.itertuples()},
-    }
-    for name in dict.fromkeys(df["breakdown"]):
-        if name != "all":
-            sub = df[(df["breakdown"] == name) & (df["horizon_steps"] == full)]
-            out[f"by_{name}"] = {r.group: {c: getattr(r, c) for c in cols} for r in sub.itertuples()}
-    return out

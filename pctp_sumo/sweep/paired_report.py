@@ -24,6 +24,7 @@ from pctp_sumo.constants import CELL_ROWS_FILE, HEADLINE_METRICS, SELECTION_METR
 from pctp_sumo.fileio import atomic_path
 from pctp_sumo.metrics.paired import PairedDifference, bootstrap_gap_change, paired_differences
 from pctp_sumo.sweep import plots
+from pctp_sumo.sweep.result import CellResult
 from pctp_sumo.sweep.spec import PlanItem
 
 # The headline metrics with the selection metric first: brier-minFDE, minFDE, minADE, MR.
@@ -162,18 +163,16 @@ def _gap_change_section(gaps: pd.DataFrame) -> list[str]:
     return [*lines, ""]
 
 
-def convergence_table(items: Sequence[PlanItem], results: dict[str, dict[str, Any]]) -> pd.DataFrame:
+def convergence_table(items: Sequence[PlanItem], results: dict[str, CellResult]) -> pd.DataFrame:
     """Per finished cell: its steps, the val metric at the end and about ``LATE_SHARE`` of the steps
     before, and the change between them in % (negative: still improving)."""
     recs, seen = [], set()
     for it in items:
         res = results.get(it.cell.key)
-        if res is None or it.cell.key in seen or not res.get("val_curve"):
+        if res is None or it.cell.key in seen or not res.val_curve:
             continue
         seen.add(it.cell.key)
-        curve = [
-            (p["step"], p.get(CURVE_METRIC)) for p in res["val_curve"] if p.get(CURVE_METRIC) is not None
-        ]
+        curve = [(p["step"], p.get(CURVE_METRIC)) for p in res.val_curve if p.get(CURVE_METRIC) is not None]
         if not curve or curve[-1][0] == 0:  # an untrained method (constant velocity)
             continue
         steps = np.array([s for s, _ in curve], float)
@@ -234,7 +233,7 @@ def _diff_table(df: pd.DataFrame, by: str, by_title: str) -> list[str]:
 
 
 def paired_sections(
-    items: Sequence[PlanItem], results: dict[str, dict[str, Any]], runs: Path, out: Path, reference: str
+    items: Sequence[PlanItem], results: dict[str, CellResult], runs: Path, out: Path, reference: str
 ) -> tuple[list[str], pd.DataFrame, pd.DataFrame]:
     """The markdown of the paired sections, the paired table and the gap-change table (both empty
     without any rows file)."""
@@ -291,9 +290,7 @@ def paired_sections(
     return lines, table, gaps
 
 
-def convergence_sections(
-    items: Sequence[PlanItem], results: dict[str, dict[str, Any]], out: Path
-) -> list[str]:
+def convergence_sections(items: Sequence[PlanItem], results: dict[str, CellResult], out: Path) -> list[str]:
     conv = convergence_table(items, results)
     if conv.empty:
         return []

@@ -143,11 +143,11 @@ def learning_curves(items: Sequence, results: dict, path: Path, metric: str) -> 
     panels: dict[str, dict[str, list]] = {}
     for it in items:
         res = results.get(it.cell.key)
-        if res is None or not res.get("val_curve"):
+        if res is None or not res.val_curve:
             continue
         family = "methods" if it.family == "methods" else "schedules / ablations"
         title = f"{family}, {it.cell.horizon / 10:g} s"
-        curve = [(p["step"], p[metric]) for p in res["val_curve"] if p.get(metric) is not None]
+        curve = [(p["step"], p[metric]) for p in res.val_curve if p.get(metric) is not None]
         if not curve or curve[-1][0] == 0:  # an untrained method (constant velocity): no curve
             continue
         panels.setdefault(title, {}).setdefault(it.label, [])

@@ -32,6 +32,7 @@ from pctp_sumo.fileio import atomic_path, atomic_write
 from pctp_sumo.metrics import metric_columns
 from pctp_sumo.sweep import plots
 from pctp_sumo.sweep.paired_report import PAIRED_METRICS, convergence_sections, paired_sections, reading
+from pctp_sumo.sweep.result import CellResult
 from pctp_sumo.sweep.spec import PlanItem, SweepSpec, schedule_label
 
 TABLE_METRICS = (*HEADLINE_METRICS, "minADE_1", "minFDE_1")
@@ -39,14 +40,18 @@ GAIN_METRICS = HEADLINE_METRICS
 METRICS = metric_columns()
 
 
-def results_frame(items: Sequence[PlanItem], results: dict[str, dict[str, Any]]) -> pd.DataFrame:
+def _nan(x: float | None) -> float:
+    return np.nan if x is None else x
+
+
+def results_frame(items: Sequence[PlanItem], results: dict[str, CellResult]) -> pd.DataFrame:
     """Every finished (plan item, cut) as a row."""
     records = []
     for it in items:
         res = results.get(it.cell.key)
         if res is None:
             continue
-        for cut, metrics in res["by_cut"].items():
+        for cut, metrics in res.metrics.by_cut_steps().items():
             records.append(
                 {
                     "family": it.family,
@@ -55,24 +60,24 @@ def results_frame(items: Sequence[PlanItem], results: dict[str, dict[str, Any]])
                     "horizon_s": it.cell.horizon / STEP_HZ,
                     "schedule": schedule_label(it.cell.schedule) if it.cell.method == "pctp" else "",
                     "seed": it.cell.seed,
-                    "cut_s": int(cut) / STEP_HZ,
-                    "rows": res["rows"],
-                    "train_seconds": res["train_seconds"],
+                    "cut_s": cut / STEP_HZ,
+                    "rows": res.metrics.rows,
+                    "train_seconds": res.train_seconds,
                     "key": it.cell.key,
-                    **{m: metrics.get(m, np.nan) for m in METRICS},
+                    **{m: _nan(metrics.get(m)) for m in METRICS},
                 }
             )
     return pd.DataFrame.from_records(records)
 
 
-def behaviour_frame(items: Sequence[PlanItem], results: dict[str, dict[str, Any]]) -> pd.DataFrame:
+def behaviour_frame(items: Sequence[PlanItem], results: dict[str, CellResult]) -> pd.DataFrame:
     """Per (method, horizon, seed, focal behaviour) metrics of the methods family, where recorded."""
     records = []
     for it in items:
-        res = results.get(it.cell.key) or {}
-        if it.family != "methods" or "by_behaviour" not in res:
+        res = results.get(it.cell.key)
+        if it.family != "methods" or res is None or not res.metrics.by_behaviour:
             continue
-        for group, m in res["by_behaviour"].items():
+        for group, m in res.metrics.by_behaviour.items():
             records.append(
                 {
                     "label": it.label,
@@ -241,7 +246,7 @@ class _Report:
     spec: SweepSpec
     spec_path: Path
     items: Sequence[PlanItem]
-    results: dict[str, dict[str, Any]]
+    results: dict[str, CellResult]
     failed: dict[str, str]
     out: Path
     df: pd.DataFrame  # results_frame: every (plan item, cut)
@@ -263,7 +268,7 @@ def write_report(
     spec: SweepSpec,
     spec_path: Path,
     items: Sequence[PlanItem],
-    results: dict[str, dict[str, Any]],
+    results: dict[str, CellResult],
     out: Path,
     failed: dict[str, str] | None = None,
     runs: Path | None = None,
@@ -575,8 +580,8 @@ def _compute_section(r: _Report) -> list[str]:
     labels = list(dict.fromkeys(methods["label"]))
     lines += [_grid(seconds, "t", labels, r.horizons, "{:.0f}"), ""]
     cells = {k: v for k, v in r.results.items() if k in {it.cell.key for it in r.items}}
-    train_s = sum(float(v.get("train_seconds") or 0.0) for v in cells.values())
-    eval_s = sum(float(v.get("eval_seconds") or 0.0) for v in cells.values())
+    train_s = sum(v.train_seconds for v in cells.values())
+    eval_s = sum(v.eval_seconds for v in cells.values())
     lines.append(
         f"Summed over the {len(cells)} finished cells: {train_s / 3600:.2f} h training + "
         f"{eval_s / 3600:.2f} h scoring (one process each; {r.spec.workers} ran side by side)."

@@ -49,9 +49,10 @@ from pctp_sumo.constants import (
 )
 from pctp_sumo.data.manifest import has_manifest, read_manifest
 from pctp_sumo.errors import PctpError
-from pctp_sumo.evaluation.run_eval import focal_behaviours, json_ready
+from pctp_sumo.evaluation.run_eval import focal_behaviours
 from pctp_sumo.fileio import atomic_path, atomic_write, cache_dir
-from pctp_sumo.metrics import metric_columns, nested_metrics, score_predictions
+from pctp_sumo.metrics import MetricsRecord, score_predictions
+from pctp_sumo.sweep.result import CellResult, read_cell_result, write_cell_result
 from pctp_sumo.sweep.spec import Cell, SweepSpec, cell_config, load_spec, plan, steps
 
 
@@ -231,7 +232,7 @@ def _val_curve(run_dir: Path) -> list[dict[str, float]]:
     return curve
 
 
-def run_cell(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path, progress: bool) -> dict[str, Any]:
+def run_cell(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path, progress: bool) -> CellResult:
     """Train (or resume) and evaluate one cell; writes ``rows.parquet`` (every scored agent) and
     ``metrics.json`` (focal agents, or all scored with ``all_scored``) and returns the latter."""
     from pctp_sumo.training import predict, train
@@ -240,7 +241,7 @@ def run_cell(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path, progress: 
     _check_settings(cell_dir, cell_settings(spec, cell, data))
     _check_run_config(spec, cell, cell_dir)
     if done.is_file():
-        return _read_json(done)
+        return read_cell_result(done)
     run_dir = cell_dir / CELL_RUN_DIR
     t0 = time.perf_counter()
     train(
@@ -261,23 +262,17 @@ def run_cell(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path, progress: 
     eval_s = time.perf_counter() - t0 - train_s
     with atomic_path(cell_dir / CELL_ROWS_FILE) as tmp:
         rows.to_parquet(tmp, index=False)
-    overall = table[table["breakdown"] == "all"]
-    nested = nested_metrics(table)
-    result = {
-        "cell": dataclasses.asdict(cell),
-        "key": cell.key,
-        "rows": len(preds.scenario_ids),
-        "scored_rows": len(rows),
-        "train_seconds": round(_train_seconds(run_dir, train_s), 1),
-        "eval_seconds": round(eval_s, 1),
-        "steps": _steps(run_dir),
-        "val_curve": _val_curve(run_dir),
-        "by_cut": {
-            str(r["horizon_steps"]): {c: r[c] for c in metric_columns()} for _, r in overall.iterrows()
-        },
-        **{k: v for k, v in nested.items() if k in ("by_behaviour", "by_object_type")},
-    }
-    _write_json(done, json_ready(result))
+    result = CellResult(
+        key=cell.key,
+        cell=dataclasses.asdict(cell),
+        metrics=MetricsRecord.from_table(table, rows=len(preds.scenario_ids)),
+        scored_rows=len(rows),
+        train_seconds=round(_train_seconds(run_dir, train_s), 1),
+        eval_seconds=round(eval_s, 1),
+        steps=_steps(run_dir),
+        val_curve=tuple(_val_curve(run_dir)),
+    )
+    write_cell_result(done, result)
     return result
 
 
@@ -294,7 +289,7 @@ def _leave_interrupts_to_the_parent() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _run_cell_quietly(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path) -> dict[str, Any]:
+def _run_cell_quietly(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path) -> CellResult:
     """``run_cell`` in a pool worker (no progress bars: several cells share the terminal)."""
     return run_cell(spec, cell, cell_dir, data, progress=False)
 
@@ -312,7 +307,7 @@ def _run_pool(
     cells: dict[str, Cell],
     runs: Path,
     data: Path,
-    results: dict[str, dict[str, Any]],
+    results: dict[str, CellResult],
     failed: dict[str, str],
     progress: bool,
 ) -> None:
@@ -346,7 +341,7 @@ def _run_pool(
                 key = futures[fut]
                 try:
                     results[key] = fut.result()
-                    msg = f"done ({results[key]['train_seconds']:.0f} s training)"
+                    msg = f"done ({results[key].train_seconds:.0f} s training)"
                 except Exception as e:  # noqa: BLE001 - a crashed cell is listed; the others go on
                     failed[key] = str(e) if isinstance(e, PctpError) else f"{type(e).__name__}: {e}"
                     msg = f"failed: {failed[key]}"
@@ -398,13 +393,13 @@ def run_sweep(
     items = plan(spec)
     cells = {it.cell.key: it.cell for it in items}
     runs = default_runs(spec, spec_path)
-    results: dict[str, dict[str, Any]] = {}
+    results: dict[str, CellResult] = {}
     failed: dict[str, str] = {}
     if only_report:
         for key in cells:
             f = runs / key / METRICS_FILE
             if f.is_file():
-                results[key] = _read_json(f)
+                results[key] = read_cell_result(f)
         if not results:
             raise PctpError(f"{runs}: no finished cells to report on; run the sweep first")
     else:
