@@ -2,11 +2,11 @@
 precision, and the ratios between them.
 
     python benchmarks/bench_gpu.py --data DIR [--preset paper] [--batch 32] [--steps 100]
-        [--methods pctp qcnet] [--precisions fp32 bf16 fp16] [--horizon 60] [--device cuda]
+        [--methods pctp qcnet] [--precisions fp32 bf16 fp16] [--horizon-steps 60] [--device cuda]
 
 Each (method, precision) trains the same config in its own ``pctp-sumo train`` process: three epochs
 of ``--steps`` optimizer steps, val after the last only, and epoch 2 is timed (epoch 1 pays CUDA's
-start-up and the allocator's growth, epoch 3 carries val), as ``bench_layout.py`` times CPU layouts.
+start-up and the allocator's growth, epoch 3 carries val).
 Peak memory is ``torch.cuda.max_memory_allocated`` over the run (``log.csv``'s ``peak_mem_gib``).
 Prints a table and each precision's speed over fp32 and PCTP's step time over the QCNet-style
 decoder's. ``--device cpu`` runs the same on the CPU (no memory column), as a smoke test.
@@ -20,7 +20,32 @@ import sys
 import tempfile
 from pathlib import Path
 
-from bench_layout import epoch2_seconds, write_config
+
+def write_config(
+    path: Path,
+    preset: str,
+    method: str,
+    batch: int,
+    steps: int,
+    threads: int,
+    workers: int = 0,
+    precision: str | None = None,
+) -> None:
+    """Three epochs of ``steps`` optimizer steps, val after the last only (``precision``: the preset's
+    when None)."""
+    path.write_text(
+        f'preset = "{preset}"\n[model]\nmethod = "{method}"\n[train]\n'
+        f"batch_size = {batch}\nepochs = 3\nsteps_per_epoch = {steps}\nval_every = 100\n"
+        f"threads = {threads}\nnum_workers = {workers}\n"
+        + (f'precision = "{precision}"\n' if precision else "")
+    )
+
+
+def epoch2_seconds(run: Path) -> float:
+    """Epoch 2's seconds from ``log.csv``: its steps and the checkpoint write, no start-up, no val."""
+    from pctp_sumo.training.checkpoint import read_log_csv
+
+    return float(read_log_csv(run / "log.csv")[1]["time_s"])
 
 
 def peak_memory_gib(run: Path) -> float:
@@ -38,7 +63,7 @@ def main() -> None:
     ap.add_argument("--precisions", nargs="+", default=["fp32", "bf16", "fp16"])
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--steps", type=int, default=100, help="optimizer steps per epoch (epoch 2 is timed)")
-    ap.add_argument("--horizon", type=int, default=60)
+    ap.add_argument("--horizon-steps", dest="horizon", type=int, default=60, help="future 0.1 s steps")
     ap.add_argument("--device", default="cuda")
     ap.add_argument("--keep", type=Path, help="keep the runs here (default: a temporary folder)")
     args = ap.parse_args()
@@ -52,7 +77,7 @@ def main() -> None:
                 cfg = work / f"{tag}.toml"
                 write_config(cfg, args.preset, method, args.batch, args.steps, 0, precision=precision)
                 cmd = [sys.executable, "-m", "pctp_sumo.cli", "train", "--data", str(args.data)]
-                cmd += ["--config", str(cfg), "--out", str(work / tag), "--horizon", str(args.horizon)]
+                cmd += ["--config", str(cfg), "--out", str(work / tag), "--horizon-steps", str(args.horizon)]
                 cmd += ["--seed", "0", "--device", args.device, "--quiet"]
                 done = subprocess.run(cmd, capture_output=True, text=True)
                 if done.returncode != 0:

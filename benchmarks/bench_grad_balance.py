@@ -1,6 +1,7 @@
 """Loss balance: each loss term's gradient norm on the shared encoder, after a warm-up of real training.
 
-    python benchmarks/bench_grad_balance.py --data DIR [--preset small | --config RUN.toml] [--horizon 60]
+    python benchmarks/bench_grad_balance.py --data DIR [--preset small | --config RUN.toml]
+        [--horizon-steps 60]
         [--warmup 150 | --at 100 500 1000] [--measure 8] [--set trajectory_query=reference ...] [--seed 0]
 
 Trains ``--warmup`` optimizer steps exactly as ``pctp-sumo train`` does (AdamW, the config's lr and
@@ -227,7 +228,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, required=True)
     ap.add_argument("--preset", "--config", default="small", help="a preset or a run config TOML")
-    ap.add_argument("--horizon", type=int, default=None, help="future steps (default: the config's)")
+    ap.add_argument(
+        "--horizon-steps",
+        dest="horizon",
+        type=int,
+        default=None,
+        help="future 0.1 s steps (default: config's)",
+    )
     ap.add_argument("--warmup", type=int, default=150, help="optimizer steps before measuring")
     ap.add_argument(
         "--at",

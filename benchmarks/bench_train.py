@@ -141,7 +141,7 @@ def worker(args: argparse.Namespace) -> None:
 def run_worker(tree: Path, args: argparse.Namespace, name: str, batch: int, precision: str | None) -> dict:
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--data", str(args.data)]
     cmd += ["--presets", name, "--methods", *args.methods, "--steps", str(args.steps)]
-    cmd += ["--warmup", str(args.warmup), "--batch", str(batch), "--horizon", str(args.horizon)]
+    cmd += ["--warmup", str(args.warmup), "--batch", str(batch), "--horizon-steps", str(args.horizon)]
     cmd += ["--threads", str(args.threads)] + (["--params-only"] if args.params_only else [])
     cmd += ["--compile"] if args.compile else []
     cmd += ["--precision", precision] if precision else []
@@ -182,7 +182,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=8)
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--batch", type=int, default=None, help="scenes per step (default: the preset's)")
-    ap.add_argument("--horizon", type=int, default=60)
+    ap.add_argument("--horizon-steps", dest="horizon", type=int, default=60, help="future 0.1 s steps")
     ap.add_argument("--threads", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--against", metavar="REV", default=None, help="git revision to time in the same run")
     ap.add_argument("--repeat", type=int, default=1, help="rounds per side with --against (fastest kept)")

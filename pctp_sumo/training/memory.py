@@ -5,14 +5,14 @@ glibc's malloc serves blocks above its mmap threshold (dynamic, at most 32 MiB) 
 ``mmap`` and unmaps them on ``free``, and gives the top of the heap back to the kernel once more
 than the trim threshold is free there. A training step allocates and frees the same large tensors
 every step, so each step faults their pages in anew: at the ``paper`` preset on 2 cores, batch 4,
-1.19 M minor page faults and 4.5 s of system CPU time per 8.3 s step (``benchmarks/SPEED_PLAN.md``).
+1.19 M minor page faults and 4.5 s of system CPU time per 8.3 s step (``docs/performance.md``).
 With mmap off for large blocks and trimming only above 2 GiB, freed blocks are reused instead.
 The price is a higher peak resident size (``paper``: 8.6 against 7.1 GB), since what a step frees
 stays with the process; with huge pages as well, 7.3 GB.
 
 Transparent huge pages (2 MiB instead of 4 KiB) for tensors of 2 MiB and more cut the faults that
 remain, and the TLB misses: at ``paper`` 5.7 → 4.5–4.8 s/step on top of the above, ``small`` at
-batch 32 about 1.05×, nothing measurable at batch 4 on one thread (SPEED_PLAN). PyTorch's CPU
+batch 32 about 1.05×, nothing measurable at batch 4 on one thread (``docs/performance.md``). PyTorch's CPU
 allocator does this when ``THP_MEM_ALLOC_ENABLE=1``; it reads the variable once, at its first
 allocation of that size, so it must be set before the model is built.
 """

@@ -52,7 +52,7 @@ def fused_attention(
 ) -> torch.Tensor:
     """``F.scaled_dot_product_attention``, in float32 on CPU even under bf16 autocast: the CPU
     kernel's bf16 forward + backward is ~7× slower than its float32 one at the decoder's shapes
-    (762 × 4 heads × 36 × 16: 192 against 27.5 ms on 2 cores, ``benchmarks/bench_bf16_kernels.py``),
+    (762 × 4 heads × 36 × 16: 192 against 27.5 ms on 2 cores, ``docs/performance.md``),
     and these products are a small part of the FLOPs."""
     if q.device.type == "cpu" and cpu_bf16_autocast():
         with torch.autocast("cpu", enabled=False):

@@ -9,7 +9,7 @@ bit 0), is kept when it is at least ``round(p · 2^15)``. So an element is dropp
 from the default generator (``torch.manual_seed`` repeats it). On other devices ``F.dropout``'s
 fused kernel is used.
 
-Measured: ``python benchmarks/bench_dropout.py`` (forward + backward, against ``F.dropout``).
+Measured against ``F.dropout`` (forward + backward): ``docs/performance.md``.
 """
 
 from __future__ import annotations

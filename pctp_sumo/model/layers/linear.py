@@ -2,7 +2,7 @@
 
 On CPU, bf16 matmuls run in oneDNN, which builds (JIT-compiles) a kernel for every new matrix shape:
 a 27,432 × 64 × 256 product takes 5.6 ms on a new shape and 1.0 ms on a seen one
-(``benchmarks/bench_bf16_kernels.py``, 2 cores; fp32 MKL builds nothing). The row count of every
+(``docs/performance.md``, 2 cores; fp32 MKL builds nothing). The row count of every
 token-wise layer is the batch's number of agents, edges or queries, new in every batch, and a step
 makes ~900 matmuls, so without padding a bf16 step spends seconds building kernels. Padding the
 rows up to one of 4 sizes per octave (at most 25 % more rows) makes the shapes repeat, and the
