@@ -17,11 +17,22 @@ import argparse
 import os
 import signal
 import sys
+import time
 import typing
 from pathlib import Path
 
 from pctp_sumo import __version__
 from pctp_sumo.errors import PctpError
+from pctp_sumo.overrides import Override, parse_overrides, shortcut_overrides
+
+# The shortcut flags of train and sweep, each standing for one --set (a sweep's method is its grid's).
+SHORTCUTS = (
+    ("epochs", int, "train.epochs", "epochs (passes over the train split)"),
+    ("steps", int, "train.steps", "optimizer steps of the whole run (replaces epochs)"),
+    ("lr", float, "train.lr", "peak learning rate"),
+    ("batch_size", int, "train.batch_size", "scenes per optimizer step"),
+    ("method", str, "model.method", "pctp, qcnet, endpoint, mlp or cv"),
+)
 
 DEVICE_HELP = "cpu, cuda (cuda:N) or auto: cuda where torch sees a card, else cpu (default: auto)"
 
@@ -50,10 +61,25 @@ def _device(args: argparse.Namespace) -> str:
     return device
 
 
+def _overrides(args: argparse.Namespace, sweep: bool = False) -> list[Override]:
+    """``--set`` in the order given, then the shortcut flags that were given (so they win). In a
+    sweep, ``--method M`` makes the grid's methods ``[M]``."""
+    pairs = [
+        (key, getattr(args, name)) for name, _, key, _ in SHORTCUTS if key != "model.method" or not sweep
+    ]
+    if sweep and args.method is not None:
+        pairs.append(("methods", [args.method]))
+        if args.method != "pctp":  # the schedule and ablation families vary PCTP only
+            pairs += [("schedules", []), ("ablations", [])]
+    return parse_overrides(args.set or []) + shortcut_overrides(pairs)
+
+
 def _cmd_train(args: argparse.Namespace) -> None:
     from pctp_sumo.training import train
+    from pctp_sumo.training.summary import run_summary
 
-    train(
+    t0 = time.perf_counter()
+    out = train(
         data=args.data,
         config=args.config,
         out=args.out,
@@ -62,12 +88,17 @@ def _cmd_train(args: argparse.Namespace) -> None:
         seed=args.seed,
         resume=args.resume,
         progress=not args.quiet,
+        overrides=_overrides(args),
     )
+    print(run_summary(out, time.perf_counter() - t0), flush=True)
 
 
 def _cmd_eval(args: argparse.Namespace) -> None:
     from pctp_sumo.evaluation import evaluate_run
 
+    overrides = parse_overrides(args.set or []) + shortcut_overrides(
+        [("train.val_batch_size", args.batch_size)]
+    )
     evaluate_run(
         run_dir=args.run,
         split=args.split,
@@ -75,6 +106,7 @@ def _cmd_eval(args: argparse.Namespace) -> None:
         data=args.data,
         all_scored=args.all_scored,
         device=_device(args),
+        overrides=overrides,
     )
 
 
@@ -87,7 +119,14 @@ def _cmd_sweep(args: argparse.Namespace) -> None:
         only_report=args.report_only,
         progress=not args.quiet,
         device=args.device,  # None: the spec's (auto by default), said by the sweep
+        overrides=_overrides(args, sweep=True),
     )
+
+
+def _cmd_list(args: argparse.Namespace) -> None:
+    from pctp_sumo.catalog import catalog_lines
+
+    print("\n".join(catalog_lines()))
 
 
 def _cmd_viz(args: argparse.Namespace) -> None:
@@ -132,7 +171,11 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("generate", help="simulate traffic with SUMO and export AV2 scenarios")
-    p.add_argument("--recipe", type=_path, default=None, help="datasets/NAME.toml (default: embedded mix)")
+    p.add_argument(
+        "--recipe",
+        default=None,
+        help="a shipped recipe's name (`pctp-sumo list`) or a TOML file (default: default)",
+    )
     p.add_argument("--out", type=_path, required=True, help="output folder (resumes if it exists)")
     p.add_argument("--scenarios", type=int, default=None, help="total scenarios (overrides the recipe)")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: CPU count)")
@@ -159,8 +202,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--horizon", type=int, default=None, help="future steps to predict")
     p.add_argument("--device", default="auto", help=DEVICE_HELP)
     p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--resume", action="store_true", help="continue from the run's last checkpoint")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue from the run's last checkpoint; with more --epochs/--steps, extend a finished run",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_settings(p, SHORTCUTS)
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser("eval", help="evaluate a trained run")
@@ -170,16 +218,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=_path, default=None, help="metrics file (.csv or .parquet; JSON beside)")
     p.add_argument("--all-scored", action="store_true", help="score all scored agents, not only focal")
     p.add_argument("--device", default="auto", help=DEVICE_HELP)
+    _add_settings(p, [("batch_size", int, "train.val_batch_size", "scenes per prediction batch")])
     p.set_defaults(func=_cmd_eval)
 
     p = sub.add_parser("sweep", help="train and evaluate a grid of horizons × methods × schedules")
-    p.add_argument("spec", type=_path, help="eval/NAME.toml")
+    p.add_argument("spec", help="a shipped spec's name (`pctp-sumo list`) or a TOML file")
     p.add_argument("--out", type=_path, default=None, help="report folder (default: eval/reports/NAME)")
     p.add_argument("--report-only", action="store_true", help="rebuild the report from finished cells")
     p.add_argument(
         "--device", default=None, help="cpu, cuda or auto for training and scoring (default: the spec's)"
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_settings(
+        p,
+        [
+            (n, t, k, "only this method (no schedule or ablation cells unless pctp)" if n == "method" else h)
+            for n, t, k, h in SHORTCUTS
+        ],
+    )
     p.set_defaults(func=_cmd_sweep)
 
     p = sub.add_parser("viz", help="draw a scenario (and a run's predictions) as PNG, GIF or MP4")
@@ -196,7 +252,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fps", type=int, default=10, help="animation frames per second (default 10: real time)")
     p.add_argument("--device", default="auto", help=DEVICE_HELP)
     p.set_defaults(func=_cmd_viz)
+
+    p = sub.add_parser("list", help="the presets, methods, shipped recipes and sweep specs, one line each")
+    p.set_defaults(func=_cmd_list)
     return parser
+
+
+def _add_settings(p: argparse.ArgumentParser, shortcuts) -> None:
+    """``--set section.key=value`` (repeatable) and the shortcut flags, each one ``--set``."""
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="SECTION.KEY=VALUE",
+        help="a config setting in TOML syntax, e.g. train.epochs=2 (repeatable; checked as in the TOML)",
+    )
+    for name, tp, key, what in shortcuts:
+        p.add_argument(f"--{name.replace('_', '-')}", type=tp, default=None, help=f"{what} (= --set {key}=…)")
 
 
 class Terminated(KeyboardInterrupt):

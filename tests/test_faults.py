@@ -604,7 +604,7 @@ FAULTS: list[Fault] = [
     Fault(
         "train NaN loss before any checkpoint",
         lambda c: (_nan_loss_at_first_step(c), _train(c))[1],
-        r"loss is not finite at epoch 1, step 1 .*no epoch finished, so no checkpoint was written",
+        r"loss is not finite at epoch 1, step 1 .*no checkpoint was written yet",
         nan_loss_claims_nothing,
         case=6,
     ),
@@ -613,6 +613,83 @@ FAULTS: list[Fault] = [
         lambda c: _train(c, config=c.file("c.toml", 'preset = "tiny"\n[train]\nepochs = 1\nlr = 1e30')),
         r"run: (val predictions \(training diverged\?\): \d+ rows have NaN/inf|loss is not finite)",
         nan_loss_claims_nothing,
+    ),
+    # --- command-line overrides (--set and the shortcuts), checked as the TOML is
+    Fault(
+        "train --set unknown key",
+        lambda c: _train(c, "--set", "train.epoch=2"),
+        r"--set train\.epoch=2: unknown key 'epoch' in \[train\]; known keys: .*epochs",
+        no_run,
+    ),
+    Fault(
+        "train --set bad value",
+        lambda c: _train(c, "--set", "train.epochs=two"),
+        r"--set train\.epochs=two: train\.epochs must be an integer, got 'two'",
+        no_run,
+    ),
+    Fault(
+        "train --set out of range",
+        lambda c: _train(c, "--set", "train.batch_size=0"),
+        r"--set train\.batch_size=0: train\.batch_size must be at least 1",
+        no_run,
+    ),
+    Fault(
+        "train --set unknown section",
+        lambda c: _train(c, "--set", "optim.lr=1"),
+        r"--set optim\.lr=1: unknown key 'optim'; known keys: model, preset, train",
+        no_run,
+    ),
+    Fault(
+        "train --set without =",
+        lambda c: _train(c, "--set", "train.epochs"),
+        r"--set train\.epochs: expected section\.key=value",
+        no_run,
+    ),
+    Fault(
+        "train --method unknown",
+        lambda c: _train(c, "--method", "transformer"),
+        r"--set model\.method=transformer: model\.method = 'transformer' is not one of 'pctp'",
+        no_run,
+    ),
+    Fault(
+        "train resume --set of a model setting",
+        lambda c: _train(
+            c, "--resume", "--set", "model.dropout=0.5", out=c.copy_run(c.world.pctp), config=None
+        ),
+        r"config\.json: --resume with settings that differ from the run's \(model\.dropout 0\.0 → 0\.5\)",
+        run_unchanged,
+    ),
+    Fault(
+        "eval --set of a model setting",
+        lambda c: ["eval", "--run", str(c.world.pctp), "--set", "model.hidden_dim=8"],
+        r"--set model\.hidden_dim=8: eval scores the trained model as it is; only train\.val_batch_size",
+        no_metrics,
+    ),
+    Fault(
+        "eval --set unknown key",
+        lambda c: ["eval", "--run", str(c.world.pctp), "--set", "train.val_batchsize=8"],
+        r"--set train\.val_batchsize=8: unknown key 'val_batchsize' in \[train\]",
+        no_metrics,
+    ),
+    Fault(
+        "sweep --set unknown train key",
+        lambda c: ["sweep", str(_sweep_spec(c, 'methods = ["cv"]')), "--set", "train.epoch=1"],
+        r"--set train\.epoch=1: unknown key 'epoch' in \[train\]",
+    ),
+    Fault(
+        "sweep --set bad spec value",
+        lambda c: ["sweep", str(_sweep_spec(c, 'methods = ["cv"]')), "--set", "seeds=3"],
+        r"--set seeds=3: seeds must be a list, got 3",
+    ),
+    Fault(
+        "sweep --lr of the wrong type",
+        lambda c: ["sweep", str(_sweep_spec(c, 'methods = ["cv"]')), "--set", "train.lr=fast"],
+        r"--set train\.lr=fast: train\.lr must be a number, got 'fast'",
+    ),
+    Fault(
+        "sweep spec name unknown",
+        lambda c: ["sweep", "no_such_spec"],
+        r"unknown sweep spec 'no_such_spec'; shipped: .*smoke",
     ),
     # --- eval
     Fault(

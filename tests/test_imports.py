@@ -20,7 +20,10 @@ LAYERS = {
     "torch_floor": 0,  # the torch version check
     "fileio": 0,
     "config": 0,
-    "recipes": 0,  # package data (the embedded default recipe)
+    "recipes": 0,  # package data (the embedded default recipe, the shipped recipes)
+    "specs": 0,  # package data (the shipped sweep specs)
+    "resources": 0,  # shipped recipes and specs by name
+    "overrides": 0,  # --set section.key=value
     "scenarios": 1,  # the AV2 format, a run's record, windows: what simulation hands down
     "sim": 2,  # SUMO: networks, demand, libsumo runs, SUMO -> AV2 frames
     "data": 2,
@@ -30,6 +33,7 @@ LAYERS = {
     "model": 3,
     "training": 4,
     "evaluation": 5,
+    "catalog": 6,  # `pctp-sumo list`: presets, methods, shipped recipes and specs
     "sweep": 6,  # grids of training runs scored as `eval` scores them, and their reports
     "cli": 7,
     "__main__": 8,

@@ -91,9 +91,7 @@ def test_resume_continues_the_same_curve(data, tmp_path, monkeypatch, train_sett
     with pytest.raises(PctpError, match="horizon 30, the run has 60"):
         train(data, None, part, horizon=30, resume=True, progress=False)
     # a contradicting config is refused, naming what differs; without one the run keeps its own
-    with pytest.raises(
-        PctpError, match=r"differs from the run's \(model.dropout 0.2 → 0.0; train.epochs 3 → 2"
-    ):
+    with pytest.raises(PctpError, match=r"differs from the run.s \(model.dropout 0.2 → 0.0[;)]"):
         train(data, "tiny", part, resume=True, progress=False)
     train(data, None, part, resume=True, progress=False)
     if train_settings:

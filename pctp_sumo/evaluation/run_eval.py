@@ -47,6 +47,7 @@ from pctp_sumo.metrics import (
     terminal_summary,
 )
 from pctp_sumo.metrics.scoring import PredictionsLike, as_numpy
+from pctp_sumo.overrides import Override
 
 CONVENTIONS = (
     "AV2 leaderboard conventions: top-K modes by probability, renormalised; best mode = lowest final-step "
@@ -56,6 +57,7 @@ CONVENTIONS = (
 )
 # Manifest column with the focal behaviour label (pctp_sumo.scenarios.manifest).
 BEHAVIOUR_COLUMN = "focal_behaviour"
+BATCH_KEY = "train.val_batch_size"  # eval --batch-size; without it predictions are batched by 32
 
 
 @dataclass(frozen=True)
@@ -231,14 +233,18 @@ def evaluate_run(
     all_scored: bool = False,
     quiet: bool = False,
     device: str = "auto",
+    overrides: Sequence[Override] = (),
 ) -> EvalResult:
     """Evaluate ``run_dir``'s best checkpoint on ``split`` on ``device`` (cpu, cuda[:N], or auto: cuda
-    where available); print the table unless ``quiet``."""
+    where available); print the table unless ``quiet``. ``overrides`` (``eval --set``) may set the
+    prediction batch size and threads only."""
+    from pctp_sumo.training.config import eval_settings
     from pctp_sumo.training.runinfo import checkpoint_path, read_run_info  # imports torch
 
     run_dir = Path(run_dir)
     checkpoint_path(run_dir, "best")
     info = read_run_info(run_dir)
+    settings = eval_settings(info.run, overrides)
     if out is None:
         metrics_path = run_dir / EVAL_DIR / split / "metrics.csv"
         sub_path = metrics_path.with_name("submission.parquet")
@@ -249,7 +255,12 @@ def evaluate_run(
     from pctp_sumo.training import predict
 
     data_root = Path(data) if data is not None else info.data
-    preds = predict(run_dir, split=split, data=data_root, all_scored=all_scored, device=device)
+    if settings.threads:
+        import torch
+
+        torch.set_num_threads(settings.threads)
+    batch = {"batch_size": settings.val_batch_size} if any(o.key == BATCH_KEY for o in overrides) else {}
+    preds = predict(run_dir, split=split, data=data_root, all_scored=all_scored, device=device, **batch)
     meta = {"run": str(run_dir), "split": split, "all_scored": all_scored}
     if data_root is not None:
         meta["data"] = str(data_root)

@@ -30,6 +30,7 @@ import json
 import multiprocessing
 import signal
 import time
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
@@ -52,6 +53,8 @@ from pctp_sumo.errors import PctpError
 from pctp_sumo.evaluation.run_eval import focal_behaviours
 from pctp_sumo.fileio import atomic_path, atomic_write, cache_dir
 from pctp_sumo.metrics import MetricsRecord, score_predictions
+from pctp_sumo.overrides import Override
+from pctp_sumo.resources import SPEC, resolve
 from pctp_sumo.sweep.result import CellResult, read_cell_result, write_cell_result
 from pctp_sumo.sweep.spec import Cell, SweepSpec, cell_config, load_spec, plan, steps
 
@@ -88,7 +91,7 @@ def ensure_data(spec: SweepSpec, spec_path: Path, progress: bool) -> Path:
         from pctp_sumo.generation import generate
 
         generate(
-            recipe_path=Path(spec.data.recipe),
+            recipe_path=spec.data.recipe,
             out=data,
             scenarios=spec.data.scenarios,
             workers=spec.data.workers,
@@ -376,15 +379,17 @@ def run_sweep(
     only_report: bool = False,
     progress: bool = True,
     device: str | None = None,
+    overrides: Sequence[Override] = (),
 ) -> Path:
-    """Run every unfinished cell of the spec, then write the report; returns the report folder.
-    ``device`` (cpu, cuda[:N] or auto) overrides the spec's for training and scoring alike; the
-    device never changes which cells count as done."""
+    """Run every unfinished cell of the spec (a shipped spec's name or a path, with ``--set``
+    ``overrides`` on top), then write the report; returns the report folder. ``device`` (cpu,
+    cuda[:N] or auto) overrides the spec's for training and scoring alike; the device never changes
+    which cells count as done."""
     from pctp_sumo.sweep.report import write_report
     from pctp_sumo.training.device import resolve_device
 
-    spec_path = Path(spec_path)
-    spec = load_spec(spec_path)
+    spec_path = resolve(SPEC, spec_path)
+    spec = load_spec(spec_path, overrides)
     chosen, why = resolve_device(device or spec.device)
     if why and progress and not only_report:
         print(why, flush=True)

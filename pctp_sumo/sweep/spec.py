@@ -6,6 +6,7 @@ other. Horizons are given in seconds and turned into steps at the AV2 rate of 10
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Literal
@@ -15,6 +16,8 @@ from pctp_sumo.constants import STEP_HZ
 from pctp_sumo.errors import PctpError
 from pctp_sumo.model.config import Method, ModelConfig
 from pctp_sumo.model.pivots import pivot_layout, scale_schedule
+from pctp_sumo.overrides import Override, apply_override
+from pctp_sumo.resources import SPEC, resolve
 
 Family = Literal["methods", "schedules", "ablations"]
 
@@ -131,31 +134,46 @@ class PlanItem:
     cell: Cell
 
 
-def load_spec(path: str | Path) -> SweepSpec:
-    """Read and check a sweep spec; bad methods, schedules or horizons raise PctpError naming it."""
-    path = Path(path)
-    spec = load_dataclass(SweepSpec, read_toml(path), str(path))
+def load_spec(path: str | Path, overrides: Sequence[Override] = ()) -> SweepSpec:
+    """Read and check a sweep spec (a shipped spec's name or a path), then each ``--set`` override
+    on top; bad methods, schedules, horizons or [model]/[train] settings raise PctpError naming the
+    file or the override."""
+    path = resolve(SPEC, path)
+    data = read_toml(path)
+    spec = _checked(data, str(path))
+    for o in overrides:
+        data = apply_override(data, o)
+        spec = _checked(data, o.source)
+    return spec
+
+
+def _checked(data: dict[str, Any], source: str) -> SweepSpec:
+    from pctp_sumo.training.config import resolve_config
+
+    spec = load_dataclass(SweepSpec, data, source)
     for schedule in (spec.schedule, *spec.schedules):
         try:
             pivot_layout(spec.schedule_horizon, schedule)
         except PctpError as e:
-            raise PctpError(f"{path}: schedule_horizon = {spec.schedule_horizon}: {e}") from None
+            raise PctpError(f"{source}: schedule_horizon = {spec.schedule_horizon}: {e}") from None
     known = {f.name for f in fields(ModelConfig)}
     for a in spec.ablations:
         unknown = sorted(set(a.model) - known)
         if unknown:
-            raise PctpError(f"{path}: ablation {a.name!r}: unknown [model] setting(s) {', '.join(unknown)}")
+            raise PctpError(f"{source}: ablation {a.name!r}: unknown [model] setting(s) {', '.join(unknown)}")
     for name in ("horizons_s", "schedule_horizons_s", "ablation_horizons_s"):
         for s in getattr(spec, name) or ():
             if s <= 0 or abs(s * STEP_HZ - round(s * STEP_HZ)) > 1e-9:
-                raise PctpError(f"{path}: {name}: {s} s is not a positive whole number of 0.1 s steps")
+                raise PctpError(f"{source}: {name}: {s} s is not a positive whole number of 0.1 s steps")
             if name != "horizons_s" and s not in spec.horizons_s:
-                raise PctpError(f"{path}: {name}: {s} s is not one of horizons_s")
-    check_cell_configs(spec, path)
+                raise PctpError(f"{source}: {name}: {s} s is not one of horizons_s")
+    # [model] and [train] as a training config (the message names the file or --set), then each cell's
+    resolve_config({"preset": spec.preset, "model": spec.model, "train": spec.train}, source=source)
+    check_cell_configs(spec, source)
     return spec
 
 
-def check_cell_configs(spec: SweepSpec, path: Path) -> None:
+def check_cell_configs(spec: SweepSpec, path: str | Path) -> None:
     """Resolve every cell's training config (preset, [model], [train], the cell's settings) as its
     run will, so that an unknown key or an impossible value in the spec fails when it loads, before
     any data is generated or any cell trains."""

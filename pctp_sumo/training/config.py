@@ -13,6 +13,7 @@ processes follow the same schedule.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final, Literal, get_args
@@ -22,6 +23,7 @@ from pctp_sumo.constants import AV2_HISTORY_STEPS
 from pctp_sumo.errors import PctpError
 from pctp_sumo.model import PRESETS as MODEL_PRESETS
 from pctp_sumo.model import ModelConfig
+from pctp_sumo.overrides import Override
 
 LOADER_WORKERS_CUDA: Final = 2  # train.num_workers = -1 on CUDA: batches collated beside the step
 
@@ -61,6 +63,12 @@ class TrainConfig:
     # on it.
     num_workers: int = -1
     pin_memory: bool = True  # on CUDA: batches in page-locked memory, copied to the card asynchronously
+    # 0: the run is ``epochs`` epochs. N > 0: the run is N optimizer steps whatever ``epochs`` says
+    # (the last epoch may be partial; it is evaluated like a whole one); the schedule spans N steps.
+    steps: int = 0
+    # A resumable ``last.pt`` every N optimizer steps (also mid-epoch), besides the one at each
+    # epoch's end; 0: at epoch ends only. Resuming from any of them continues as if never stopped.
+    checkpoint_every: int = 500
     cache_workers: int = 0  # feature-building processes (0 = CPU count)
     threads: int = 0  # torch intra-op threads per process (0 = CPU count // processes)
     # Autocast dtype of the forward pass; weights, optimizer state and the loss stay float32. "bf16"
@@ -92,9 +100,18 @@ class TrainConfig:
                 raise ValueError(f"train.{name} must be at least 1, got {getattr(self, name)}")
         if self.num_workers < -1:
             raise ValueError(f"train.num_workers must be -1 (auto) or more, got {self.num_workers}")
-        for name in ("cache_workers", "threads", "warmup_steps", "steps_per_epoch"):
+        for name in (
+            "cache_workers",
+            "threads",
+            "warmup_steps",
+            "steps_per_epoch",
+            "steps",
+            "checkpoint_every",
+        ):
             if getattr(self, name) < 0:
                 raise ValueError(f"train.{name} must not be negative, got {getattr(self, name)}")
+        if self.checkpoint_every < 0:
+            raise ValueError(f"train.checkpoint_every must not be negative, got {self.checkpoint_every}")
         if self.lr <= 0 or self.weight_decay < 0 or self.grad_clip < 0:
             raise ValueError("train.lr must be positive, weight_decay and grad_clip not negative")
         if self.precision not in PRECISIONS:
@@ -158,14 +175,17 @@ def resolve_config(
     config: str | Path | RunConfig | dict[str, Any],
     horizon: int | None = None,
     seed: int | None = None,
+    overrides: Sequence[Override] = (),
+    source: str = "<config>",
 ) -> RunConfig:
-    """A preset name, a TOML path, a RunConfig or a dict (the TOML's content) → RunConfig, with the
-    command line's ``horizon``/``seed`` applied on top."""
+    """A preset name, a TOML path, a RunConfig or a dict (the TOML's content, named ``source`` in
+    errors) → RunConfig, with the command line's ``--set`` overrides (each checked as a TOML key
+    would be, its errors naming it) and then its ``horizon``/``seed`` applied on top."""
     if isinstance(config, RunConfig):
         run = config
     elif isinstance(config, dict):
         base = preset(config.get("preset", "small"))
-        run = _override(base, config, "<config>")
+        run = _override(base, config, source)
     elif isinstance(config, str) and config in TRAIN_PRESETS:
         run = preset(config)
     else:
@@ -179,6 +199,10 @@ def resolve_config(
         if not isinstance(name, str):
             raise PctpError(f"{path}: preset must be a string")
         run = _override(preset(name), data, str(path))
+    for o in overrides:
+        if o.path[0] == "preset":
+            raise PctpError(f"{o.source}: the preset is chosen with --config NAME, not --set")
+        run = _override(run, o.as_table(), o.source)
     changes = {}
     if horizon is not None:
         changes["horizon"] = horizon
@@ -190,6 +214,47 @@ def resolve_config(
         except ValueError as e:
             raise PctpError(str(e)) from None
     return run
+
+
+# Settings a resumed run may change: how long it runs (a finished run extended to more epochs or
+# steps), how often it is checkpointed and evaluated, and how it is fed; none changes a step's numbers.
+RESUME_FREE: Final = (
+    "epochs",
+    "steps",
+    "checkpoint_every",
+    "val_every",
+    "num_workers",
+    "pin_memory",
+    "cache_workers",
+    "threads",
+)
+
+
+# The settings ``eval --set`` may give: how predictions are batched and computed, not the model.
+EVAL_FREE: Final = ("val_batch_size", "threads")
+
+
+def eval_settings(saved: RunConfig, overrides: Sequence[Override]) -> TrainConfig:
+    """A trained run's train settings with ``eval``'s overrides applied (each checked as a TOML key
+    would be); an override of anything the trained model depends on is a PctpError naming it."""
+    for o in overrides:
+        resolve_config(saved, overrides=[o])  # unknown keys and bad values, named
+        if o.path[0] != "train" or len(o.path) != 2 or o.path[1] not in EVAL_FREE:
+            raise PctpError(
+                f"{o.source}: eval scores the trained model as it is; only "
+                f"{', '.join('train.' + k for k in EVAL_FREE)} can be set"
+            )
+    return resolve_config(saved, overrides=overrides).train
+
+
+def total_steps(t: TrainConfig, steps_per_epoch: int) -> int:
+    """Optimizer steps of the whole run: ``train.steps`` if set, else epochs × steps per epoch."""
+    return t.steps or t.epochs * steps_per_epoch
+
+
+def num_epochs(t: TrainConfig, steps_per_epoch: int) -> int:
+    """Epochs the run passes through (the last one partial when ``train.steps`` cuts it)."""
+    return -(-total_steps(t, steps_per_epoch) // steps_per_epoch)
 
 
 # Model settings added after runs were made, whose default does something else than those runs did:
@@ -212,23 +277,35 @@ def run_config_from_dict(data: dict[str, Any], source: str) -> RunConfig:
 # Settings that decide how a run is executed, never its numbers (batches and their order do not depend
 # on them): a run may resume, and a sweep cell be reused, under other values.
 _EXECUTION_ONLY: Final = frozenset(
-    {("train", "num_workers"), ("train", "pin_memory"), ("train", "cache_workers")}
+    {
+        ("train", "num_workers"),
+        ("train", "pin_memory"),
+        ("train", "cache_workers"),
+        ("train", "checkpoint_every"),
+    }
 )
 
 
 def config_changes(
-    saved: RunConfig, config: str | Path | RunConfig | dict[str, Any], seed: int | None
+    saved: RunConfig,
+    config: str | Path | RunConfig | dict[str, Any],
+    seed: int | None,
+    overrides: Sequence[Override] = (),
+    free: Sequence[str] = (),
 ) -> str:
-    """How ``config`` (resolved with ``seed``, at ``saved``'s horizon) differs from a run's saved
-    config: 'table.key saved → given' for up to three model/train settings, '' if none."""
-    given = resolve_config(config, seed=seed)
+    """How ``config`` (resolved with ``overrides`` and ``seed``, at ``saved``'s horizon) differs from
+    a run's saved config: 'table.key saved → given' for up to three model/train settings, '' if none;
+    the train settings named in ``free`` are not compared."""
+    given = resolve_config(config, seed=seed, overrides=overrides)
     given = dataclasses.replace(given, train=dataclasses.replace(given.train, horizon=saved.train.horizon))
     a, b = to_dict(saved), to_dict(given)
     diff = [
         f"{table}.{key} {a[table][key]!r} → {b[table].get(key)!r}"
         for table in ("model", "train")
         for key in a[table]
-        if a[table][key] != b[table].get(key) and (table, key) not in _EXECUTION_ONLY
+        if a[table][key] != b[table].get(key)
+        and (table, key) not in _EXECUTION_ONLY
+        and not (table == "train" and key in free)
     ]
     return "; ".join(diff[:3]) + ("; …" if len(diff) > 3 else "")
 
@@ -238,3 +315,30 @@ def loader_workers(t: TrainConfig, device_type: str) -> int:
     if t.num_workers >= 0:
         return t.num_workers
     return LOADER_WORKERS_CUDA if device_type == "cuda" else 0
+
+
+def resumed_config(
+    saved: RunConfig,
+    config: str | Path | RunConfig | dict[str, Any] | None,
+    seed: int | None,
+    overrides: Sequence[Override],
+    source: str,
+) -> RunConfig:
+    """The config a resumed run continues under: the saved one, with the ``RESUME_FREE`` train
+    settings taken from ``config`` and ``overrides`` (e.g. ``--epochs 4`` extends a finished run).
+    Any other difference is a PctpError naming it (``source`` is the run's config.json)."""
+    base = saved if config is None else config
+    diff = config_changes(saved, base, seed, overrides, free=RESUME_FREE)
+    if diff:
+        what = "a --config that differs" if config is not None else "settings that differ"
+        raise PctpError(
+            f"{source}: --resume with {what} from the run's ({diff}); on resume only "
+            "train.epochs or train.steps (to extend it) and its checkpoint, val and worker settings may "
+            "change; leave the rest out to continue as saved, or use a new --out"
+        )
+    given = resolve_config(base, seed=seed, overrides=overrides).train
+    free = {k: getattr(given, k) for k in RESUME_FREE}
+    try:
+        return dataclasses.replace(saved, train=dataclasses.replace(saved.train, **free))
+    except ValueError as e:
+        raise PctpError(f"{source}: {e}") from None

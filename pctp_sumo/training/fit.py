@@ -17,7 +17,7 @@ from pctp_sumo.data.batch import Batch
 from pctp_sumo.data.cache import SceneCache
 from pctp_sumo.training import distributed as D
 from pctp_sumo.training.balance import LossBalance
-from pctp_sumo.training.config import TrainConfig, loader_workers
+from pctp_sumo.training.config import TrainConfig, loader_workers, total_steps
 from pctp_sumo.training.optim import cosine_lambda, param_groups
 from pctp_sumo.training.torch_compile import compiled
 
@@ -57,7 +57,7 @@ def setup_fit(
     # fused: one kernel per step for all parameters instead of ~10 ops per parameter tensor
     optimizer = torch.optim.AdamW(param_groups(model, t.weight_decay), lr=t.lr, fused=True)
     scheduler = torch.optim.lr_scheduler.LambdaLR(
-        optimizer, cosine_lambda(t.epochs * epoch_steps(t, len(loader)), t.warmup_steps)
+        optimizer, cosine_lambda(total_steps(t, epoch_steps(t, len(loader))), t.warmup_steps)
     )
     # fp16 needs loss scaling (its range is narrow); bf16 has float32's range and does not.
     scaler = torch.amp.GradScaler(info.device.type, enabled=t.precision == "fp16")
@@ -76,13 +76,14 @@ def epoch_steps(t: TrainConfig, batches_per_pass: int) -> int:
     return t.steps_per_epoch or batches_per_pass
 
 
-def epoch_batches(fit: Fit, epoch: int) -> Iterator[Batch]:
-    """The epoch's ``steps_per_epoch`` batches: the start of this epoch's shuffle, continued by
-    further shuffles (seeded by epoch and pass) when an epoch is longer than one pass."""
+def epoch_batches(fit: Fit, epoch: int, stop: int) -> Iterator[Batch]:
+    """The epoch's first ``stop`` batches (``steps_per_epoch``, or fewer in a last epoch that
+    ``train.steps`` cuts short): the start of this epoch's shuffle, continued by further shuffles
+    (seeded by epoch and pass) when an epoch is longer than one pass."""
 
     def passes() -> Iterator[Batch]:
         for k in itertools.count():
             fit.sampler.set_epoch(epoch if k == 0 else epoch * 1_000_003 + k)
             yield from fit.loader
 
-    return itertools.islice(passes(), fit.steps_per_epoch)
+    return itertools.islice(passes(), stop)

@@ -16,7 +16,9 @@ from __future__ import annotations
 import logging
 import math
 import os
+import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,21 +29,29 @@ from pctp_sumo.constants import CHECKPOINT_DIR, RUN_CONFIG_FILE, RUN_LOG_FILE
 from pctp_sumo.data.cache import SceneCache, open_split
 from pctp_sumo.errors import PctpError
 from pctp_sumo.fileio import writable_dir
+from pctp_sumo.overrides import Override
 from pctp_sumo.training import distributed as D
 from pctp_sumo.training.balance import measure_balance
 from pctp_sumo.training.checkpoint import BEST, LAST, load_checkpoint, save_checkpoint, write_log_csv
-from pctp_sumo.training.config import RunConfig, resolve_config
+from pctp_sumo.training.config import RunConfig, TrainConfig, num_epochs, resolve_config, total_steps
 from pctp_sumo.training.device import AUTO, resolve_device
 from pctp_sumo.training.fit import Fit, epoch_batches, setup_fit
 from pctp_sumo.training.memory import keep_freed_memory, use_huge_pages
 from pctp_sumo.training.optim import clip_gradients
 from pctp_sumo.training.precision import autocast, resolve_precision, to_float32
-from pctp_sumo.training.progress import Progress, checkpoint_state, fresh_progress, restore_progress
-from pctp_sumo.training.rng import gather_rng
+from pctp_sumo.training.progress import (
+    Progress,
+    WithinEpoch,
+    checkpoint_state,
+    fresh_progress,
+    restore_progress,
+)
+from pctp_sumo.training.rng import gather_rng, set_rng_state
 from pctp_sumo.training.runlog import close_logger, progress_bar, run_logger, tensorboard_writer
 from pctp_sumo.training.start import (
     check_resume,
     check_start,
+    record_resume,
     resolve_horizon,
     resume_config,
     write_run_config,
@@ -59,16 +69,20 @@ def train(
     seed: int | None = None,
     resume: bool = False,
     progress: bool = True,
+    overrides: Sequence[Override] = (),
 ) -> Path:
-    """Train (or, with ``resume``, continue) a run in ``out`` on ``device`` (cpu, cuda[:N], or auto:
-    cuda where available); return the run folder."""
+    """Train (or, with ``resume``, continue or extend) a run in ``out`` on ``device`` (cpu, cuda[:N],
+    or auto: cuda where available); return the run folder. ``overrides`` are ``--set`` settings
+    applied on top of ``config``."""
     from pctp_sumo.model import build_model
 
     data, out = Path(data), Path(out)
     if resume and (out / RUN_CONFIG_FILE).is_file():
-        run = resume_config(out, config, horizon, seed)  # a resumed run keeps its own config
+        run = resume_config(out, config, horizon, seed, overrides)  # a resumed run keeps its own config
     else:
-        run = resolve_config("small" if config is None else config, horizon=horizon, seed=seed)
+        run = resolve_config(
+            "small" if config is None else config, horizon=horizon, seed=seed, overrides=overrides
+        )
     writable_dir(out, "run folder", create=False)  # before any data is read or written
     info = D.setup(resolve_device(device)[0])
     try:
@@ -110,6 +124,8 @@ def _train(
     horizon = resolve_horizon(data, t, train_set, val_set)
     if resume:
         check_resume(out, data, horizon, [train_set, val_set])
+    # --resume of a run stopped before its first checkpoint: it starts again from step 0
+    restart = resume and not (ckpt_dir / LAST).is_file()
     # A model that cannot be built (e.g. pivots that do not divide the horizon) fails before any write.
     torch.manual_seed(t.seed)
     model = build_model(run.model, num_history=t.num_history, horizon=horizon).to(info.device)
@@ -119,9 +135,13 @@ def _train(
         ckpt_dir.mkdir(parents=True, exist_ok=True)
         if not resume:
             write_run_config(out, data, run, horizon, train_set, val_set, info, n_params)
+        else:
+            record_resume(out, run)
 
     D.on_main(info, start_folder, "writing the run folder")
     log = run_logger(out, info.is_main)
+    if restart:
+        log.info("resume: no checkpoint was written before the run stopped; starting again from step 0")
     log.info(
         f"{'resume' if resume else 'start'}: {run.preset} {run.model.method}, {n_params} parameters, "
         f"horizon {horizon}, {len(train_set)} train / {len(val_set)} val scenes, "
@@ -135,13 +155,25 @@ def _train(
         return evaluate_only(model, val_set, horizon, run, out, info, log)
 
     fit = setup_fit(model, train_set, horizon, t, info, log)
-    state = restore_progress(ckpt_dir / LAST, fit, info) if resume else fresh_progress(t, info)
+    if resume and not restart:
+        state = restore_progress(ckpt_dir / LAST, fit, info)
+        log.info(f"resume: from step {state.step} (epoch {state.epoch + 1}, batch {state.batch})")
+    else:
+        state = fresh_progress(t, info)
+    total, epochs = total_steps(t, fit.steps_per_epoch), num_epochs(t, fit.steps_per_epoch)
+    _warn_warmup(t, total, log, info)
     ctx = _Context(run, out, info, log, tensorboard_writer(out, info.is_main), val_set, horizon)
-    bar = progress_bar(run, fit.steps_per_epoch, state.epoch, progress and info.is_main)
-    for epoch in range(state.epoch, t.epochs):
-        t0 = time.perf_counter()
-        train_means = _train_epoch(ctx, fit, state, epoch, bar)
-        _end_of_epoch(ctx, fit, state, epoch, train_means, t0)
+    bar = progress_bar(run, total, state.step, progress and info.is_main)
+    try:
+        for epoch in range(state.epoch, epochs):
+            t0 = time.perf_counter() - state.seconds
+            stop = min(fit.steps_per_epoch, total - epoch * fit.steps_per_epoch)
+            train_means = _train_epoch(ctx, fit, state, epoch, stop, bar)
+            _end_of_epoch(ctx, fit, state, epoch, train_means, t0, last=epoch + 1 == epochs)
+    except KeyboardInterrupt:
+        if info.is_main:
+            print(_stopped_message(out, state, t), file=sys.stderr, flush=True)
+        raise
     bar.close()
     if ctx.tb is not None:
         ctx.tb.close()
@@ -152,13 +184,47 @@ def _train(
     return out
 
 
-def _train_epoch(ctx: _Context, fit: Fit, state: Progress, epoch: int, bar) -> dict[str, float]:
-    """One pass over this rank's share of the train split; the per-term loss means over all ranks."""
+def _warn_warmup(t: TrainConfig, total: int, log: logging.Logger, info: D.DistInfo) -> None:
+    """A warning when the linear warm-up does not end before the run does."""
+    if t.warmup_steps >= total > 0:
+        msg = (
+            f"warning: train.warmup_steps = {t.warmup_steps} is not shorter than the run ({total} steps): "
+            "the rate rises for the whole run and never decays; lower train.warmup_steps"
+        )
+        log.info(msg)
+        if info.is_main:
+            print(f"pctp-sumo train: {msg}", file=sys.stderr, flush=True)
+
+
+def _stopped_message(out: Path, state: Progress, t: TrainConfig) -> str:
+    """Where an interrupted run stopped and where ``--resume`` goes on from."""
+    if state.saved_step is None:
+        every = f"every {t.checkpoint_every} steps and " if t.checkpoint_every else ""
+        return (
+            f"pctp-sumo train: {out}: stopped at step {state.step}, before the first checkpoint "
+            f"({every}at each epoch's end); --resume starts the run again from step 0"
+        )
+    return (
+        f"pctp-sumo train: {out}: stopped at step {state.step}; --resume continues from the checkpoint "
+        f"at step {state.saved_step}"
+    )
+
+
+def _train_epoch(ctx: _Context, fit: Fit, state: Progress, epoch: int, stop: int, bar) -> dict[str, float]:
+    """The epoch's ``stop`` batches of this rank's share of the train split (from ``state.batch`` on
+    after a mid-epoch resume), with ``last.pt`` every ``train.checkpoint_every`` steps; the per-term
+    loss means over all ranks."""
     t, info, ckpt_dir = ctx.run.train, ctx.info, ctx.ckpt_dir
     fit.net.train()
-    sums: dict[str, float] = {}
-    n_batches = 0
-    for i, batch in enumerate(epoch_batches(fit, epoch)):
+    sums, n_batches = state.sums, state.batches
+    batches = iter(epoch_batches(fit, epoch, stop))
+    for _ in range(state.batch):  # a mid-epoch resume: the batches done before the checkpoint
+        next(batches)
+    if state.rng is not None:  # ... then the random state as it was after them
+        set_rng_state(info, state.rng)
+        state.rng = None
+    t_epoch = time.perf_counter() - state.seconds
+    for i, batch in enumerate(batches, state.batch):
         batch = batch.to(info.device)
         if fit.balance is not None and state.step % t.balance_every == 0:
             measure_balance(fit.model, fit.balance, batch, t.precision, info, fit.scaler)
@@ -170,9 +236,9 @@ def _train_epoch(ctx: _Context, fit: Fit, state: Progress, epoch: int, bar) -> d
         if D.any_flag(info, not bool(torch.isfinite(loss))):
             bar.close()
             kept = (
-                f"{ckpt_dir / LAST} from the last finished epoch kept"
-                if (ckpt_dir / LAST).is_file()
-                else "no epoch finished, so no checkpoint was written"
+                f"{ckpt_dir / LAST} from step {state.saved_step} kept"
+                if state.saved_step is not None and (ckpt_dir / LAST).is_file()
+                else "no checkpoint was written yet"
             )
             msg = (
                 f"{ckpt_dir.parent}: loss is not finite at epoch {epoch + 1}, step {state.step + 1} "
@@ -198,6 +264,10 @@ def _train_epoch(ctx: _Context, fit: Fit, state: Progress, epoch: int, bar) -> d
             sums[k] = sums.get(k, 0.0) + v
         bar.update()
         bar.set_postfix(epoch=epoch + 1, loss=f"{loss_value:.3f}", lr=f"{fit.scheduler.get_last_lr()[0]:.2e}")
+        if t.checkpoint_every and state.step % t.checkpoint_every == 0 and i + 1 < stop:
+            within = (i + 1, sums, n_batches, time.perf_counter() - t_epoch)
+            _save_mid_epoch(ctx, fit, state, epoch, *within)
+    state.batch, state.sums, state.batches, state.seconds = 0, {}, 0, 0.0
     keys = sorted(sums)
     totals = D.all_reduce_sum(info, torch.tensor([sums[k] for k in keys] + [n_batches], dtype=torch.float64))
     means = {f"train_{k}": float(v / totals[-1]) for k, v in zip(keys, totals[:-1])}
@@ -207,11 +277,41 @@ def _train_epoch(ctx: _Context, fit: Fit, state: Progress, epoch: int, bar) -> d
     return means
 
 
-def _end_of_epoch(
-    ctx: _Context, fit: Fit, state: Progress, epoch: int, train_means: dict[str, float], t0: float
+def _save_mid_epoch(
+    ctx: _Context,
+    fit: Fit,
+    state: Progress,
+    epoch: int,
+    batch: int,
+    sums: dict[str, float],
+    n_batches: int,
+    seconds: float,
 ) -> None:
-    """Val metrics (when due), the log row, ``last.pt`` (and ``best.pt`` on a new best), on rank 0.
-    ``t0`` is the epoch's start (``time.perf_counter``)."""
+    """``last.pt`` after ``batch`` batches of ``epoch``: what an epoch's end saves, plus the batches
+    done and their loss sums over all processes, so that a resume continues the same epoch."""
+    info = ctx.info
+    keys = sorted(sums)
+    totals = D.all_reduce_sum(info, torch.tensor([sums[k] for k in keys] + [n_batches], dtype=torch.float64))
+    rng = gather_rng(info)
+    if info.is_main:
+        done = {k: float(v) for k, v in zip(keys, totals[:-1])}
+        within = WithinEpoch(batch, done, int(totals[-1]), seconds)
+        save_checkpoint(ctx.ckpt_dir / LAST, checkpoint_state(fit, state, epoch, rng, within))
+    state.saved_step = state.step
+    D.barrier(info)
+
+
+def _end_of_epoch(
+    ctx: _Context,
+    fit: Fit,
+    state: Progress,
+    epoch: int,
+    train_means: dict[str, float],
+    t0: float,
+    last: bool,
+) -> None:
+    """Val metrics (when due, and after the ``last`` epoch), the log row, ``last.pt`` (and
+    ``best.pt`` on a new best), on rank 0. ``t0`` is the epoch's start (``time.perf_counter``)."""
     run, info, t = ctx.run, ctx.info, ctx.run.train
     rng = gather_rng(info)
 
@@ -222,7 +322,7 @@ def _end_of_epoch(
             "lr": float(fit.scheduler.get_last_lr()[0]),
         }
         row.update(train_means)
-        if (epoch + 1) % t.val_every == 0 or epoch + 1 == t.epochs:
+        if (epoch + 1) % t.val_every == 0 or last:
             row.update(val_metrics(fit.model, ctx.val_set, ctx.horizon, run, info.device, ctx.out))
         row["time_s"] = time.perf_counter() - t0
         if info.device.type == "cuda":  # this process's peak so far (allocator bytes, GiB)
@@ -244,6 +344,7 @@ def _end_of_epoch(
             ctx.tb.flush()
 
     D.on_main(info, validate_and_save, f"validating and checkpointing epoch {epoch + 1}")
+    state.saved_step = state.step
 
 
 def _open_data(data: Path, run: RunConfig, info: D.DistInfo, progress: bool) -> tuple[SceneCache, SceneCache]:

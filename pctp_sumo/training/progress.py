@@ -18,13 +18,31 @@ from pctp_sumo.training.rng import set_rng_state
 
 @dataclass
 class Progress:
-    """Where a run stands: the next epoch, optimizer steps so far, the best val metric, the log rows."""
+    """Where a run stands: the epoch in progress (or next), optimizer steps so far, the best val
+    metric, the log rows; within an epoch: batches done, their loss sums (over all processes) and
+    seconds, and the RNG state to continue from once a mid-epoch resume has skipped those batches."""
 
     epoch: int = 0
     step: int = 0
     best: float = math.inf
     rows: list[dict[str, Any]] = field(default_factory=list)
     grad_norms: list[float] = field(default_factory=list)  # each step's, for train.grad_clip_quantile
+    batch: int = 0
+    sums: dict[str, float] = field(default_factory=dict)
+    batches: int = 0
+    seconds: float = 0.0
+    rng: Any = None  # set by a mid-epoch restore, consumed by the epoch that continues
+    saved_step: int | None = None  # the step of the newest last.pt (None: none yet)
+
+
+@dataclass(frozen=True)
+class WithinEpoch:
+    """A mid-epoch checkpoint's position: batches done, their loss sums over all processes, seconds."""
+
+    batch: int
+    sums: dict[str, float]
+    batches: int
+    seconds: float
 
 
 def fresh_progress(t: TrainConfig, info: D.DistInfo) -> Progress:
@@ -33,7 +51,8 @@ def fresh_progress(t: TrainConfig, info: D.DistInfo) -> Progress:
 
 
 def restore_progress(path: Path, fit: Fit, info: D.DistInfo) -> Progress:
-    """Model, optimizer, schedule, RNG and log as ``last.pt`` saved them at the end of an epoch.
+    """Model, optimizer, schedule, RNG and log as ``last.pt`` saved them, at an epoch's end or within
+    an epoch (then the RNG state is set by the epoch once it has skipped the batches done).
 
     The checkpoint is read onto the CPU: ``load_state_dict`` copies weights and optimizer state to
     the parameters' device, and the RNG states must stay CPU byte tensors (``torch.set_rng_state``
@@ -42,23 +61,40 @@ def restore_progress(path: Path, fit: Fit, info: D.DistInfo) -> Progress:
     fit.model.load_state_dict(ckpt["model"])
     fit.optimizer.load_state_dict(ckpt["optimizer"])
     fit.scheduler.load_state_dict(ckpt["scheduler"])
+    # The next step's rate from this run's schedule: the saved one if unchanged, the longer
+    # schedule's at this step when the run is extended (a cosine's tail restarts from there).
+    for group, base, fn in zip(fit.optimizer.param_groups, fit.scheduler.base_lrs, fit.scheduler.lr_lambdas):
+        group["lr"] = base * fn(fit.scheduler.last_epoch)
     if "scaler" in ckpt:
         fit.scaler.load_state_dict(ckpt["scaler"])
-    set_rng_state(info, ckpt["rng"][info.rank] if info.rank < len(ckpt["rng"]) else ckpt["rng"][0])
+    rng = ckpt["rng"][info.rank] if info.rank < len(ckpt["rng"]) else ckpt["rng"][0]
+    batch = int(ckpt.get("batch", 0))
+    if batch == 0:
+        set_rng_state(info, rng)
     if fit.balance is not None and "loss_balance" in ckpt:
         fit.balance.load_state_dict(ckpt["loss_balance"])
-    return Progress(
+    state = Progress(
         ckpt["epoch"], ckpt["step"], ckpt["best"], list(ckpt["log"]), list(ckpt.get("grad_norms", []))
     )
+    if batch:
+        state.batch, state.rng, state.seconds = batch, rng, float(ckpt.get("epoch_seconds", 0.0))
+        if info.is_main:  # the other processes' shares are in rank 0's sums already
+            state.sums, state.batches = dict(ckpt["epoch_sums"]), int(ckpt["epoch_batches"])
+    state.saved_step = state.step
+    return state
 
 
-def checkpoint_state(fit: Fit, state: Progress, epoch: int, rng: list[torch.Tensor]) -> dict[str, Any]:
-    """What ``last.pt`` holds after ``epoch``: everything a resumed run restores (``restore_progress``)."""
+def checkpoint_state(
+    fit: Fit, state: Progress, epoch: int, rng: list[torch.Tensor], within: WithinEpoch | None = None
+) -> dict[str, Any]:
+    """What ``last.pt`` holds after ``epoch`` (or, ``within`` it, after some of its batches):
+    everything a resumed run restores (``restore_progress``)."""
     ckpt = {
         "model": fit.model.state_dict(),
         "optimizer": fit.optimizer.state_dict(),
         "scheduler": fit.scheduler.state_dict(),
-        "epoch": epoch + 1,
+        "epoch": epoch + 1 if within is None else epoch,
+        "batch": 0 if within is None else within.batch,
         "step": state.step,
         "best": state.best,
         "rng": rng,
@@ -69,4 +105,6 @@ def checkpoint_state(fit: Fit, state: Progress, epoch: int, rng: list[torch.Tens
         ckpt["scaler"] = fit.scaler.state_dict()
     if fit.balance is not None:
         ckpt["loss_balance"] = fit.balance.state_dict()
+    if within is not None:
+        ckpt.update(epoch_sums=within.sums, epoch_batches=within.batches, epoch_seconds=within.seconds)
     return ckpt

@@ -35,12 +35,12 @@ def tensorboard_writer(out: Path, enabled: bool):
     return SummaryWriter(str(out / TENSORBOARD_DIR))
 
 
-def progress_bar(run: RunConfig, steps_per_epoch: int, start_epoch: int, enabled: bool):
+def progress_bar(run: RunConfig, total_steps: int, start_step: int, enabled: bool):
     from tqdm import tqdm
 
     return tqdm(
-        total=run.train.epochs * steps_per_epoch,
-        initial=start_epoch * steps_per_epoch,
+        total=total_steps,
+        initial=start_step,
         desc=f"train {run.model.method}",
         unit="step",
         disable=not enabled,

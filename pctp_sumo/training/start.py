@@ -4,8 +4,10 @@ and ``config.json`` (read back by ``pctp_sumo.training.runinfo``)."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import platform
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -16,9 +18,10 @@ from pctp_sumo.config import to_dict
 from pctp_sumo.constants import CHECKPOINT_DIR, RUN_CONFIG_FILE
 from pctp_sumo.data.cache import SceneCache
 from pctp_sumo.errors import PctpError
+from pctp_sumo.overrides import Override
 from pctp_sumo.training import distributed as D
 from pctp_sumo.training.checkpoint import LAST, write_json
-from pctp_sumo.training.config import RunConfig, TrainConfig, config_changes
+from pctp_sumo.training.config import RunConfig, TrainConfig, resumed_config
 from pctp_sumo.training.precision import check_precision, resolve_precision
 from pctp_sumo.training.runinfo import read_run_info
 
@@ -39,8 +42,9 @@ def check_start(run: RunConfig, out: Path, info: D.DistInfo, resume: bool) -> No
         raise PctpError(f"train.batch_size = {t.batch_size} is not divisible by {info.world_size} processes")
     check_precision(t.precision, info.device)
     ckpt_dir = out / CHECKPOINT_DIR
-    if resume and not (ckpt_dir / LAST).is_file():
-        raise PctpError(f"{ckpt_dir / LAST}: nothing to resume (no last checkpoint in {out})")
+    # a run stopped before its first checkpoint has its config.json: --resume starts it again
+    if resume and not (ckpt_dir / LAST).is_file() and not (out / RUN_CONFIG_FILE).is_file():
+        raise PctpError(f"{ckpt_dir / LAST}: nothing to resume (no run in {out})")
     if not resume and (ckpt_dir / LAST).is_file():
         raise PctpError(f"{out}: run folder already has checkpoints; pass --resume or choose a new --out")
 
@@ -61,22 +65,35 @@ def check_resume(out: Path, data: Path, horizon: int, caches: list[SceneCache]) 
         raise PctpError(f"{info.path}: run horizon is {info.horizon}, not {horizon}")
 
 
-def resume_config(out: Path, config: str | Path | RunConfig | None, horizon: int | None, seed: int | None):
-    """The saved RunConfig of the run in ``out``; a given horizon, seed or config must agree with it
-    (a config only counts as agreeing when every model and train setting is identical)."""
+def resume_config(
+    out: Path,
+    config: str | Path | RunConfig | None,
+    horizon: int | None,
+    seed: int | None,
+    overrides: Sequence[Override] = (),
+) -> RunConfig:
+    """The saved RunConfig of the run in ``out``; a given horizon, seed, config or override must
+    agree with it, except for the settings a resumed run may change (``RESUME_FREE``: more epochs or
+    steps extend a finished run)."""
     saved = read_run_info(out)
     for name, given_value, saved_value in (("horizon", horizon, saved.horizon), ("seed", seed, saved.seed)):
         if given_value is not None and given_value != saved_value:
             raise PctpError(f"{saved.path}: --resume with {name} {given_value}, the run has {saved_value}")
-    run = saved.run
-    if config is not None:
-        diff = config_changes(run, config, seed)
-        if diff:
-            raise PctpError(
-                f"{saved.path}: --resume with a --config that differs from the run's ({diff}); leave out "
-                "--config to continue as saved, or use a new --out"
-            )
+    run = resumed_config(saved.run, config, seed, overrides, str(saved.path))
     return dataclasses.replace(run, train=dataclasses.replace(run.train, horizon=saved.horizon))
+
+
+def record_resume(out: Path, run: RunConfig) -> None:
+    """Make ``config.json``'s train settings the ones the run now continues under (an extension
+    changes epochs or steps), each change listed under ``resumed`` as [before, after]."""
+    path = out / RUN_CONFIG_FILE
+    saved = json.loads(path.read_text())
+    now = to_dict(run.train)
+    changed = [k for k, v in now.items() if k != "horizon" and saved["train"].get(k) != v]
+    if changed:
+        saved.setdefault("resumed", []).append({k: [saved["train"].get(k), now[k]] for k in changed})
+        saved["train"] = {**saved["train"], **{k: now[k] for k in changed}}
+        write_json(path, saved)
 
 
 def resolve_horizon(data: Path, t: TrainConfig, train_set: SceneCache, val_set: SceneCache) -> int:
