@@ -17,7 +17,7 @@ from pctp_sumo.overrides import parse_overrides
 from pctp_sumo.training import train
 from pctp_sumo.training.checkpoint import read_log_csv
 from pctp_sumo.training.config import TRAIN_PRESETS, RunConfig
-from pctp_sumo.training.loop import cosine_lambda
+from pctp_sumo.training.optim import cosine_lambda
 
 
 def _cfg(epochs=2, **train_settings):
