@@ -80,9 +80,10 @@ def first_comment(path: Path) -> str:
 
 def _sizes(data: dict) -> str:
     sizes = data.get("scenarios")
-    if isinstance(sizes, dict) and all(isinstance(sizes.get(k), int) for k in ("train", "val", "test")):
-        return f" [{sizes['train']}/{sizes['val']}/{sizes['test']} train/val/test]"
-    return ""
+    if not isinstance(sizes, dict):
+        return ""
+    named = [k for k in ("train", "val", "test", "dev") if isinstance(sizes.get(k), int) and sizes[k]]
+    return f" [{'/'.join(str(sizes[k]) for k in named)} {'/'.join(named)}]" if named else ""
 
 
 def describe(kind: Kind) -> list[tuple[str, str]]:

@@ -76,4 +76,4 @@ def test_list_names_every_preset_method_recipe_and_spec(capsys):
         assert re.search(rf"^  {name} +\S", out, re.MULTILINE), name
     for name in ("default", "long12s", "tiny", "smoke", "horizon_sweep"):
         assert re.search(rf"^  {name} +\S", out, re.MULTILINE), name
-    assert "[2000/250/1000 train/val/test]" in out  # long12s's sizes
+    assert "[2000/250/1000/1000 train/val/test/dev]" in out  # long12s's sizes
