@@ -179,13 +179,15 @@ def test_gap_change_across_horizons_is_paired_and_read() -> None:
             {
                 "seed": s,
                 "scenario_id": f"c{c}",
+                "run_id": f"r{c}",
+                "window_start": 0,
                 "track_id": "1",
                 "is_focal": True,
                 "focal_behaviour": "straight",
             }
             | {m: scale * h * (1 + c % 3) for m in PAIRED_METRICS}
             for s in range(2)
-            for c in range(12)
+            for c in range(24)
         ]
         return pd.DataFrame(recs)
 
@@ -193,14 +195,45 @@ def test_gap_change_across_horizons_is_paired_and_read() -> None:
     rows |= {("methods", "pctp", 6.0): frame(0.9, 6.0), ("methods", "qcnet", 6.0): frame(1.0, 6.0)}
     gaps = gap_change_table(rows)
     brier = gaps[gaps["metric"] == "brier_minFDE_6"].iloc[0]
-    assert (brier["near_s"], brier["far_s"], brier["rows"], brier["seeds"]) == (3.0, 6.0, 12, 2)
+    assert (brier["near_s"], brier["far_s"], brier["rows"], brier["seeds"]) == (3.0, 6.0, 24, 2)
     assert brier["change"] == pytest.approx(-20.0) and brier["ci_high"] == pytest.approx(-20.0)
-    assert "| 3 s → 6 s | qcnet | 12 × 2 |" in "\n".join(_gap_change_section(gaps))
+    assert "| 3 s → 6 s | qcnet | 24 × 24 runs × 2 |" in "\n".join(_gap_change_section(gaps))
     lines = reading(paired_table(rows, "[1, 3]"), gaps)
     assert lines[0].startswith("At 3 s") and "QCNet-style decoder has the lower error" in lines[0]
     assert "PCTP has the lower error" in lines[1]
     assert "a change of -20.0 points [-20.0, -20.0]" in lines[-1]
     assert "PCTP gains on the QCNet-style decoder as the horizon grows" in lines[-1]
+
+
+def test_nothing_is_called_without_enough_runs_or_with_scene_rows() -> None:
+    # PCTP 10 % ahead on every agent of 2 seeds: significant with 24 runs, not with 10 runs (under
+    # the minimum) nor with rows that do not name their runs (scenes are not independent units)
+    from pctp_sumo.sweep.paired_report import PAIRED_METRICS, paired_table, reading
+
+    def frame(scale: float, scenes: int, runs: bool) -> pd.DataFrame:
+        recs = [
+            {
+                "seed": s,
+                "scenario_id": f"c{c}",
+                "track_id": "1",
+                "is_focal": True,
+                "focal_behaviour": "straight",
+            }
+            | ({"run_id": f"r{c}", "window_start": 0} if runs else {})
+            | {m: scale * (1 + c % 3 + 0.1 * s) for m in PAIRED_METRICS}
+            for s in range(2)
+            for c in range(scenes)
+        ]
+        return pd.DataFrame(recs)
+
+    for scenes, runs, called in ((24, True, True), (10, True, False), (24, False, False)):
+        rows = {
+            ("methods", "pctp", 6.0): frame(0.9, scenes, runs),
+            ("methods", "qcnet", 6.0): frame(1.0, scenes, runs),
+        }
+        line = reading(paired_table(rows, "[1, 2, 6]"))[0]
+        assert ("PCTP has the lower error" in line) is called, line
+        assert called or "not called" in line
 
 
 def test_schedule_and_ablation_readings_call_only_what_the_cis_exclude() -> None:
@@ -210,12 +243,12 @@ def test_schedule_and_ablation_readings_call_only_what_the_cis_exclude() -> None
     from pctp_sumo.sweep.paired_report import PAIRED_METRICS, paired_table, reading
 
     def frame(scale_of) -> pd.DataFrame:
-        agent = {"track_id": "1", "is_focal": True, "focal_behaviour": "straight"}
+        agent = {"track_id": "1", "is_focal": True, "focal_behaviour": "straight", "window_start": 0}
         recs = [
-            {"seed": s, "scenario_id": f"c{c}", **agent}
+            {"seed": s, "scenario_id": f"c{c}", "run_id": f"r{c // 2}", **agent}
             | {m: scale_of(c) * 10.0 * (1 + c % 3) for m in PAIRED_METRICS}
             for s in range(2)
-            for c in range(12)
+            for c in range(48)
         ]
         return pd.DataFrame(recs)
 

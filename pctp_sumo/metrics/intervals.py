@@ -17,6 +17,17 @@ from scipy import stats
 
 LEVEL: Final = 0.95  # two-sided confidence level of every interval
 POWER: Final = 0.80  # power at which the minimum detectable effect is stated
+# A finding is called significant only with at least this many independent simulation runs and
+# training seeds behind it (fewer runs: the cluster bootstrap is unreliable; one seed: the seed
+# variation is not measured at all).
+MIN_RUNS: Final = 20
+MIN_SEEDS: Final = 2
+
+
+def enough_units(unit_is_run: bool, runs: int, seeds: int) -> bool:
+    """Whether a comparison has the independent units a significant finding needs: rows that name
+    their simulation runs, at least ``MIN_RUNS`` of them and ``MIN_SEEDS`` seeds."""
+    return unit_is_run and runs >= MIN_RUNS and seeds >= MIN_SEEDS
 
 
 @dataclass(frozen=True)

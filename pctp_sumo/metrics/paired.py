@@ -32,7 +32,7 @@ from enum import StrEnum
 import numpy as np
 import pandas as pd
 
-from pctp_sumo.metrics.intervals import LEVEL, seed_interval
+from pctp_sumo.metrics.intervals import LEVEL, enough_units, seed_interval
 
 PAIR_KEYS = ("scenario_id", "track_id")
 RUN_KEYS = ("run_id", "window_start")  # where a scene was cut: its simulation run and window start
@@ -122,6 +122,11 @@ class PairedDifference:
     def excludes_zero(self) -> bool:
         """Whether the interval the reading uses excludes 0."""
         return self.read_low > 0 or self.read_high < 0
+
+    @property
+    def significant(self) -> bool:
+        """The reading's interval excludes 0 and enough runs and seeds stand behind it."""
+        return self.excludes_zero and enough_units(self.unit is Unit.RUN, self.clusters, self.seeds)
 
 
 def _pair_many(
@@ -261,6 +266,11 @@ class GapChange:
     @property
     def excludes_zero(self) -> bool:
         return self.read_low > 0 or self.read_high < 0
+
+    @property
+    def significant(self) -> bool:
+        """The reading's interval excludes 0 and enough runs and seeds stand behind it."""
+        return self.excludes_zero and enough_units(self.unit is Unit.RUN, self.clusters, self.seeds)
 
 
 def bootstrap_gap_change(

@@ -1,7 +1,10 @@
 """The report's paired sections: PCTP against each baseline, and each schedule or ablation against
-the full model, as per-agent paired differences with bootstrap 95 % CIs over scenes and seeds
-(``pctp_sumo.metrics.paired``), for focal agents and for all scored agents, by focal behaviour at the
-longest horizon; plus the learning curves and how much each cell still moved at the end.
+the full model, as per-agent paired differences with a 95 % bootstrap interval clustered by
+simulation run (crossed with seeds) and a seed-level t-interval, the minimum detectable effect, and
+the reading taken with the wider interval (``pctp_sumo.metrics.paired``), for focal agents and for
+all scored agents, by focal behaviour at the longest horizon; plus the learning curves and how much
+each cell still moved at the end. One sign convention throughout: A − B in % of B, negative = A has
+the lower error.
 
 Inputs are the cells' ``rows.parquet`` (one row per scored agent, written by the sweep) and the
 ``val_curve`` of their ``metrics.json``. Files written: ``paired.csv``, ``gap_change.csv`` (how
@@ -22,7 +25,14 @@ import pandas as pd
 
 from pctp_sumo.constants import CELL_ROWS_FILE, HEADLINE_METRICS, SELECTION_METRIC, STEP_HZ
 from pctp_sumo.fileio import atomic_path
-from pctp_sumo.metrics.paired import PairedDifference, bootstrap_gap_change, paired_differences
+from pctp_sumo.metrics.intervals import MIN_RUNS, MIN_SEEDS, POWER
+from pctp_sumo.metrics.paired import (
+    BOOT_REPLICATES,
+    GapChange,
+    PairedDifference,
+    bootstrap_gap_change,
+    paired_differences,
+)
 from pctp_sumo.sweep import plots
 from pctp_sumo.sweep.result import CellResult
 from pctp_sumo.sweep.spec import PlanItem
@@ -60,9 +70,24 @@ def _subsets(df: pd.DataFrame) -> dict[str, pd.DataFrame]:
     return {"focal": df[df["is_focal"]], "all scored": df}
 
 
+SIGN = (
+    "Sign convention, everywhere in this report: A − B in % of B's mean on the same agents and seeds; "
+    "negative means A (PCTP, or the row's variant) has the lower error."
+)
+
+
+def _reading_fields(d: PairedDifference | GapChange) -> dict[str, Any]:
+    """The result's fields plus the reading: which interval, its bounds, and whether it is called."""
+    extra: dict[str, Any] = {"reading": str(d.reading), "read_low": d.read_low, "read_high": d.read_high}
+    if isinstance(d, PairedDifference):
+        extra |= {"pct_read_low": d.pct_read_low, "pct_read_high": d.pct_read_high}
+    return asdict(d) | {"unit": str(d.unit)} | extra | {"significant": d.significant}
+
+
 def _record(comparison: str, subset: str, h: float, a: str, b: str, res: dict[str, PairedDifference]):
     return [
-        {"comparison": comparison, "subset": subset, "horizon_s": h, "a": a, "b": b, "metric": m} | asdict(d)
+        {"comparison": comparison, "subset": subset, "horizon_s": h, "a": a, "b": b, "metric": m}
+        | _reading_fields(d)
         for m, d in res.items()
     ]
 
@@ -122,7 +147,7 @@ def gap_change_table(rows: dict[tuple[str, str, float], pd.DataFrame]) -> pd.Dat
             frames = [methods[k] for k in (("pctp", near), (base, near), ("pctp", far), (base, far))]
             for m in PAIRED_METRICS:
                 g = bootstrap_gap_change(*frames, m)
-                recs.append({"b": base, "near_s": near, "far_s": far, "metric": m} | asdict(g))
+                recs.append({"b": base, "near_s": near, "far_s": far, "metric": m} | _reading_fields(g))
     return pd.DataFrame.from_records(recs)
 
 
@@ -133,12 +158,13 @@ def _gap_change_section(gaps: pd.DataFrame) -> list[str]:
         "## Does PCTP's gap change with the horizon? (paired across horizons)",
         "",
         "PCTP − B in % of B at the shortest horizon and at a longer one, on the same focal agents and "
-        "seeds, and the change between them in percentage points with a bootstrap 95 % CI (each "
-        "replicate draws the same scenes and seeds for both horizons). Negative change: PCTP gains "
-        "on B as the horizon grows. **Bold**: the CI excludes 0.",
+        "seeds, and the change between them in percentage points (negative: PCTP gains on B as the "
+        "horizon grows), with its run-clustered bootstrap interval (each replicate draws the same runs "
+        "and seeds for both horizons), the t-interval of the per-seed changes, and the MDE. "
+        "**Bold**: significant (see the rule above).",
         "",
-        "| from → to | B | n (agents × seeds) |"
-        + "".join(f" {m}: near % → far %, change [95 % CI] |" for m in PAIRED_METRICS),
+        "| from → to | B | n: agents × runs × seeds |"
+        + "".join(f" {m}: near % → far %, change · runs · seeds · MDE |" for m in PAIRED_METRICS),
         "|---" * (3 + len(PAIRED_METRICS)) + "|",
     ]
     for (base, near, far), g in gaps.groupby(["b", "near_s", "far_s"], sort=False):
@@ -149,17 +175,13 @@ def _gap_change_section(gaps: pd.DataFrame) -> list[str]:
             if not np.isfinite(d["change"]):
                 cells.append("–")
                 continue
-            mark = "**" if d["ci_low"] > 0 or d["ci_high"] < 0 else ""
+            mark = "**" if d["significant"] else ""
             cells.append(
-                f"{d['near_pct']:+.1f} → {d['far_pct']:+.1f}, "
-                f"{mark}{d['change']:+.1f} [{d['ci_low']:+.1f}, {d['ci_high']:+.1f}]{mark}"
+                f"{d['near_pct']:+.1f} → {d['far_pct']:+.1f}, {mark}{d['change']:+.1f}{mark}"
+                + _intervals(d["ci_low"], d["ci_high"], d["seed_low"], d["seed_high"], d["mde"], d["reading"])
             )
         first = g.iloc[0]
-        lines.append(
-            f"| {near:g} s → {far:g} s | {base} | {int(first['rows'])} × {int(first['seeds'])} | "
-            + " | ".join(cells)
-            + " |"
-        )
+        lines.append(f"| {near:g} s → {far:g} s | {base} | {_n(first)} | " + " | ".join(cells) + " |")
     return [*lines, ""]
 
 
@@ -196,21 +218,37 @@ def convergence_table(items: Sequence[PlanItem], results: dict[str, CellResult])
     return pd.DataFrame.from_records(recs)
 
 
-def _ci(d: pd.Series, fmt: str = "{:+.1f}", col: str = "pct") -> str:
-    if not np.isfinite(d[col]):
-        return f"{d['diff']:+.3f} (B's mean is 0: no %)"
-    return f"{fmt.format(d[col])} [{fmt.format(d[col + '_low'])}, {fmt.format(d[col + '_high'])}]"
+def _bounds(lo: float, hi: float) -> str:
+    return f"[{lo:+.1f}, {hi:+.1f}]" if np.isfinite(lo) and np.isfinite(hi) else "[–]"
 
 
-def _mark(d: pd.Series) -> str:
-    return "**" if d["ci_low"] > 0 or d["ci_high"] < 0 else ""
+def _intervals(lo: float, hi: float, slo: float, shi: float, mde: float, reading: str) -> str:
+    """`` · runs [..] · seeds [..] · MDE x``, the interval the reading uses marked ◂."""
+    run, seed = (" ◂" if reading == "bootstrap" else ""), (" ◂" if reading == "seed" else "")
+    mde_s = f"{mde:.1f}" if np.isfinite(mde) else "–"
+    return f" · runs {_bounds(lo, hi)}{run} · seeds {_bounds(slo, shi)}{seed} · MDE {mde_s}"
+
+
+def _n(first: pd.Series) -> str:
+    unit = "runs" if first.get("unit", "run") == "run" else "scenes (no run ids)"
+    return f"{int(first['rows'])} × {int(first['clusters'])} {unit} × {int(first['seeds'])}"
+
+
+def _cell(d: pd.Series) -> str:
+    """A / B means, A − B in % of B (bold where significant), both intervals and the MDE."""
+    mark = "**" if d["significant"] else ""
+    if not np.isfinite(d["pct"]):
+        return f"{d['mean_a']:.3f} / {d['mean_b']:.3f}, {d['diff']:+.3f} (B's mean is 0: no %)"
+    return f"{d['mean_a']:.3f} / {d['mean_b']:.3f}, {mark}{d['pct']:+.1f}{mark}" + _intervals(
+        d["pct_low"], d["pct_high"], d["pct_seed_low"], d["pct_seed_high"], d["pct_mde"], d["reading"]
+    )
 
 
 def _diff_table(df: pd.DataFrame, by: str, by_title: str) -> list[str]:
-    """Markdown: a row per ``by`` value and baseline, a column per metric: A mean, B mean, and the
-    difference A − B in % of B with its CI (bold where the CI excludes 0)."""
-    head = f"| {by_title} | B | n (agents × seeds) |" + "".join(
-        f" {m}: A / B, A − B % [95 % CI] |" for m in PAIRED_METRICS
+    """Markdown: a row per ``by`` value and baseline, a column per metric: A mean, B mean, the
+    difference A − B in % of B, its run-clustered and seed-level intervals and the MDE."""
+    head = f"| {by_title} | B | n: agents × runs × seeds |" + "".join(
+        f" {m}: A / B, A − B % · runs · seeds · MDE |" for m in PAIRED_METRICS
     )
     lines = [head, "|---" * (3 + len(PAIRED_METRICS)) + "|"]
     for (key, base), g in df.groupby([by, "b"], sort=False):
@@ -223,13 +261,31 @@ def _diff_table(df: pd.DataFrame, by: str, by_title: str) -> list[str]:
             if m not in g.index or not np.isfinite(g.loc[m, "diff"]):
                 cells.append("–")
                 continue
-            d = g.loc[m]
-            cells.append(f"{d['mean_a']:.3f} / {d['mean_b']:.3f}, {_mark(d)}{_ci(d)}{_mark(d)}")
+            cells.append(_cell(g.loc[m]))
         shown = f"{key:g} s" if isinstance(key, float) else str(key)
-        lines.append(
-            f"| {shown} | {base} | {int(first['rows'])} × {int(first['seeds'])} | " + " | ".join(cells) + " |"
-        )
+        lines.append(f"| {shown} | {base} | {_n(first)} | " + " | ".join(cells) + " |")
     return lines
+
+
+def method_lines() -> list[str]:
+    """How the paired intervals are made and read (said once, before the first table)."""
+    return [
+        SIGN,
+        "",
+        "Each comparison pairs the two cells on the same agents and training seeds; all-scored rows "
+        "are first reduced to one per (simulation run, window, track), since the focal siblings of "
+        "one window share every input. Two 95 % intervals of A − B (in % of B) are shown: **runs**, "
+        f"a bootstrap ({BOOT_REPLICATES:,} replicates) that draws simulation runs (every scene of a "
+        "drawn run: the run is the unit of independence) and seeds with replacement, crossed, the "
+        "same draws for A and B; **seeds**, the t-interval over the per-seed gaps, mean ± "
+        "t(n − 1, 0.975) · sd / √n. The reading uses the wider of the two (marked ◂). MDE: the "
+        f"minimum detectable effect at {POWER:.0%} power from the per-seed spread, "
+        "(t(n − 1, 0.975) + t(n − 1, 0.80)) · sd / √n, in % of B: a gap smaller than it is too small "
+        "to see with this many seeds. A difference is called **significant** (bold) only when the "
+        f"interval the reading uses excludes 0 and at least {MIN_RUNS} simulation runs and "
+        f"{MIN_SEEDS} seeds stand behind it.",
+        "",
+    ]
 
 
 def paired_sections(
@@ -249,14 +305,7 @@ def paired_sections(
             with atomic_path(out / name) as tmp:
                 frame.to_csv(tmp, index=False, float_format="%.5f")
     main = table[table["comparison"] == "pctp vs baseline"]
-    lines = [
-        "## PCTP against each baseline: paired differences",
-        "",
-        "Per-agent differences A − B on the same test agents and training seeds (A = PCTP), as % of B's "
-        "mean, with a bootstrap 95 % CI over scenes and seeds (2,000 replicates, scenes and seeds "
-        "drawn with replacement). Negative: PCTP has the lower error. **Bold**: the CI excludes 0.",
-        "",
-    ]
+    lines = ["## PCTP against each baseline: paired differences", "", *method_lines()]
     if not main.empty:
         plots.paired_gain_vs_horizon(main, out / "paired_gain_vs_horizon.png", PAIRED_METRICS)
         lines += ["![paired gain vs horizon](paired_gain_vs_horizon.png)", ""]
@@ -327,15 +376,34 @@ def convergence_sections(items: Sequence[PlanItem], results: dict[str, CellResul
     return lines
 
 
+def _said(pct: float, lo: float, hi: float, reading: str, mde: float, unit: str = "%") -> str:
+    """``-5.1 % [-9.0, -1.2] (seed-level interval; MDE 4.0 %)``."""
+    which = "seed-level" if reading == "seed" else "run-clustered"
+    mde_s = f"; MDE {mde:.1f} {unit}" if np.isfinite(mde) else "; one seed: no seed-level interval or MDE"
+    return f"{pct:+.1f} {unit} {_bounds(lo, hi)} ({which} interval, the wider{mde_s})"
+
+
+def _verdict(significant: bool, lo: float, hi: float, lower: str, higher: str) -> str:
+    if significant:
+        return lower if hi < 0 else higher
+    if lo > 0 or hi < 0:
+        return (
+            f"the interval excludes 0, but fewer than {MIN_RUNS} runs or {MIN_SEEDS} seeds stand "
+            "behind it: not called"
+        )
+    return "the interval includes 0: no difference is resolved"
+
+
 def reading(
     table: pd.DataFrame, gaps: pd.DataFrame | None = None, metric: str = "brier_minFDE_6"
 ) -> list[str]:
-    """Plain statements read off the focal-agent CIs of PCTP − QCNet-style: a difference is called
-    only where its CI excludes zero; the study's target (PCTP ahead by ≥ 3 % at 6 s and by more at
-    12 s, CIs excluding 0) is checked as stated; whether the gap changes with the horizon is read
-    off the paired gap-change CIs (``gap_change_table``, one sentence per longer horizon) where there
-    are any. Each variant family in the table (schedules, ablations) gets one sentence against its
-    reference variant and one against QCNet-style."""
+    """Plain statements read off the focal-agent intervals of PCTP − QCNet-style, each with the wider
+    of its run-clustered and seed-level intervals: a difference is called only where it is
+    significant (that interval excludes zero, with enough runs and seeds); the study's target (PCTP ahead
+    by ≥ 3 % at 6 s and by more at 12 s) is checked as stated; whether the gap changes with the
+    horizon is read off the paired gap-change intervals (``gap_change_table``, one sentence per
+    longer horizon) where there are any. Each variant family in the table (schedules, ablations)
+    gets one sentence against its reference variant and one against QCNet-style."""
     if table.empty:
         return []
     main = table[
@@ -346,28 +414,29 @@ def reading(
     ].sort_values("horizon_s")
     out = []
     for d in main.itertuples():
-        ci = f"{d.pct:+.1f} % [{d.pct_low:+.1f}, {d.pct_high:+.1f}]"
-        if d.ci_high < 0:
-            verdict = "PCTP has the lower error"
-        elif d.ci_low > 0:
-            verdict = "the QCNet-style decoder has the lower error"
-        else:
-            verdict = "the CI includes 0: no difference is resolved"
-        out.append(f"At {d.horizon_s:g} s, PCTP − QCNet-style {metric} on focal agents is {ci}: {verdict}.")
+        said = _said(d.pct, d.pct_read_low, d.pct_read_high, d.reading, d.pct_mde)
+        verdict = _verdict(
+            d.significant, d.pct_read_low, d.pct_read_high,
+            "PCTP has the lower error", "the QCNet-style decoder has the lower error",
+        )  # fmt: skip
+        out.append(f"At {d.horizon_s:g} s, PCTP − QCNet-style {metric} on focal agents is {said}: {verdict}.")
     by_h = {d.horizon_s: d for d in main.itertuples()}
     if 6.0 in by_h and 12.0 in by_h:
         six, twelve = by_h[6.0], by_h[12.0]
-        met = six.pct_high <= -3.0 and twelve.pct_high < 0 and twelve.pct < six.pct
+        met = (
+            six.significant and six.pct_read_high <= -3.0 and twelve.significant
+            and twelve.pct_read_high < 0 and twelve.pct < six.pct
+        )  # fmt: skip
         out.append(
-            "Target (PCTP ahead by ≥ 3 % at 6 s with its CI, and by more at 12 s with a CI excluding 0): "
-            + ("met." if met else "not met.")
+            "Target (PCTP ahead by ≥ 3 % at 6 s with its interval, and by more at 12 s, both "
+            "significant): " + ("met." if met else "not met.")
         )
     trend = _trend_reading(gaps, metric)
     if trend:
         out += trend
-    elif 6.0 in by_h and 12.0 in by_h:  # no paired gap change: only whether the two CIs overlap
+    elif 6.0 in by_h and 12.0 in by_h:  # no paired gap change: only whether the two intervals overlap
         six, twelve = by_h[6.0], by_h[12.0]
-        overlap = not (twelve.pct_high < six.pct_low or six.pct_high < twelve.pct_low)
+        overlap = not (twelve.pct_read_high < six.pct_read_low or six.pct_read_high < twelve.pct_read_low)
         out.append(
             "The 6 s and 12 s intervals "
             + (
@@ -388,24 +457,26 @@ def _trend_reading(gaps: pd.DataFrame | None, metric: str) -> list[str]:
     g = gaps[(gaps["b"] == "qcnet") & (gaps["metric"] == metric) & np.isfinite(gaps["change"])]
     out = []
     for d in g.sort_values("far_s").to_dict("records"):
-        ci = f"{d['change']:+.1f} points [{d['ci_low']:+.1f}, {d['ci_high']:+.1f}]"
-        if d["ci_high"] < 0:
-            verdict = "PCTP gains on the QCNet-style decoder as the horizon grows"
-        elif d["ci_low"] > 0:
-            verdict = "PCTP falls further behind the QCNet-style decoder as the horizon grows"
-        else:
-            verdict = "the CI includes 0: no change of the gap with the horizon is resolved"
+        said = _said(d["change"], d["read_low"], d["read_high"], d["reading"], d["mde"], "points")
+        verdict = _verdict(
+            d["significant"], d["read_low"], d["read_high"],
+            "PCTP gains on the QCNet-style decoder as the horizon grows",
+            "PCTP falls further behind the QCNet-style decoder as the horizon grows",
+        )  # fmt: skip
+        if not d["significant"]:
+            widest = max(abs(d["read_low"]), abs(d["read_high"]))
+            verdict += f"; a change of up to about {widest:.0f} points is not excluded"
         out.append(
             f"From {d['near_s']:g} s to {d['far_s']:g} s (paired on the same agents), PCTP's gap moves "
-            f"from {d['near_pct']:+.1f} % to {d['far_pct']:+.1f} %, a change of {ci}: {verdict}."
+            f"from {d['near_pct']:+.1f} % to {d['far_pct']:+.1f} %, a change of {said}: {verdict}."
         )
     return out
 
 
 def _family_reading(table: pd.DataFrame, family: str, metric: str) -> list[str]:
-    """Which variants of a family are lower / higher than its reference variant (the one its others
-    are compared with in ``paired_table``) and than QCNet-style, by CIs that exclude 0 (focal agents,
-    ``metric``); the rest are listed as not resolved."""
+    """Which variants of a family are significantly lower / higher than its reference variant (the
+    one its others are compared with in ``paired_table``) and than QCNet-style (focal agents,
+    ``metric``, the wider interval); the rest are listed as not resolved."""
     fam = table[(table["comparison"] == family) & (table["subset"] == "focal") & (table["metric"] == metric)]
     refs = [b for b in dict.fromkeys(fam["b"]) if b != "qcnet"]
     if not refs:
@@ -418,8 +489,16 @@ def _family_reading(table: pd.DataFrame, family: str, metric: str) -> list[str]:
         h = ", ".join(f"{x:g} s" for x in sorted(set(rows["horizon_s"])))
         groups: dict[str, list[str]] = {"lower error": [], "higher error": [], "not resolved": []}
         for d in rows.itertuples():
-            key = "lower error" if d.ci_high < 0 else "higher error" if d.ci_low > 0 else "not resolved"
-            groups[key].append(f"`{d.a}` {d.pct:+.1f} % [{d.pct_low:+.1f}, {d.pct_high:+.1f}]")
+            key = (
+                "not resolved"
+                if not d.significant
+                else "lower error"
+                if d.pct_read_high < 0
+                else "higher error"
+            )
+            groups[key].append(
+                f"`{d.a}` {d.pct:+.1f} % {_bounds(d.pct_read_low, d.pct_read_high)} ({d.reading})"
+            )
         said = "; ".join(f"{k}: {', '.join(v)}" for k, v in groups.items() if v)
         out.append(f"{family.capitalize()} at {h} against {name} ({metric}, focal agents): {said}.")
     return out

@@ -106,14 +106,16 @@ def metric_vs_cut(cuts: pd.DataFrame, path: Path, metric: str = "minFDE_6") -> P
 
 
 def paired_gain_vs_horizon(table: pd.DataFrame, path: Path, metrics: Sequence[str] = MAIN_METRICS) -> Path:
-    """PCTP's paired gain over each baseline (−(A − B) in % of B; positive = PCTP lower error) against
-    the horizon, with the bootstrap 95 % CI as error bars; solid: focal agents, dashed: all scored."""
+    """PCTP − each baseline (A − B in % of B; negative = PCTP lower error, the report's one sign
+    convention) against the horizon, with the interval the reading uses (the wider of the
+    run-clustered and seed-level ones, columns ``pct_read_*``) as error bars; solid: focal agents,
+    dashed: all scored."""
     fig, axes = plt.subplots(1, len(metrics), figsize=(5.0 * len(metrics), 3.8))
     for ax, m in zip(np.atleast_1d(axes), metrics):
         sub = table[table["metric"] == m]
         for (base, subset), g in sub.groupby(["b", "subset"], sort=False):
             g = g.sort_values("horizon_s")
-            gain, lo, hi = -g["pct"], -g["pct_high"], -g["pct_low"]
+            gain, lo, hi = g["pct"], g["pct_read_low"], g["pct_read_high"]
             shift = 0.08 if subset == "focal" else -0.08  # side by side, not on top of each other
             ax.errorbar(
                 g["horizon_s"] + shift,
@@ -126,12 +128,12 @@ def paired_gain_vs_horizon(table: pd.DataFrame, path: Path, metrics: Sequence[st
             )
         ax.axhline(0.0, color="black", lw=0.8)
         ax.set_xlabel("horizon (s)")
-        ax.set_ylabel(f"PCTP gain in {LABELS.get(m, m).replace(' (m)', '')} (%)")
+        ax.set_ylabel(f"PCTP − B in {LABELS.get(m, m).replace(' (m)', '')} (% of B)")
         ax.grid(alpha=0.3)
     np.atleast_1d(axes)[0].legend(fontsize=7)
     fig.suptitle(
-        "PCTP's paired gain over each baseline, bootstrap 95 % CI over scenes and seeds "
-        "(positive = PCTP better)"
+        "PCTP − each baseline, paired, with the wider of the run-clustered and seed-level 95 % "
+        "intervals (negative = PCTP better)"
     )
     fig.tight_layout()
     return _save(fig, path)
