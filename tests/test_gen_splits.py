@@ -126,3 +126,10 @@ def test_shipped_recipes_plan_independent_scored_splits_and_the_same_train(
     train = [(t.run_id, t.seed, t.quota, t.network) for t in tasks if t.split == "train"]
     assert train == [(t.run_id, t.seed, t.quota, t.network) for t in old_tasks if t.split == "train"]
     assert recipe.split_digest("train") == before.digest()
+
+
+def test_scaling_counts_keeps_the_old_split_and_gives_dev_its_share() -> None:
+    old = SplitCounts(400, 50, 50)
+    assert old.scaled(3) == SplitCounts(1, 1, 1) and old.scaled(500) == old and old.scaled(6).dev == 0
+    new = SplitCounts(400, 50, 50, 50)
+    assert new.scaled(6) == SplitCounts(3, 1, 1, 1) and new.scaled(1100) == SplitCounts(800, 100, 100, 100)

@@ -56,10 +56,11 @@ class SplitCounts:
         if total < 1:
             raise PctpError(f"--scenarios must be >= 1, got {total}")
         ev = {s: round(total * getattr(self, s) / self.total) if getattr(self, s) else 0 for s in EVAL_SPLITS}
-        if total >= len(EVAL_SPLITS) + 1:
+        if total >= 1 + sum(1 for s in EVAL_SPLITS if getattr(self, s)):
             ev = {s: max(n, 1 if getattr(self, s) else 0) for s, n in ev.items()}
         train = max(total - sum(ev.values()), 0)
-        return SplitCounts(train, ev["val"], ev["test"], ev["dev"])
+        test = max(total - train - ev["val"] - ev["dev"], 0)  # test absorbs any rounding excess
+        return SplitCounts(train, ev["val"], test, ev["dev"])
 
 
 @dataclass(frozen=True)
