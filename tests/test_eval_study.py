@@ -8,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -103,6 +104,29 @@ def test_report_pairs_methods_on_the_same_scenes_and_seeds(study: dict[str, Path
     assert (study["report"] / "learning_curves.png").read_bytes()[:4] == b"\x89PNG"
     assert (study["report"] / "datasheet" / "datasheet.md").is_file()
     assert json.loads((study["cells"] / "sweep_log.json").read_text())["invocations"][0]["cells_run"] == 7
+
+
+def test_report_only_rebuilds_the_report_from_its_archive_without_the_cache(
+    study: dict[str, Path], tmp_path: Path
+) -> None:
+    # a fresh clone: the report folder as committed, no cell folders; the rebuilt report is the same
+    report = study["report"]
+    assert (report / "cell_rows.parquet").stat().st_size > 0 and (report / "cells.json").is_file()
+    rows = pd.read_parquet(report / "cell_rows.parquet")
+    assert rows["cell"].nunique() == 7 and {"run_id", "window_start"} <= set(rows.columns)
+    clone = tmp_path / "report"
+    shutil.copytree(report, clone)
+    (clone / "report.md").unlink()
+    (clone / "paired.csv").unlink()
+    away = study["cells"].with_name("cells-away")
+    study["cells"].rename(away)
+    try:
+        assert main(["sweep", str(study["spec"]), "--out", str(clone), "--report-only", "--quiet"]) == 0
+    finally:
+        away.rename(study["cells"])
+    for name in ("report.md", "paired.csv", "gap_change.csv", "cell_rows.parquet", "cells.json"):
+        if (report / name).is_file():
+            assert (clone / name).read_bytes() == (report / name).read_bytes(), name
 
 
 @pytest.mark.parametrize(

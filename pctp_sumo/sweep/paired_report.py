@@ -15,7 +15,7 @@ horizons on the same agents), ``convergence.csv``, ``paired_gain_vs_horizon.png`
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -54,14 +54,27 @@ BEHAVIOUR_GROUPS = {
 LATE_SHARE = 0.2  # "settled": the val metric moves < 2 % over the last 20 % of the steps
 
 
-def load_rows(items: Sequence[PlanItem], runs: Path) -> dict[tuple[str, str, float], pd.DataFrame]:
-    """(family, label, horizon_s) → every seed's rows (a ``seed`` column added); cells without a
-    ``rows.parquet`` (unfinished, or made before it existed) are left out."""
-    frames: dict[tuple[str, str, float], list[pd.DataFrame]] = {}
+def cached_rows(items: Sequence[PlanItem], runs: Path) -> dict[str, pd.DataFrame]:
+    """Cell key → its ``rows.parquet`` in the sweep's cell folders (cells without one, unfinished or
+    made before it existed, are left out)."""
+    out = {}
     for it in items:
         path = runs / it.cell.key / CELL_ROWS_FILE
-        if path.is_file():
-            df = pd.read_parquet(path).assign(seed=it.cell.seed)
+        if it.cell.key not in out and path.is_file():
+            out[it.cell.key] = pd.read_parquet(path)
+    return out
+
+
+def load_rows(
+    items: Sequence[PlanItem], runs: Path | Mapping[str, pd.DataFrame]
+) -> dict[tuple[str, str, float], pd.DataFrame]:
+    """(family, label, horizon_s) → every seed's rows (a ``seed`` column added), from the cell
+    folders under ``runs`` or from a mapping cell key → rows (a report's archive)."""
+    by_key = cached_rows(items, runs) if isinstance(runs, Path) else runs
+    frames: dict[tuple[str, str, float], list[pd.DataFrame]] = {}
+    for it in items:
+        if it.cell.key in by_key:
+            df = by_key[it.cell.key].assign(seed=it.cell.seed)
             frames.setdefault((it.family, it.label, it.cell.horizon / STEP_HZ), []).append(df)
     return {k: pd.concat(v, ignore_index=True) for k, v in frames.items()}
 
@@ -289,11 +302,15 @@ def method_lines() -> list[str]:
 
 
 def paired_sections(
-    items: Sequence[PlanItem], results: dict[str, CellResult], runs: Path, out: Path, reference: str
+    items: Sequence[PlanItem],
+    results: dict[str, CellResult],
+    cell_rows: Mapping[str, pd.DataFrame],
+    out: Path,
+    reference: str,
 ) -> tuple[list[str], pd.DataFrame, pd.DataFrame]:
     """The markdown of the paired sections, the paired table and the gap-change table (both empty
-    without any rows file)."""
-    rows = load_rows(items, runs)
+    without any rows); ``cell_rows``: cell key → its per-agent rows."""
+    rows = load_rows(items, cell_rows)
     if not rows:
         return [], pd.DataFrame(), pd.DataFrame()
     table = paired_table(rows, reference)

@@ -30,8 +30,14 @@ from pctp_sumo.constants import HEADLINE_METRICS, STEP_HZ, SWEEP_LOG_FILE
 from pctp_sumo.evaluation.run_eval import CONVENTIONS
 from pctp_sumo.fileio import atomic_path, atomic_write
 from pctp_sumo.metrics import metric_columns
-from pctp_sumo.sweep import plots
-from pctp_sumo.sweep.paired_report import PAIRED_METRICS, convergence_sections, paired_sections, reading
+from pctp_sumo.sweep import archive, plots
+from pctp_sumo.sweep.paired_report import (
+    PAIRED_METRICS,
+    cached_rows,
+    convergence_sections,
+    paired_sections,
+    reading,
+)
 from pctp_sumo.sweep.result import CellResult
 from pctp_sumo.sweep.spec import PlanItem, SweepSpec, schedule_label
 
@@ -288,9 +294,10 @@ def write_report(
             with atomic_path(out / name) as tmp:
                 frame.to_csv(tmp, index=False, float_format="%.6f")
     sections: list[str] = []
+    cell_rows = _archived_rows(items, results, out, runs)
     paired_lines, paired, gaps = (
-        paired_sections(items, results, runs, out, _reference_label(spec))
-        if runs is not None
+        paired_sections(items, results, cell_rows, out, _reference_label(spec))
+        if cell_rows
         else ([], None, None)
     )
     for build in (
@@ -313,6 +320,24 @@ def write_report(
     ):
         sections += build(r)
     return atomic_write(out / "report.md", "\n".join(sections))
+
+
+def _archived_rows(
+    items: Sequence[PlanItem], results: dict[str, CellResult], out: Path, runs: Path | None
+) -> dict[str, pd.DataFrame]:
+    """The reported cells' rows, archived into the report (``pctp_sumo.sweep.archive``) and read
+    back from it: the cache's rows where it has a cell, the archive's where it does not; with the
+    cells' ``metrics.json`` and the invocation log beside them."""
+    keys = {it.cell.key for it in items} & set(results)
+    archived = {k: v for k, v in archive.read_rows(out).items() if k in keys}
+    cached = {k: v for k, v in cached_rows(items, runs).items() if k in keys} if runs is not None else {}
+    merged = archived | cached
+    if not merged:
+        return {}
+    archive.write_rows(out, merged)
+    log = runs / SWEEP_LOG_FILE if runs is not None else None
+    archive.write_cells(out, {k: results[k] for k in keys}, log)
+    return archive.read_rows(out)
 
 
 def _reference_label(spec: SweepSpec) -> str:
@@ -587,7 +612,9 @@ def _compute_section(r: _Report) -> list[str]:
         f"{eval_s / 3600:.2f} h scoring (one process each; {r.spec.workers} ran side by side)."
     )
     log = r.runs / SWEEP_LOG_FILE if r.runs is not None else None
-    if log is not None and log.is_file():
+    if log is None or not log.is_file():
+        log = r.out / SWEEP_LOG_FILE  # the report's archived copy (a fresh clone)
+    if log.is_file():
         runs = json.loads(log.read_text()).get("invocations", [])
         wall = sum(x["wall_seconds"] for x in runs)
         lines.append(

@@ -14,7 +14,9 @@ Each cell lives in ``<runs>/<key>/`` (``run/`` is the training run, ``metrics.js
 ``runs`` defaults to ``$PCTP_SUMO_CACHE/sweeps/<spec name>``, by default ``~/.cache/pctp-sumo/sweeps/``,
 outside the checkout, so a fresh clone resumes the same cells), the report in ``<out>``
 (default ``eval/reports/<spec name>`` beside the spec). A rerun skips finished cells and resumes an
-interrupted one; ``--report-only`` rebuilds the report from the finished cells. Paths in the spec are
+interrupted one; ``--report-only`` rebuilds the report from the finished cells, or, where the
+cells' folders are absent (a fresh clone), from the rows and metrics archived in the report folder
+(``pctp_sumo.sweep.archive``). Paths in the spec are
 relative to the current directory.
 
 A finished cell also keeps ``rows.parquet``: the K = 6 metrics of every scored agent of the scored
@@ -55,6 +57,7 @@ from pctp_sumo.fileio import atomic_path, atomic_write, cache_dir
 from pctp_sumo.metrics import MetricsRecord, score_predictions
 from pctp_sumo.overrides import Override
 from pctp_sumo.resources import SPEC, resolve
+from pctp_sumo.sweep import archive
 from pctp_sumo.sweep.result import CellResult, read_cell_result, write_cell_result
 from pctp_sumo.sweep.spec import Cell, SweepSpec, cell_config, load_spec, plan, steps
 
@@ -401,12 +404,18 @@ def run_sweep(
     results: dict[str, CellResult] = {}
     failed: dict[str, str] = {}
     if only_report:
+        archived = archive.read_cells(out)  # the report's own copy: a fresh clone has no cache
         for key in cells:
             f = runs / key / METRICS_FILE
             if f.is_file():
                 results[key] = read_cell_result(f)
+            elif key in archived:
+                results[key] = archived[key]
         if not results:
-            raise PctpError(f"{runs}: no finished cells to report on; run the sweep first")
+            raise PctpError(
+                f"{runs}: no finished cells to report on, and {out} holds no archived cells; "
+                "run the sweep first"
+            )
     else:
         data = ensure_data(spec, spec_path, progress)
         started, t0 = time.strftime("%Y-%m-%dT%H:%M:%S"), time.perf_counter()
