@@ -133,3 +133,15 @@ def test_scaling_counts_keeps_the_old_split_and_gives_dev_its_share() -> None:
     assert old.scaled(3) == SplitCounts(1, 1, 1) and old.scaled(500) == old and old.scaled(6).dev == 0
     new = SplitCounts(400, 50, 50, 50)
     assert new.scaled(6) == SplitCounts(3, 1, 1, 1) and new.scaled(1100) == SplitCounts(800, 100, 100, 100)
+
+
+@pytest.mark.parametrize(
+    ("recipe_path", "digest"),
+    [(REPO / "datasets" / "long12s.toml", "15e4acb9e6dfdf1c"), (None, "6ab99cafc92e8f17")],
+)
+def test_train_ids_keep_the_hash_they_had_before_later_settings(recipe_path, digest: str) -> None:
+    # the hash in every train scenario id of the shipped recipes, as it was before [splits], dev and
+    # shipped routes existed: a change here changes the train split's bytes (and breaks checkpoints'
+    # link to their data)
+    recipe, _ = load_recipe(recipe_path)
+    assert recipe.split_digest("train") == digest

@@ -179,14 +179,13 @@ class DatasetRecipe:
         return self.shipped_routes.get(network, ShippedRoutes())
 
     def digest(self) -> str:
-        """A short content hash of the whole recipe (the dataset folder's marker); a recipe without
-        ``splits`` or a dev count hashes as it did before they existed."""
+        """A short content hash of the whole recipe (the dataset folder's marker); settings added
+        after the first datasets (``LATER_SETTINGS``) count only where they are set, so a recipe
+        that leaves them empty hashes as it did before they existed."""
         data = to_dict(self)
-        if not data["splits"]:
-            del data["splits"]
         if not data["scenarios"]["dev"]:
             del data["scenarios"]["dev"]
-        return _hash(data)
+        return _hash(_without_empty_later(data))
 
     def split_digest(self, split: str) -> str:
         """The hash in ``split``'s scenario ids: the recipe-wide settings (without ``splits`` and the
@@ -195,8 +194,18 @@ class DatasetRecipe:
         wide = to_dict(self)
         del wide["splits"]
         del wide["scenarios"]["dev"]
+        wide = _without_empty_later(wide)
         own = self.splits.get(split)
         return _hash(wide if own is None else {**wide, "split": split, "own": to_dict(own)})
+
+
+# Recipe settings added after datasets existed: left out of the hashes while empty, so that adding
+# them changed no dataset's ids or bytes.
+LATER_SETTINGS: Final = ("splits", "shipped_routes")
+
+
+def _without_empty_later(data: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in data.items() if not (k in LATER_SETTINGS and not v)}
 
 
 def _hash(data: Any) -> str:
