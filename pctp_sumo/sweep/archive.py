@@ -69,7 +69,8 @@ def read_rows(out: Path) -> dict[str, pd.DataFrame]:
 
 def write_cells(out: Path, results: Mapping[str, CellResult], log: Path | None) -> None:
     """The cells' ``metrics.json`` contents (key order) and, if there is one, the invocation log."""
-    data = {k: results[k].to_json() for k in sorted(results)}
+    # through from_json once, as a fresh clone reads them back, so that both write the same bytes
+    data = {k: CellResult.from_json(json_ready(results[k].to_json()), k).to_json() for k in sorted(results)}
     atomic_write(out / CELLS_FILE, json.dumps(json_ready(data), indent=1))
     if log is not None and log.is_file():
         atomic_write(out / SWEEP_LOG_FILE, log.read_text())
