@@ -145,3 +145,14 @@ def test_train_ids_keep_the_hash_they_had_before_later_settings(recipe_path, dig
     # link to their data)
     recipe, _ = load_recipe(recipe_path)
     assert recipe.split_digest("train") == digest
+
+
+def test_a_sweep_scores_the_split_its_spec_names(tmp_path: Path) -> None:
+    from pctp_sumo.sweep.spec import load_spec
+
+    base = '[data]\npath = "d"\n'
+    (tmp_path / "dev.toml").write_text('split = "dev"\n' + base)
+    assert load_spec(tmp_path / "dev.toml").split == "dev"
+    (tmp_path / "bad.toml").write_text('split = "tset"\n' + base)
+    with pytest.raises(PctpError, match="split"):
+        load_spec(tmp_path / "bad.toml")
