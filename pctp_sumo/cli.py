@@ -22,6 +22,7 @@ import typing
 from pathlib import Path
 
 from pctp_sumo import __version__
+from pctp_sumo.constants import STEP_HZ
 from pctp_sumo.errors import PctpError
 from pctp_sumo.overrides import Override, parse_overrides, shortcut_overrides
 
@@ -74,6 +75,19 @@ def _overrides(args: argparse.Namespace, sweep: bool = False) -> list[Override]:
     return parse_overrides(args.set or []) + shortcut_overrides(pairs)
 
 
+def _seconds(text: str) -> int:
+    """``--horizon SECONDS`` as 0.1 s steps; a value that is not a positive whole number of steps is
+    an argparse error (one line, exit 2)."""
+    try:
+        seconds = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    steps = round(seconds * STEP_HZ)
+    if steps < 1 or abs(seconds * STEP_HZ - steps) > 1e-9:
+        raise argparse.ArgumentTypeError(f"{text} s is not a positive whole number of 0.1 s steps")
+    return steps
+
+
 def _cmd_train(args: argparse.Namespace) -> None:
     from pctp_sumo.training import train
     from pctp_sumo.training.summary import run_summary
@@ -83,7 +97,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
         data=args.data,
         config=args.config,
         out=args.out,
-        horizon=args.horizon,
+        horizon=args.horizon_steps if args.horizon_steps is not None else args.horizon,
         device=_device(args),
         seed=args.seed,
         resume=args.resume,
@@ -199,7 +213,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="a preset name or a TOML file (default: small; with --resume: the run's)",
     )
     p.add_argument("--out", type=_path, required=True, help="run folder")
-    p.add_argument("--horizon", type=int, default=None, help="future steps to predict")
+    h = p.add_mutually_exclusive_group()
+    h.add_argument(
+        "--horizon",
+        type=_seconds,
+        default=None,
+        metavar="SECONDS",
+        help="seconds of future to predict, whole 0.1 s steps (default: all recorded)",
+    )
+    h.add_argument("--horizon-steps", type=int, default=None, metavar="STEPS", help="the same in 0.1 s steps")
     p.add_argument("--device", default="auto", help=DEVICE_HELP)
     p.add_argument("--seed", type=int, default=None)
     p.add_argument(

@@ -491,7 +491,7 @@ FAULTS: list[Fault] = [
     ),
     Fault(
         "train horizon beyond the data",
-        lambda c: _train(c, "--horizon", "80"),
+        lambda c: _train(c, "--horizon-steps", "80"),
         r"horizon 80 exceeds the 60 recorded",
         no_run,
     ),
@@ -584,7 +584,7 @@ FAULTS: list[Fault] = [
     ),
     Fault(
         "train resume other horizon",
-        lambda c: _train(c, "--resume", "--horizon", "30", out=c.copy_run(c.world.pctp), config=None),
+        lambda c: _train(c, "--resume", "--horizon-steps", "30", out=c.copy_run(c.world.pctp), config=None),
         r"config\.json: --resume with horizon 30, the run has 60",
         run_unchanged,
     ),

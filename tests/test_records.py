@@ -76,3 +76,27 @@ def test_a_cell_result_round_trips_and_a_damaged_one_names_its_file(tmp_path: Pa
     path.write_text('{"key": "k", "by_horizon_s": {"1": [1, 2]}}')
     with pytest.raises(PctpError, match="metrics.json: not a metrics.json.*delete it to redo"):
         read_cell_result(path)
+
+
+def test_a_runs_config_json_is_written_and_read_through_one_type(tmp_path: Path) -> None:
+    from pctp_sumo.training.config import resolve_config
+    from pctp_sumo.training.runinfo import RunRecord, read_run_info, write_run_info
+
+    run = resolve_config("tiny", horizon=30, seed=3)
+    record = RunRecord(
+        horizon=30,
+        num_history=50,
+        seed=3,
+        data=str(tmp_path / "data"),
+        data_caches={"train": "a", "val": "b"},
+        precision_used="fp32",
+        num_parameters=7,
+        versions={"torch": "x"},
+        command="pctp-sumo train",
+    )
+    written = write_run_info(tmp_path, run, record)
+    back = read_run_info(tmp_path)
+    assert back == written and back.run.train.horizon == back.horizon == 30
+    assert back.data == tmp_path / "data" and back.method == run.model.method
+    raw = json.loads((tmp_path / "config.json").read_text())
+    assert raw["train"]["horizon"] == raw["horizon"] == 30 and raw["precision_used"] == "fp32"

@@ -49,7 +49,7 @@ class TrainConfig:
     # own norm scale, whatever the horizon and loss weights make it; grad_clip is then not used.
     grad_clip_quantile: float = 0.0
     seed: int = 2023
-    horizon: int | None = None  # future steps to predict; None = all recorded (60 for AV2)
+    horizon: int | None = None  # future 0.1 s steps; None = all recorded (a run writes back its own)
     num_history: int = AV2_HISTORY_STEPS  # observed steps; the feature cache is per history length
     val_split: str = "val"
     val_batch_size: int = 32

@@ -13,6 +13,7 @@ Methods with no weights (``cv``) are evaluated once and checkpointed, not fitted
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import os
@@ -122,6 +123,9 @@ def _train(
 
     train_set, val_set = _open_data(data, run, info, progress and info.is_main)
     horizon = resolve_horizon(data, t, train_set, val_set)
+    # Resolved once: from here on the run's config carries its horizon, and config.json records it.
+    run = dataclasses.replace(run, train=dataclasses.replace(t, horizon=horizon))
+    t = run.train
     if resume:
         check_resume(out, data, horizon, [train_set, val_set])
     # --resume of a run stopped before its first checkpoint: it starts again from step 0

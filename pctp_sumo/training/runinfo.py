@@ -1,28 +1,34 @@
-"""``RUN/config.json`` as a typed ``RunInfo``: the one place that reads a run folder's record.
+"""``RUN/config.json`` as one type, ``RunInfo``: written once when a run starts and read back by
+everything that later needs it (resume, eval, viz, sweep).
 
-``pctp-sumo train`` writes config.json when a run starts: the resolved ``RunConfig`` (``model``,
-``train``, ``preset``) plus what the run was made from (dataset path and its feature-cache names,
-horizon, history length, seed, process count, versions, command line). Everything that later needs
-it (resume, eval, viz, sweep) goes through ``read_run_info``, so a missing, unreadable, edited or
-garbage file is one ``PctpError`` naming it, never a ``KeyError`` deep in the caller.
+The file holds the resolved ``RunConfig`` (``model``, ``train`` with the horizon in 0.1 s steps,
+``preset``) and the ``RunRecord``: what the run was made from and on (dataset path and its
+feature-cache names, horizon, history length, seed, process count, device, precision, versions,
+command line). ``write_run_info`` and ``read_run_info`` are the only writer and reader, so a
+missing, unreadable, edited or garbage file is one ``PctpError`` naming it, never a ``KeyError``
+deep in a caller.
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import Any
 
-from pctp_sumo.config import load_dataclass
+from pctp_sumo.config import load_dataclass, to_dict
 from pctp_sumo.constants import BEST_CHECKPOINT, CHECKPOINT_DIR, LAST_CHECKPOINT, RUN_CONFIG_FILE
 from pctp_sumo.errors import PctpError
-from pctp_sumo.fileio import read_text
+from pctp_sumo.fileio import atomic_write, read_text
 from pctp_sumo.training.config import RunConfig, run_config_from_dict
 
 
 @dataclass(frozen=True)
-class _Record:
-    """config.json's keys besides the RunConfig (types checked by ``load_dataclass``)."""
+class RunRecord:
+    """config.json's keys besides the RunConfig. ``horizon``/``num_history`` in 0.1 s steps;
+    ``data``: the dataset folder (absolute); ``data_caches``: split → feature-cache folder name (a
+    key over the scenario files, so a changed dataset is noticed on resume); ``precision_used``: what
+    ``train.precision`` resolved to on ``device``."""
 
     horizon: int
     num_history: int
@@ -31,9 +37,11 @@ class _Record:
     data_caches: dict[str, str] = field(default_factory=dict)
     world_size: int = 1
     device: str = "cpu"
+    precision_used: str = ""
     num_parameters: int = 0
     versions: dict[str, str] = field(default_factory=dict)
     command: str = ""
+    resumed: tuple[dict[str, Any], ...] = ()  # per extending resume: train setting → [before, after]
 
     def __post_init__(self) -> None:
         if self.horizon < 1 or self.num_history < 1:
@@ -41,24 +49,16 @@ class _Record:
 
 
 _RUN_KEYS = ("model", "train", "preset")
+_REQUIRED = ("model", "horizon", "num_history", "seed")
 
 
 @dataclass(frozen=True)
 class RunInfo:
-    """A run folder's config.json, typed. ``path`` is the file it was read from."""
+    """A run folder's config.json, typed. ``path`` is the file it was read from or written to."""
 
     path: Path
     run: RunConfig
-    horizon: int
-    num_history: int
-    seed: int
-    data: Path | None
-    data_caches: dict[str, str]
-    world_size: int
-    device: str
-    num_parameters: int
-    versions: dict[str, str]
-    command: str
+    record: RunRecord
 
     @property
     def run_dir(self) -> Path:
@@ -68,9 +68,52 @@ class RunInfo:
     def method(self) -> str:
         return self.run.model.method
 
+    @property
+    def horizon(self) -> int:
+        return self.record.horizon
+
+    @property
+    def num_history(self) -> int:
+        return self.record.num_history
+
+    @property
+    def seed(self) -> int:
+        return self.record.seed
+
+    @property
+    def data(self) -> Path | None:
+        return Path(self.record.data) if self.record.data else None
+
+    @property
+    def data_caches(self) -> dict[str, str]:
+        return self.record.data_caches
+
+    @property
+    def world_size(self) -> int:
+        return self.record.world_size
+
+    @property
+    def device(self) -> str:
+        return self.record.device
+
+    @property
+    def num_parameters(self) -> int:
+        return self.record.num_parameters
+
+    @property
+    def versions(self) -> dict[str, str]:
+        return self.record.versions
+
+    @property
+    def command(self) -> str:
+        return self.record.command
+
     def checkpoint(self, which: str = "best") -> Path:
         """Path of the run's best (or last) checkpoint; PctpError if the run has none."""
         return checkpoint_path(self.run_dir, which)
+
+    def to_json(self) -> dict:
+        return {**to_dict(self.run), **to_dict(self.record)}
 
 
 def run_config_path(run_dir: str | Path) -> Path:
@@ -90,6 +133,13 @@ def checkpoint_path(run_dir: str | Path, which: str = "best") -> Path:
     return path
 
 
+def write_run_info(run_dir: str | Path, run: RunConfig, record: RunRecord) -> RunInfo:
+    """Write ``RUN/config.json`` (atomically, flushed to disk) and return it as read back."""
+    info = RunInfo(run_config_path(run_dir), run, record)
+    atomic_write(info.path, (json.dumps(info.to_json(), indent=2) + "\n").encode(), fsync=True)
+    return info
+
+
 def read_run_info(run_dir: str | Path) -> RunInfo:
     """Read and check ``RUN/config.json``. Keys written by newer versions are ignored; a missing
     required key, a wrong type or an unknown model/train setting is a PctpError naming the file."""
@@ -106,23 +156,10 @@ def read_run_info(run_dir: str | Path) -> RunInfo:
     if not isinstance(data, dict):
         raise PctpError(f"{path}: must hold a JSON object, got {type(data).__name__}")
     source = str(path)
-    missing = [k for k in ("model", "horizon", "num_history", "seed") if k not in data]
-    if missing:
-        raise PctpError(f"{path}: missing key {missing[0]!r}; not a config.json written by `pctp-sumo train`")
+    absent = [k for k in _REQUIRED if k not in data]
+    if absent:
+        raise PctpError(f"{path}: missing key {absent[0]!r}; not a config.json written by `pctp-sumo train`")
     run = run_config_from_dict({k: data[k] for k in _RUN_KEYS if k in data}, source)
-    record_keys = set(_Record.__dataclass_fields__)
-    rec = load_dataclass(_Record, {k: v for k, v in data.items() if k in record_keys}, source)
-    return RunInfo(
-        path=path,
-        run=run,
-        horizon=rec.horizon,
-        num_history=rec.num_history,
-        seed=rec.seed,
-        data=Path(rec.data) if rec.data else None,
-        data_caches=rec.data_caches,
-        world_size=rec.world_size,
-        device=rec.device,
-        num_parameters=rec.num_parameters,
-        versions=rec.versions,
-        command=rec.command,
-    )
+    record_keys = {f.name for f in fields(RunRecord)}
+    record = load_dataclass(RunRecord, {k: v for k, v in data.items() if k in record_keys}, source)
+    return RunInfo(path=path, run=run, record=record)

@@ -4,7 +4,6 @@ and ``config.json`` (read back by ``pctp_sumo.training.runinfo``)."""
 from __future__ import annotations
 
 import dataclasses
-import json
 import platform
 import sys
 from collections.abc import Sequence
@@ -20,10 +19,10 @@ from pctp_sumo.data.cache import SceneCache
 from pctp_sumo.errors import PctpError
 from pctp_sumo.overrides import Override
 from pctp_sumo.training import distributed as D
-from pctp_sumo.training.checkpoint import LAST, write_json
+from pctp_sumo.training.checkpoint import LAST
 from pctp_sumo.training.config import RunConfig, TrainConfig, resumed_config
 from pctp_sumo.training.precision import check_precision, resolve_precision
-from pctp_sumo.training.runinfo import read_run_info
+from pctp_sumo.training.runinfo import RunRecord, read_run_info, write_run_info
 
 
 def versions() -> dict[str, str]:
@@ -86,14 +85,14 @@ def resume_config(
 def record_resume(out: Path, run: RunConfig) -> None:
     """Make ``config.json``'s train settings the ones the run now continues under (an extension
     changes epochs or steps), each change listed under ``resumed`` as [before, after]."""
-    path = out / RUN_CONFIG_FILE
-    saved = json.loads(path.read_text())
-    now = to_dict(run.train)
-    changed = [k for k, v in now.items() if k != "horizon" and saved["train"].get(k) != v]
+    saved = read_run_info(out)
+    before, now = to_dict(saved.run.train), to_dict(run.train)
+    changed = [k for k, v in now.items() if k != "horizon" and before.get(k) != v]
     if changed:
-        saved.setdefault("resumed", []).append({k: [saved["train"].get(k), now[k]] for k in changed})
-        saved["train"] = {**saved["train"], **{k: now[k] for k in changed}}
-        write_json(path, saved)
+        train = dataclasses.replace(saved.run.train, **{k: getattr(run.train, k) for k in changed})
+        resumed = (*saved.record.resumed, {k: [before.get(k), now[k]] for k in changed})
+        record = dataclasses.replace(saved.record, resumed=resumed)
+        write_run_info(out, dataclasses.replace(saved.run, train=train), record)
 
 
 def resolve_horizon(data: Path, t: TrainConfig, train_set: SceneCache, val_set: SceneCache) -> int:
@@ -107,20 +106,18 @@ def resolve_horizon(data: Path, t: TrainConfig, train_set: SceneCache, val_set: 
 
 
 def write_run_config(out, data, run, horizon, train_set, val_set, info, n_params) -> None:
-    write_json(
-        out / RUN_CONFIG_FILE,
-        {
-            **to_dict(run),
-            "data": str(data.resolve()),
-            "horizon": horizon,
-            "num_history": run.train.num_history,
-            "data_caches": {"train": train_set.folder.name, "val": val_set.folder.name},
-            "seed": run.train.seed,
-            "world_size": info.world_size,
-            "device": str(info.device.type),
-            "precision_used": resolve_precision(run.train.precision, info.device),
-            "num_parameters": n_params,
-            "versions": versions(),
-            "command": " ".join(sys.argv),
-        },
+    """``config.json`` of a new run (``pctp_sumo.training.runinfo.RunInfo``)."""
+    record = RunRecord(
+        horizon=horizon,
+        num_history=run.train.num_history,
+        seed=run.train.seed,
+        data=str(data.resolve()),
+        data_caches={"train": train_set.folder.name, "val": val_set.folder.name},
+        world_size=info.world_size,
+        device=str(info.device.type),
+        precision_used=resolve_precision(run.train.precision, info.device),
+        num_parameters=n_params,
+        versions=versions(),
+        command=" ".join(sys.argv),
     )
+    write_run_info(out, run, record)
