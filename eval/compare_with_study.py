@@ -6,7 +6,7 @@ min-over-modes error at 1 s.
         [--vs NAME='OTHER/run{h}_s{s}' ...] [--horizons 30 60 90 120] [--seeds 0 1 2] [--data data/long12s]
 
 ``--runs`` is a folder pattern with ``{h}`` (horizon in steps) and ``{s}`` (seed): runs made with
-``pctp-sumo train --data data/long12s --config eval/train/<cell settings>.toml --horizon H --seed S``
+``pctp-sumo train --data data/long12s --config eval/train/<cell settings>.toml --horizon-steps H --seed S``
 and scored with ``pctp-sumo eval --run RUN --split test --data data/long12s``. Each is compared with
 the cells of the methods in ``--against`` in the study's main grid (``--spec``'s "methods" family,
 in its own runs folder), and with each ``--vs`` set of runs made the same way (e.g. the baseline
