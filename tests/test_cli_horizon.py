@@ -15,6 +15,7 @@ from pctp_sumo import cli
 def test_train_horizon_reaches_train_in_steps(monkeypatch, tmp_path, flag, expected) -> None:
     seen = {}
     monkeypatch.setattr("pctp_sumo.training.train", lambda **kw: seen.update(kw))
+    monkeypatch.setattr("pctp_sumo.training.summary.run_summary", lambda *a: "")
     assert cli.main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "run"), *flag]) == 0
     assert seen["horizon"] == expected
 
