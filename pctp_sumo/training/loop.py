@@ -27,14 +27,14 @@ from typing import Any
 import torch
 
 from pctp_sumo.constants import CHECKPOINT_DIR, RUN_CONFIG_FILE, RUN_LOG_FILE
-from pctp_sumo.data.cache import SceneCache, open_split
+from pctp_sumo.data.cache import SceneCache
 from pctp_sumo.errors import PctpError
 from pctp_sumo.fileio import writable_dir
 from pctp_sumo.overrides import Override
 from pctp_sumo.training import distributed as D
 from pctp_sumo.training.balance import measure_balance
 from pctp_sumo.training.checkpoint import BEST, LAST, load_checkpoint, save_checkpoint, write_log_csv
-from pctp_sumo.training.config import RunConfig, TrainConfig, num_epochs, resolve_config, total_steps
+from pctp_sumo.training.config import RunConfig, num_epochs, resolve_config, total_steps
 from pctp_sumo.training.device import AUTO, resolve_device
 from pctp_sumo.training.fit import Fit, epoch_batches, setup_fit
 from pctp_sumo.training.memory import keep_freed_memory, use_huge_pages
@@ -48,10 +48,18 @@ from pctp_sumo.training.progress import (
     restore_progress,
 )
 from pctp_sumo.training.rng import gather_rng, set_rng_state
-from pctp_sumo.training.runlog import close_logger, progress_bar, run_logger, tensorboard_writer
+from pctp_sumo.training.runlog import (
+    close_logger,
+    progress_bar,
+    run_logger,
+    stopped_message,
+    tensorboard_writer,
+    warn_warmup,
+)
 from pctp_sumo.training.start import (
     check_resume,
     check_start,
+    open_data,
     record_resume,
     resolve_horizon,
     resume_config,
@@ -121,7 +129,7 @@ def _train(
     kept = t.keep_freed_memory and keep_freed_memory()
     huge = t.huge_pages and use_huge_pages()
 
-    train_set, val_set = _open_data(data, run, info, progress and info.is_main)
+    train_set, val_set = open_data(data, run, info, progress and info.is_main)
     horizon = resolve_horizon(data, t, train_set, val_set)
     # Resolved once: from here on the run's config carries its horizon, and config.json records it.
     run = dataclasses.replace(run, train=dataclasses.replace(t, horizon=horizon))
@@ -165,7 +173,7 @@ def _train(
     else:
         state = fresh_progress(t, info)
     total, epochs = total_steps(t, fit.steps_per_epoch), num_epochs(t, fit.steps_per_epoch)
-    _warn_warmup(t, total, log, info)
+    warn_warmup(t, total, log, info)
     ctx = _Context(run, out, info, log, tensorboard_writer(out, info.is_main), val_set, horizon)
     bar = progress_bar(run, total, state.step, progress and info.is_main)
     try:
@@ -176,7 +184,7 @@ def _train(
             _end_of_epoch(ctx, fit, state, epoch, train_means, t0, last=epoch + 1 == epochs)
     except KeyboardInterrupt:
         if info.is_main:
-            print(_stopped_message(out, state, t), file=sys.stderr, flush=True)
+            print(stopped_message(out, state, t), file=sys.stderr, flush=True)
         raise
     bar.close()
     if ctx.tb is not None:
@@ -186,32 +194,6 @@ def _train(
     log.info("done")
     close_logger(log)
     return out
-
-
-def _warn_warmup(t: TrainConfig, total: int, log: logging.Logger, info: D.DistInfo) -> None:
-    """A warning when the linear warm-up does not end before the run does."""
-    if t.warmup_steps >= total > 0:
-        msg = (
-            f"warning: train.warmup_steps = {t.warmup_steps} is not shorter than the run ({total} steps): "
-            "the rate rises for the whole run and never decays; lower train.warmup_steps"
-        )
-        log.info(msg)
-        if info.is_main:
-            print(f"pctp-sumo train: {msg}", file=sys.stderr, flush=True)
-
-
-def _stopped_message(out: Path, state: Progress, t: TrainConfig) -> str:
-    """Where an interrupted run stopped and where ``--resume`` goes on from."""
-    if state.saved_step is None:
-        every = f"every {t.checkpoint_every} steps and " if t.checkpoint_every else ""
-        return (
-            f"pctp-sumo train: {out}: stopped at step {state.step}, before the first checkpoint "
-            f"({every}at each epoch's end); --resume starts the run again from step 0"
-        )
-    return (
-        f"pctp-sumo train: {out}: stopped at step {state.step}; --resume continues from the checkpoint "
-        f"at step {state.saved_step}"
-    )
 
 
 def _train_epoch(ctx: _Context, fit: Fit, state: Progress, epoch: int, stop: int, bar) -> dict[str, float]:
@@ -349,19 +331,3 @@ def _end_of_epoch(
 
     D.on_main(info, validate_and_save, f"validating and checkpointing epoch {epoch + 1}")
     state.saved_step = state.step
-
-
-def _open_data(data: Path, run: RunConfig, info: D.DistInfo, progress: bool) -> tuple[SceneCache, SceneCache]:
-    """Rank 0 builds the caches, then every rank opens its own lazy view."""
-    t = run.train
-    kw = dict(workers=t.cache_workers or None)
-
-    def build() -> None:
-        for split in ("train", t.val_split):
-            open_split(data, split, t.num_history, progress=progress, **kw)
-
-    D.on_main(info, build, "building the feature caches")
-    return (
-        open_split(data, "train", t.num_history, **kw),
-        open_split(data, t.val_split, t.num_history, **kw),
-    )

@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import logging
+import sys
 from pathlib import Path
 
 from pctp_sumo.constants import TENSORBOARD_DIR, TRAIN_LOG_FILE
-from pctp_sumo.training.config import RunConfig
+from pctp_sumo.training import distributed as D
+from pctp_sumo.training.config import RunConfig, TrainConfig
+from pctp_sumo.training.progress import Progress
 
 
 def run_logger(out: Path, enabled: bool) -> logging.Logger:
@@ -52,3 +55,29 @@ def close_logger(log: logging.Logger) -> None:
     for h in list(log.handlers):  # many runs in one process (sweeps): do not keep files open
         log.removeHandler(h)
         h.close()
+
+
+def warn_warmup(t: TrainConfig, total: int, log: logging.Logger, info: D.DistInfo) -> None:
+    """A warning when the linear warm-up does not end before the run does."""
+    if t.warmup_steps >= total > 0:
+        msg = (
+            f"warning: train.warmup_steps = {t.warmup_steps} is not shorter than the run ({total} steps): "
+            "the rate rises for the whole run and never decays; lower train.warmup_steps"
+        )
+        log.info(msg)
+        if info.is_main:
+            print(f"pctp-sumo train: {msg}", file=sys.stderr, flush=True)
+
+
+def stopped_message(out: Path, state: Progress, t: TrainConfig) -> str:
+    """Where an interrupted run stopped and where ``--resume`` goes on from."""
+    if state.saved_step is None:
+        every = f"every {t.checkpoint_every} steps and " if t.checkpoint_every else ""
+        return (
+            f"pctp-sumo train: {out}: stopped at step {state.step}, before the first checkpoint "
+            f"({every}at each epoch's end); --resume starts the run again from step 0"
+        )
+    return (
+        f"pctp-sumo train: {out}: stopped at step {state.step}; --resume continues from the checkpoint "
+        f"at step {state.saved_step}"
+    )

@@ -15,7 +15,7 @@ import torch
 from pctp_sumo import __version__
 from pctp_sumo.config import to_dict
 from pctp_sumo.constants import CHECKPOINT_DIR, RUN_CONFIG_FILE
-from pctp_sumo.data.cache import SceneCache
+from pctp_sumo.data.cache import SceneCache, open_split
 from pctp_sumo.errors import PctpError
 from pctp_sumo.overrides import Override
 from pctp_sumo.training import distributed as D
@@ -121,3 +121,19 @@ def write_run_config(out, data, run, horizon, train_set, val_set, info, n_params
         command=" ".join(sys.argv),
     )
     write_run_info(out, run, record)
+
+
+def open_data(data: Path, run: RunConfig, info: D.DistInfo, progress: bool) -> tuple[SceneCache, SceneCache]:
+    """Rank 0 builds the caches, then every rank opens its own lazy view."""
+    t = run.train
+    kw = dict(workers=t.cache_workers or None)
+
+    def build() -> None:
+        for split in ("train", t.val_split):
+            open_split(data, split, t.num_history, progress=progress, **kw)
+
+    D.on_main(info, build, "building the feature caches")
+    return (
+        open_split(data, "train", t.num_history, **kw),
+        open_split(data, t.val_split, t.num_history, **kw),
+    )
