@@ -1,7 +1,7 @@
 """``pctp-sumo``: a thin face over each stage. Every stage is usable from Python without it.
 
 Each subcommand parses its arguments and calls one function of its stage:
-generate → ``pctp_sumo.generation.generate``; stats → ``pctp_sumo.datasheet``;
+generate → ``pctp_sumo.generation.generate``; stats → ``pctp_sumo.stats``;
 train → ``pctp_sumo.training.train``;
 eval / viz → ``pctp_sumo.evaluation``; sweep → ``pctp_sumo.sweep``. Stage modules are imported lazily so that
 ``pctp-sumo --help`` is instant and one stage's heavy imports (torch, libsumo) do not slow another.
@@ -159,7 +159,7 @@ def _cmd_viz(args: argparse.Namespace) -> None:
 
 
 def _cmd_stats(args: argparse.Namespace) -> None:
-    from pctp_sumo.datasheet import run_stats
+    from pctp_sumo.stats.datasheet import run_stats
 
     run_stats(data=args.data, out=args.out, progress=not args.quiet)
 

@@ -83,7 +83,7 @@ def real_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_every_real_network_yields_scenarios_that_pass_the_checks(real_dataset: Path, tmp_path: Path) -> None:
-    from pctp_sumo.datasheet import run_stats
+    from pctp_sumo.stats.datasheet import run_stats
 
     manifest = pq.read_table(real_dataset / "manifest.parquet").to_pandas()
     expected = {n for n, resco in REAL if HAVE_SUMO_RL or not resco}

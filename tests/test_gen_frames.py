@@ -176,8 +176,8 @@ def test_a_jump_splits_the_track() -> None:
 def test_recorded_runs_have_no_impossible_steps(tmp_path: Path, monkeypatch) -> None:
     """Buses, trucks, cars and pedestrians on the signalised grid and the urban net (walking areas):
     every recorded track passes the datasheet's impossible-step test."""
-    from pctp_sumo.datasheet import impossible_steps
     from pctp_sumo.scenarios.types import ObjectType, Track, TrackCategory
+    from pctp_sumo.stats.datasheet import impossible_steps
 
     monkeypatch.setenv("PCTP_SUMO_CACHE", str(tmp_path))
     for name in ("grid", "urban"):

@@ -151,7 +151,7 @@ def test_resume_after_kill_gives_the_same_tree(dataset: Path, tmp_path: Path, ca
 
 
 def test_generated_dataset_has_no_impossible_steps(dataset: Path, tmp_path: Path) -> None:
-    from pctp_sumo.datasheet import run_stats
+    from pctp_sumo.stats.datasheet import run_stats
 
     tally = run_stats(dataset, tmp_path / "sheet", progress=False)
     assert tally.scenes == 24 and tally.track_steps > 10_000

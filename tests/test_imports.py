@@ -29,7 +29,7 @@ LAYERS = {
     "data": 2,
     "metrics": 2,
     "generation": 3,  # orchestration above sim and scenarios
-    "datasheet": 3,  # `pctp-sumo stats`: reads a generated dataset through the data reader
+    "stats": 3,  # `pctp-sumo stats`: reads a generated dataset through the data reader
     "model": 3,
     "training": 4,
     "evaluation": 5,

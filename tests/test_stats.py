@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from pctp_sumo.cli import main
-from pctp_sumo.datasheet import collect, impossible_steps, run_stats
 from pctp_sumo.scenarios.types import ObjectType, Track, TrackCategory
+from pctp_sumo.stats.datasheet import collect, impossible_steps, run_stats
 
 
 def _line(speed: float, n: int = 20, heading: float = 0.0) -> Track:
@@ -113,7 +113,7 @@ def test_motion_panels_keep_one_colour_per_type_and_count_what_is_clipped(
     import matplotlib.colors as mcolors
     import matplotlib.pyplot as plt
 
-    from pctp_sumo.datasheet import MOTION_PANELS, collect, motion_figure, type_colours
+    from pctp_sumo.stats.datasheet import MOTION_PANELS, collect, motion_figure, type_colours
 
     data = write_dataset(tmp_path / "data", {"train": 3})
     t = collect(data)

@@ -358,7 +358,7 @@ def _convergence_section(r: _Report) -> list[str]:
 def _datasheet_section(r: _Report) -> list[str]:
     """The datasheet of the data the cells used (``pctp-sumo stats``), made once into the report."""
     from pctp_sumo.data.manifest import has_manifest
-    from pctp_sumo.datasheet import run_stats
+    from pctp_sumo.stats.datasheet import run_stats
 
     data = Path(r.spec.data.path)
     sheet = r.out / "datasheet"
