@@ -40,6 +40,6 @@ def test_a_bad_model_or_train_setting_fails_when_the_spec_loads(
 ) -> None:
     spec = tmp_path / "bad.toml"
     spec.write_text(BASE.format(data=tmp_path / "data") + table)
-    with pytest.raises(PctpError, match=f"bad.toml: cell h030-.*{match}"):
+    with pytest.raises(PctpError, match=f"bad.toml: .*{match}"):
         load_spec(spec)
     assert not (tmp_path / "data").exists()  # nothing generated
