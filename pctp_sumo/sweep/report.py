@@ -619,7 +619,7 @@ def _compute_section(r: _Report) -> list[str]:
         wall = sum(x["wall_seconds"] for x in runs)
         lines.append(
             f"Measured wall time of the sweep: {wall / 3600:.2f} h over {len(runs)} invocation(s) "
-            f"(first started {runs[0]['started']}), on this machine ({os.cpu_count()} CPU cores)."
+            f"on this machine ({os.cpu_count()} CPU cores)."
         )
     return lines + [""]
 
