@@ -134,6 +134,9 @@ def _cmd_sweep(args: argparse.Namespace) -> None:
         progress=not args.quiet,
         device=args.device,  # None: the spec's (auto by default), said by the sweep
         overrides=_overrides(args, sweep=True),
+        report_to=args.report_to,
+        dry_run=args.dry_run,
+        backend=args.backend,
     )
 
 
@@ -245,7 +248,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("sweep", help="train and evaluate a grid of horizons × methods × schedules")
     p.add_argument("spec", help="a shipped spec's name (`pctp-sumo list`) or a TOML file")
-    p.add_argument("--out", type=_path, default=None, help="report folder (default: eval/reports/NAME)")
+    p.add_argument(
+        "--out",
+        type=_path,
+        default=None,
+        help="report folder, not over git-tracked files (default: RUNS/report)",
+    )
+    p.add_argument("--report-to", type=_path, default=None, help="report folder, tracked files included")
+    p.add_argument("--dry-run", action="store_true", help="list the cells and a time estimate; run nothing")
+    p.add_argument(
+        "--backend", choices=("local", "ray"), default="local", help="where cells run (ray: a task each)"
+    )
     p.add_argument("--report-only", action="store_true", help="rebuild the report from finished cells")
     p.add_argument(
         "--device", default=None, help="cpu, cuda or auto for training and scoring (default: the spec's)"

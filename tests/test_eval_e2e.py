@@ -3,7 +3,9 @@ skips them, `eval` reproduces a cell's numbers and writes a submission av2 reads
 
 from __future__ import annotations
 
+import importlib.util
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -152,3 +154,53 @@ def test_changed_spec_settings_are_not_silently_reused(swept: dict[str, Path], t
         from pctp_sumo.sweep import run_sweep
 
         run_sweep(spec, out=tmp_path / "r", progress=False)
+
+
+def test_dataset_of_other_sizes_is_refused(swept: dict[str, Path], tmp_path: Path) -> None:
+    """The data folder holds the recipe's 24 scenes; a spec asking for 12 of it does not use them."""
+    spec = tmp_path / "other.toml"
+    spec.write_text(swept["spec"].read_text().replace("[data]\n", "[data]\nscenarios = 12\n"))
+    with pytest.raises(
+        PctpError, match=r"holds 16/4/4 train/val/test scenes of recipe 'tiny' .* not the spec's"
+    ):
+        from pctp_sumo.sweep import run_sweep
+
+        run_sweep(spec, out=tmp_path / "r", progress=False)
+    assert not (tmp_path / "r").exists()
+
+
+def test_dry_run_lists_cells_with_measured_costs(
+    swept: dict[str, Path], capsys: pytest.CaptureFixture
+) -> None:
+    cells_before = sorted(p.name for p in swept["cells"].iterdir())
+    assert main(["sweep", str(swept["spec"]), "--dry-run", "--set", "seeds=[0, 1]"]) == 0
+    out = capsys.readouterr().out
+    assert out.splitlines()[0] == "10 cells: 5 done, 5 to run"
+    # the seed-1 cells take their per-step cost from the finished seed-0 cells of the same method
+    line = next(s for s in out.splitlines() if "h060-pctp-s1_2_6-seed1" in s)
+    assert re.search(r"to run +4 steps × [\d.]+ s/step = \d+ s \(finished cells\)", line), line
+    assert "h060-cv-seed1" in out and "no weights: evaluated only" in out
+    assert re.search(r"^estimate: .* of training for 5 of the 5 cells to run", out, re.MULTILINE)
+    assert sorted(p.name for p in swept["cells"].iterdir()) == cells_before  # nothing written
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="the optional ray extra is not installed")
+def test_cells_run_as_ray_tasks_with_the_local_numbers(swept: dict[str, Path], tmp_path: Path) -> None:
+    import ray
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        runs = tmp_path / "ray_cells"
+        argv = ["sweep", str(swept["spec"]), "--backend", "ray", "--quiet", "--out", str(tmp_path / "r")]
+        argv += ["--set", f'runs="{runs}"', "--set", "horizons_s=[6]", "--set", "schedules=[]"]
+        assert main(argv) == 0
+    finally:
+        ray.shutdown()
+    assert sorted(p.name for p in runs.iterdir() if p.is_dir()) == ["h060-cv-seed0", "h060-pctp-s1_2_6-seed0"]
+    for key in ("h060-cv-seed0", "h060-pctp-s1_2_6-seed0"):
+        on_ray = json.loads((runs / key / "metrics.json").read_text())["by_horizon_s"]
+        local = json.loads((swept["cells"] / key / "metrics.json").read_text())["by_horizon_s"]
+        assert on_ray.keys() == local.keys(), key
+        for h in local:
+            assert on_ray[h] == pytest.approx(local[h], rel=1e-6), (key, h)
+    assert (tmp_path / "r" / "report.md").is_file()

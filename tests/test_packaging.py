@@ -1,10 +1,11 @@
 """The wheel is self-contained: built from the sources, installed into a fresh virtual environment and
 run from a folder outside the repository, it generates a dataset from the embedded default recipe
-(whose networks are package data).
+(whose networks are package data), lists the shipped recipes and specs, writes the datasheet, trains a
+tiny run and runs the shipped smoke sweep by name (cut to one cell with ``--set``).
 
 The fresh environment gets its third-party dependencies (torch, libsumo, ...) from the running
 interpreter's site-packages through a ``.pth`` file, so nothing is downloaded; ``pctp_sumo`` itself
-comes only from the wheel (checked). About 15 s: deselect with ``-m "not slow"``.
+comes only from the wheel (checked). About a minute: deselect with ``-m "not slow"``.
 """
 
 from __future__ import annotations
@@ -115,3 +116,30 @@ def test_wheel_installs_and_generates_the_default_recipe(tmp_path: Path) -> None
     splits = set(manifest.column("split").to_pylist())
     assert manifest.num_rows == 6 and splits == {"train", "val", "test", "dev"}
     assert len(set(manifest.column("network").to_pylist())) >= 2  # the default mix, from package data
+
+    def tool(*args: str) -> subprocess.CompletedProcess:
+        res = subprocess.run(
+            [venv / "bin" / "pctp-sumo", *args], cwd=work, env=env, capture_output=True, text=True
+        )
+        assert res.returncode == 0, f"{args}: {res.stderr[-2000:]}"
+        return res
+
+    # the shipped recipes and specs, by name, with no checkout in sight
+    listed = tool("list").stdout
+    assert "long12s" in listed and "smoke" in listed and "horizon_sweep" in listed
+    tool("stats", str(out), "--quiet")
+    assert (out / "datasheet" / "datasheet.md").is_file()
+    train = tool("train", "--data", str(out), "--config", "tiny", "--epochs", "1", "--out", "run", "--quiet")
+    assert (
+        "train: best val brier_minFDE_6" in train.stdout
+        and (work / "run" / "checkpoints" / "best.pt").is_file()
+    )
+    # the shipped smoke sweep by name, cut to one PCTP cell on the dataset above (its recipe and size)
+    tool(
+        "sweep", "smoke", "--quiet", "--method", "pctp", "--epochs", "1",
+        "--set", 'data.path="ds"', "--set", 'data.recipe="default"', "--set", "data.scenarios=6",
+        "--set", "seeds=[0]", "--set", "horizons_s=[6]", "--set", "schedule_horizons_s=[6]",
+        "--set", "schedules=[]", "--set", "ablations=[]",
+    )  # fmt: skip
+    report = tmp_path / "cache" / "sweeps" / "smoke" / "report" / "report.md"
+    assert report.is_file(), "the report goes beside the cells, not into a checkout"

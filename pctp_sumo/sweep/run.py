@@ -12,8 +12,9 @@ The grid is three families of cells, which share runs where their settings coinc
 
 Each cell lives in ``<runs>/<key>/`` (``run/`` is the training run, ``metrics.json`` marks it done;
 ``runs`` defaults to ``$PCTP_SUMO_CACHE/sweeps/<spec name>``, by default ``~/.cache/pctp-sumo/sweeps/``,
-outside the checkout, so a fresh clone resumes the same cells), the report in ``<out>``
-(default ``eval/reports/<spec name>`` beside the spec). A rerun skips finished cells and resumes an
+outside the checkout, so a fresh clone resumes the same cells), the report in ``<runs>/report``,
+or ``--out`` (which must hold no git-tracked files), or ``--report-to`` (e.g. to replace a committed
+report); ``pctp_sumo.sweep.destination``. A rerun skips finished cells and resumes an
 interrupted one; ``--report-only`` rebuilds the report from the finished cells, or, where the
 cells' folders are absent (a fresh clone), from the rows and metrics archived in the report folder
 (``pctp_sumo.sweep.archive``). Paths in the spec are
@@ -58,6 +59,10 @@ from pctp_sumo.metrics import MetricsRecord, score_predictions
 from pctp_sumo.overrides import Override
 from pctp_sumo.resources import SPEC, resolve
 from pctp_sumo.sweep import archive
+from pctp_sumo.sweep.dataset import check_dataset
+from pctp_sumo.sweep.destination import report_folder
+from pctp_sumo.sweep.estimate import dry_run_lines, estimate_cells
+from pctp_sumo.sweep.ray_cells import run_cells_on_ray
 from pctp_sumo.sweep.result import CellResult, read_cell_result, write_cell_result
 from pctp_sumo.sweep.spec import Cell, SweepSpec, cell_config, load_spec, plan, steps
 
@@ -102,6 +107,7 @@ def ensure_data(spec: SweepSpec, spec_path: Path, progress: bool) -> Path:
             backend="local",
             progress=progress,
         )
+    check_dataset(spec, spec_path, data)  # another recipe's or another size's data is refused
     longest = max(steps(s) for s in spec.horizons_s)
     recorded = _recorded_future(data, spec.split)
     if recorded < longest:
@@ -295,9 +301,12 @@ def _leave_interrupts_to_the_parent() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _run_cell_quietly(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path) -> CellResult:
-    """``run_cell`` in a pool worker (no progress bars: several cells share the terminal)."""
+def run_cell_quietly(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path) -> CellResult:
+    """``run_cell`` in a pool worker or Ray task (no progress bars: several cells share the terminal)."""
     return run_cell(spec, cell, cell_dir, data, progress=False)
+
+
+BACKENDS = ("local", "ray")  # where a sweep's cells run: processes here, or Ray tasks
 
 
 def default_runs(spec: SweepSpec, spec_path: Path) -> Path:
@@ -316,9 +325,11 @@ def _run_pool(
     results: dict[str, CellResult],
     failed: dict[str, str],
     progress: bool,
+    backend: str = "local",
 ) -> None:
-    """The unfinished cells on ``spec.workers`` processes, in plan order; results land as cells end.
-    The feature caches are built first, here, so that no two workers build the same one."""
+    """The unfinished cells on ``spec.workers`` processes (``backend`` local) or as Ray tasks, in plan
+    order; results land as cells end. The feature caches are built first, here, so that no two
+    workers build the same one."""
     from pctp_sumo.data.cache import open_split
     from pctp_sumo.training.config import TrainConfig
 
@@ -334,6 +345,11 @@ def _run_pool(
                 failed[key] = str(e)
         else:
             todo[key] = cell
+    if backend == "ray":
+        if progress:
+            print(f"{len(results)} of {len(cells)} cells done; {len(todo)} to run as Ray tasks", flush=True)
+        run_cells_on_ray(spec, todo, runs, data, results, failed, run_cell_quietly)
+        return
     if progress:
         print(f"{len(results)} of {len(cells)} cells done; {len(todo)} to run on {spec.workers} processes")
     # spawn: a forked child would inherit this process's torch thread pool and could deadlock in it
@@ -341,7 +357,7 @@ def _run_pool(
     with ProcessPoolExecutor(
         spec.workers, mp_context=ctx, initializer=_leave_interrupts_to_the_parent
     ) as pool:
-        futures = {pool.submit(_run_cell_quietly, spec, c, runs / k, data): k for k, c in todo.items()}
+        futures = {pool.submit(run_cell_quietly, spec, c, runs / k, data): k for k, c in todo.items()}
         try:
             for n, fut in enumerate(as_completed(futures), 1):
                 key = futures[fut]
@@ -383,24 +399,39 @@ def run_sweep(
     progress: bool = True,
     device: str | None = None,
     overrides: Sequence[Override] = (),
+    report_to: str | Path | None = None,
+    dry_run: bool = False,
+    backend: str = "local",
 ) -> Path:
     """Run every unfinished cell of the spec (a shipped spec's name or a path, with ``--set``
-    ``overrides`` on top), then write the report; returns the report folder. ``device`` (cpu,
-    cuda[:N] or auto) overrides the spec's for training and scoring alike; the device never changes
-    which cells count as done."""
+    ``overrides`` on top) on the ``backend`` (local processes or Ray tasks), then write the report
+    to ``out`` (never over git-tracked files), ``report_to`` (anywhere) or ``<runs>/report``;
+    returns the report folder. ``device`` (cpu, cuda[:N] or auto) overrides the spec's for training
+    and scoring alike; the device never changes which cells count as done. ``dry_run``: print the
+    cells and a time estimate, run nothing, and return the runs folder."""
     from pctp_sumo.sweep.report import write_report
     from pctp_sumo.training.device import resolve_device
 
+    if backend not in BACKENDS:
+        raise PctpError(f"unknown backend {backend!r}; use {' or '.join(BACKENDS)}")
+    if backend == "ray":
+        from pctp_sumo.generation.pool import check_backend
+
+        check_backend(backend)  # Ray missing: one line, before any data is made
     spec_path = resolve(SPEC, spec_path)
     spec = load_spec(spec_path, overrides)
     chosen, why = resolve_device(device or spec.device)
     if why and progress and not only_report:
         print(why, flush=True)
     spec = dataclasses.replace(spec, device=chosen)
-    out = Path(out) if out is not None else spec_path.parent / "reports" / spec_path.stem
     items = plan(spec)
     cells = {it.cell.key: it.cell for it in items}
     runs = default_runs(spec, spec_path)
+    out = report_folder(runs, out, report_to)
+    if dry_run:
+        estimates = estimate_cells(spec, cells, runs, Path(spec.data.path), cell_config)
+        print("\n".join(dry_run_lines(spec, estimates, Path(spec.data.path), spec.workers)), flush=True)
+        return runs
     results: dict[str, CellResult] = {}
     failed: dict[str, str] = {}
     if only_report:
@@ -421,7 +452,7 @@ def run_sweep(
         started, t0 = time.strftime("%Y-%m-%dT%H:%M:%S"), time.perf_counter()
         before = sum((runs / k / METRICS_FILE).is_file() for k in cells)
         try:
-            if spec.workers == 1:
+            if spec.workers == 1 and backend == "local":
                 for i, (key, cell) in enumerate(cells.items(), 1):
                     state = "done" if (runs / key / METRICS_FILE).is_file() else "running"
                     if progress:
@@ -432,7 +463,7 @@ def run_sweep(
                         failed[key] = str(e)
                         print(f"[{i}/{len(cells)}] {key}: failed: {e}", flush=True)
             else:
-                _run_pool(spec, cells, runs, data, results, failed, progress)
+                _run_pool(spec, cells, runs, data, results, failed, progress, backend)
         finally:  # an interrupted invocation's time counts too
             done = sum((runs / k / METRICS_FILE).is_file() for k in cells)
             _log_invocation(runs, started, time.perf_counter() - t0, done - before, spec.workers)
