@@ -5,7 +5,7 @@ tiny run and runs the shipped smoke sweep by name (cut to one cell with ``--set`
 
 The fresh environment gets its third-party dependencies (torch, libsumo, ...) from the running
 interpreter's site-packages through a ``.pth`` file, so nothing is downloaded; ``pctp_sumo`` itself
-comes only from the wheel (checked). About a minute: deselect with ``-m "not slow"``.
+comes only from the wheel (checked). It takes minutes: deselect with ``-m "not slow"``.
 """
 
 from __future__ import annotations
