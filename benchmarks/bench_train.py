@@ -7,6 +7,7 @@ counts of PCTP and the QCNet-style baseline at the same preset, PCTP's step time
     python benchmarks/bench_train.py --data DIR --presets small --compile   # torch.compile, this tree
     python benchmarks/bench_train.py --data DIR --presets paper --precision bf16   # override the presets'
     python benchmarks/bench_train.py --data DIR --presets paper --precision bf16 --versus-precision fp32
+    python benchmarks/bench_train.py --data DIR --presets small paper --methods pctp pctp_pivot qcnet
 
 A step is what ``pctp-sumo train`` does per batch: forward (under the preset's ``train.precision``
 autocast when the revision has one; ``auto`` as this machine resolves it), the float32 loss,
@@ -24,7 +25,9 @@ per process, as in training (two models in one process skewed the comparison: 1.
 1.0x in separate processes, at ``paper`` on an AMX CPU).
 
 PCTP vs QCNet aims: PCTP adds < 27 % parameters over the baseline (the reference code adds ~27 %)
-and takes <= 1.3x its step time.
+and takes <= 1.3x its step time. ``pctp_pivot`` is PCTP with ``pivot_context = "pivot"`` (each
+per-pivot query reads the map around its own pivot); its parameters and step time are printed as
+ratios to ``pctp`` (agent-centred context; aim <= 1.3x at ``small``) and to ``qcnet``.
 """
 
 from __future__ import annotations
@@ -43,6 +46,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+# benchmark names that are a method plus [model] settings
+VARIANTS: dict[str, dict[str, str]] = {"pctp_pivot": {"method": "pctp", "pivot_context": "pivot"}}
 
 
 def time_steps(model, batches, train, warmup: int, net=None) -> tuple[float, float]:
@@ -123,7 +128,7 @@ def worker(args: argparse.Namespace) -> None:
     out = {"precision": getattr(run.train, "precision", "fp32"), "methods": {}}
     for method in args.methods:
         torch.manual_seed(0)
-        cfg = dataclasses.replace(run.model, method=method)
+        cfg = dataclasses.replace(run.model, **VARIANTS.get(method, {"method": method}))
         model = build_model(cfg, num_history=scenes.num_history, horizon=args.horizon)
         n = sum(p.numel() for p in model.parameters())
         wall = cpu = math.nan
@@ -178,7 +183,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=None)
     ap.add_argument("--presets", nargs="+", default=["tiny", "small", "paper"])
-    ap.add_argument("--methods", nargs="+", default=["pctp", "qcnet"])
+    ap.add_argument(
+        "--methods", nargs="+", default=["pctp", "qcnet"], help=f"methods or {', '.join(VARIANTS)}"
+    )
     ap.add_argument("--steps", type=int, default=8)
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--batch", type=int, default=None, help="scenes per step (default: the preset's)")
@@ -265,6 +272,17 @@ def main() -> None:
                     f"{name:7s} pctp/qcnet: parameters {np_ / nq:.3f}x (+{(np_ / nq - 1) * 100:.1f} %; "
                     f"reference +27 %){timing}"
                 )
+            if "pctp_pivot" in this:
+                npv, tpv = this["pctp_pivot"]["params"], this["pctp_pivot"]["wall"]
+                for base, aim in (("pctp", " (aim <= 1.3x at small)"), ("qcnet", "")):
+                    if base in this and this[base]["params"]:
+                        timing = (
+                            "" if args.params_only else f", step time {tpv / this[base]['wall']:.2f}x{aim}"
+                        )
+                        print(
+                            f"{name:7s} pctp_pivot/{base}: parameters "
+                            f"{npv / this[base]['params']:.3f}x{timing}"
+                        )
             if other and not args.params_only:
                 for method, r in this.items():
                     o = results[other]["methods"].get(method)

@@ -157,6 +157,7 @@ def _cmd_viz(args: argparse.Namespace) -> None:
         animate=args.animate,
         fps=args.fps,
         device=_device(args) if args.run is not None else "cpu",
+        pivot_context=args.pivot_context,
     )
     print(f"wrote {out}")
 
@@ -286,6 +287,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--animate", action="store_true", help="an animation over the scenario's steps")
     p.add_argument("--fps", type=int, default=10, help="animation frames per second (default 10: real time)")
     p.add_argument("--device", default="auto", help=DEVICE_HELP)
+    p.add_argument(
+        "--pivot-context",
+        action="store_true",
+        help="also draw, for the top mode, each pivot query and the polygons it attends to",
+    )
     p.set_defaults(func=_cmd_viz)
 
     p = sub.add_parser("list", help="the presets, methods, shipped recipes and sweep specs, one line each")

@@ -2,9 +2,9 @@
 
 - ``write_scenario`` / ``write_dataset`` / ``scenario_table``: hand-made AV2-layout files
   (``av2_fixtures.py``);
-- ``synthetic_batch``: a collated batch of synthetic scenes for the model tests, ``tiny_model`` and
-  ``term_gradients`` (each loss term's gradient, under a device and precision) for the precision and
-  device tests (``model_fixtures.py``);
+- ``synthetic_batch`` / ``synthetic_scene``: a collated batch of synthetic scenes (one scene, not
+  collated) for the model tests, ``tiny_model`` and ``term_gradients`` (each loss term's gradient,
+  under a device and precision) for the precision and device tests (``model_fixtures.py``);
 - ``tiny_recipe``: the text of ``datasets/tiny.toml``, the seconds-long generation recipe.
 """
 
@@ -38,6 +38,11 @@ def scenario_table() -> Callable:
 @pytest.fixture(scope="session")
 def synthetic_batch() -> Callable:
     return model_fixtures.synthetic_batch
+
+
+@pytest.fixture(scope="session")
+def synthetic_scene() -> Callable:
+    return model_fixtures.synthetic_scene
 
 
 @pytest.fixture(scope="session")

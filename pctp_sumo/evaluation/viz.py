@@ -345,11 +345,13 @@ def visualize(
     animate: bool = False,
     fps: int = ANIMATION_FPS,
     device: str = "auto",
+    pivot_context: bool = False,
 ) -> Path:
     """Draw the scenario (and the run's predictions) to ``out``: a PNG at the last observed step (default
     ``<scenario_id>.png``), or with ``animate`` a GIF/MP4 over every step (default ``<scenario_id>.gif``).
     ``all_scored``: the predictions of every scored track, not only the focal one; ``device``: where
-    the model predicts (cpu, cuda[:N], or auto: cuda where available)."""
+    the model predicts (cpu, cuda[:N], or auto: cuda where available); ``pivot_context``: also the
+    polygons each pivot query of the focal track's top mode reads (``viz_pivot_context``, on the CPU)."""
     from pctp_sumo.data.reader import read_map, read_scenario
 
     sid, parquet, map_json = scenario_files(Path(scenario_dir))
@@ -357,6 +359,10 @@ def visualize(
     if fps < 1 or fps > 100:
         raise PctpError(f"--fps {fps}: must be between 1 and 100 frames per second")
     _check_out(out, animate)
+    if pivot_context and (run_dir is None or animate):
+        raise PctpError(
+            "--pivot-context draws a run's pivot neighbourhoods in a picture: give --run RUN, no --animate"
+        )
     scenario, static_map = read_scenario(parquet), read_map(map_json)
     preds, info = (
         (None, None) if run_dir is None else _predict(Path(run_dir), scenario, static_map, all_scored, device)
@@ -366,6 +372,10 @@ def visualize(
         anim = animation.FuncAnimation(fig, frame, frames=range(steps), interval=1000 / fps)
     else:
         fig = scene_figure(scenario, static_map, preds, info)
+        if pivot_context:
+            from pctp_sumo.evaluation.viz_pivot_context import add_pivot_context, pivot_neighbourhoods
+
+            add_pivot_context(fig, pivot_neighbourhoods(Path(run_dir), scenario, static_map))
     try:
         with atomic_path(out, keep_suffix=True) as tmp:
             if animate:

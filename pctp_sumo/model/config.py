@@ -37,6 +37,10 @@ class ModelConfig:
       time, plus the detached pivot-stage mode query), which attends to history, map and agents; segment
       i is decoded from p_i's query as offsets from p_i. ``"reference"``: one query per mode, the GRU
       embedding of the detached finest pivots (the reference code).
+    - ``pivot_context = "pivot"`` (§3.3's pivot-to-context cross-attention): each per-pivot query
+      attends to the polygons (with ``pivot_agents`` also the agents at the present) within
+      ``pivot_radius`` of its own detached pivot, in the frame of that pivot and its segment's
+      heading, instead of those around the agent (``"agent"``, the reference code). See docs/model.md.
     - ``pivot_reembed = true``: between levels the detached pivots are embedded and fused into the
       query (q^(l) = E_pivot(P^(l−1))); false = the reference's plain carry-over of the query state.
     - ``pivot_per_step`` with ``pivot_grad = "metric"``: pivot heads output per-step displacements ×
@@ -103,6 +107,10 @@ class ModelConfig:
     use_msp: bool = True
     use_ptp: bool = True
     segment_base: Literal["pivot", "interpolate"] = "pivot"  # what a segment's offsets are added to
+    # where the per-pivot trajectory queries look: around the agent now, or around their own pivot
+    pivot_context: Literal["agent", "pivot"] = "agent"
+    pivot_radius: float = 30.0  # m: polygons (and agents) within this of a query's pivot (pivot context)
+    pivot_agents: bool = False  # pivot context: also the agents (at the present) around each pivot
     # loss
     pivot_loss_weights: Literal["paper", "reference", "uniform"] = "uniform"  # Δ_l/T_f, 0.75·P_l/P_max, 1
     pivot_loss_scale: float = 2.0  # multiplies every level's weight (see "Loss balance" above)
@@ -154,6 +162,16 @@ class ModelConfig:
         for name in ("pl2pl_radius", "pl2a_radius", "a2a_radius", "pl2m_radius", "a2m_radius"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"model.{name} must be positive, got {getattr(self, name)}")
+        if not self.pivot_radius > 0:
+            raise ValueError(f"model.pivot_radius must be positive (metres), got {self.pivot_radius}")
+        if self.pivot_context == "pivot":
+            pivotless = self.method not in ("pctp", "endpoint") or not self.use_pp
+            if pivotless or self.trajectory_query != "pivot":
+                raise ValueError(
+                    "model.pivot_context = 'pivot' needs a decoder with per-pivot trajectory queries "
+                    f"(method pctp or endpoint, use_pp, trajectory_query = 'pivot'); got method = "
+                    f"{self.method!r}, use_pp = {self.use_pp}, trajectory_query = {self.trajectory_query!r}"
+                )
         s = self.pivot_schedule
         if not s or any(p < 1 for p in s) or any(b < a for a, b in zip(s, s[1:])):
             raise ValueError(

@@ -16,6 +16,8 @@ and it is valid only when both ends are observed (QCNet: step t valid iff t and 
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -45,6 +47,23 @@ class SceneEncoding:
     pos: torch.Tensor  # (N, T, 2)
     heading: torch.Tensor  # (N, T)
     valid: torch.Tensor  # (N, T) bool
+    # with map pruning: the rows of x_pl that are encoded (the others are zero), and how to encode more
+    # (seeds (M,) bool → (M, H) whose seed rows are exact); None: every row is encoded
+    pl_encoded: torch.Tensor | None = None
+    encode_polygons: Callable[[torch.Tensor], torch.Tensor] | None = None
+
+
+def with_polygons(enc: SceneEncoding, needed: torch.Tensor) -> SceneEncoding:
+    """``enc`` with the polygons ``needed`` (M,) bool encoded too: a pruned encoding encodes those it
+    lacks (a polygon's encoding depends on the map alone, so this is exact); rows already encoded
+    are kept."""
+    if enc.pl_encoded is None or enc.encode_polygons is None:
+        return enc
+    missing = needed & ~enc.pl_encoded
+    if not bool(missing.any()):
+        return enc
+    x_pl = torch.where(missing.unsqueeze(1), enc.encode_polygons(missing), enc.x_pl)
+    return dataclasses.replace(enc, x_pl=x_pl, pl_encoded=enc.pl_encoded | missing)
 
 
 class MapEncoder(nn.Module):
@@ -265,14 +284,19 @@ class SceneEncoder(nn.Module):
         _, pos, _, _, valid = self.agent_encoder.tokens(b)
         e_pl2a = self.agent_encoder.pl2a_edges(b, pos, valid)
         seeds = reachable_polygons(b, self.agent_encoder.cfg, e_pl2a)
-        return self.agent_encoder(b, self.map_encoder(b, seeds), e_pl2a)
+        enc = self.agent_encoder(b, self.map_encoder(b, seeds), e_pl2a)
+        return dataclasses.replace(
+            enc, pl_encoded=seeds, encode_polygons=lambda more: self.map_encoder(b, more)
+        )
 
 
 def reachable_polygons(b: Batch, cfg: ModelConfig, e_pl2a: torch.Tensor) -> torch.Tensor:
     """(M,) bool: the polygons some attention reads: the sources of the agent encoder's pl2a edges
     ``e_pl2a`` and of the decoders' mode→map (pl2m) edges, which are the nearest ``max_neighbors``
     polygons within ``pl2m_radius`` of each agent valid at its last observed step (the graph
-    ``decoders.common.ContextBuilder`` builds; the same call here gives the same edges).
+    ``decoders.common.ContextBuilder`` builds; the same call here gives the same edges). The polygons
+    around predicted pivots (``pivot_context = "pivot"``) are not known before decoding; the decoder
+    has them encoded then (``with_polygons``).
 
     The generated maps reach a few hundred metres past the agents, and each token or query keeps
     only its nearest polygons, so at ``small`` about a quarter of the polygons are read; encoding only

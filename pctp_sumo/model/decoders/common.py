@@ -7,7 +7,8 @@ Each query belongs to agent n at its pose at the last observed step (map frame).
   ``a2m_radius``, both around the agent's current position — never around predicted pivots (the
   reference code builds them once, exactly as QCNet's decoder does). Graphs and edge embeddings are
   built once per forward and shared by all blocks; edges are per agent and serve all K mode queries
-  of that agent.
+  of that agent. PCTP's ``pivot_context = "pivot"`` replaces the map (and agent) graphs of its
+  trajectory block by per-query graphs around each query's pivot (``pivot_context.py``).
 
 Only agents valid at the last observed step get queries (``ModeContext.query``): the others have no
 target (QCNet's predict mask), so decoding them is work the loss throws away. Decoders return their
@@ -46,6 +47,9 @@ class ModeContext:
     r_pl2m: torch.Tensor
     e_a2m: torch.Tensor
     r_a2m: torch.Tensor
+    # per-query graphs (pivot context): edges end at each flat query (agent·Q + query), not at the agent
+    pl2m_per_query: bool = False
+    a2m_per_query: bool = False
 
 
 class ContextBuilder(nn.Module):
@@ -141,10 +145,11 @@ class ModeBlock(nn.Module):
     ) -> torch.Tensor:
         """``m`` (N, K, H) mode queries → (N, K, H); ``kv`` from ``keys_values(ctx)``."""
         kv = self.keys_values(ctx) if kv is None else kv
+        flat = lambda x, per_query: x.reshape(-1, x.shape[-1]) if per_query else x  # noqa: E731
         for i, (t2m, pl2m, a2m) in enumerate(zip(self.t2m, self.pl2m, self.a2m)):
             m = t2m(m, edge_index=ctx.e_t2m, kv=kv[3 * i])
-            m = pl2m(m, edge_index=ctx.e_pl2m, kv=kv[3 * i + 1])
-            m = a2m(m, edge_index=ctx.e_a2m, kv=kv[3 * i + 2])
+            m = pl2m(flat(m, ctx.pl2m_per_query), edge_index=ctx.e_pl2m, kv=kv[3 * i + 1]).view_as(m)
+            m = a2m(flat(m, ctx.a2m_per_query), edge_index=ctx.e_a2m, kv=kv[3 * i + 2]).view_as(m)
         return self.m2m(m)
 
 

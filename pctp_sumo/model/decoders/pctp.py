@@ -17,7 +17,9 @@
    time, plus a projection of the detached pivot-stage mode query (without it p_0's query would be the
    same for every mode and agent). The K·P queries of an agent then attend to its history, the map and
    the other agents (decoupled attention, so p_0's query sees the agent's own motion), and to each
-   other (the mode-to-mode attention, over all K·P queries). ``"reference"``: one query per mode, the
+   other (the mode-to-mode attention, over all K·P queries); with ``pivot_context = "pivot"`` each
+   query's map (and agent) context is that around its own pivot instead (``pivot_context.py``; the
+   pivot stage keeps the agent-centred graphs). ``"reference"``: one query per mode, the
    GRU embedding of the detached finest pivots (the reference code).
 3. **Pivot-guided trajectory.** The trajectory block runs once (``one_shot``) or ``num_propose_steps``
    times (``recurrent``, one chunk each). Per-pivot queries emit their own segment's per-step
@@ -46,6 +48,7 @@ from pctp_sumo.model.decoders.common import (
     Refiner,
     cumulative_laplace,
 )
+from pctp_sumo.model.decoders.pivot_context import PivotContextBuilder
 from pctp_sumo.model.encoder import SceneEncoding
 from pctp_sumo.model.layers.fourier import FourierEmbedding
 from pctp_sumo.model.layers.linear import Linear
@@ -70,6 +73,7 @@ class PctpDecoder(nn.Module):
         self.horizon = layout.horizon
         self.num_chunks = cfg.num_propose_steps if cfg.trajectory_decoding == "recurrent" else 1
         self.context = ContextBuilder(cfg)
+        self.pivot_context = PivotContextBuilder(cfg) if cfg.pivot_context == "pivot" else None
         self.mode_emb = nn.Embedding(cfg.num_modes, h)
         self.pivot_block = ModeBlock(cfg, cfg.num_pivot_layers)
         self.to_pivot_loc = nn.ModuleList(MLPLayer(h, h, p * 2) for p in layout.schedule)
@@ -161,7 +165,8 @@ class PctpDecoder(nn.Module):
         pivots, m_pivot = self._pivots(ctx, n)
         finest = pivots[-1][0].detach()  # stop-gradient: pivots → queries and anchors
         if self.per_pivot:
-            raw_loc, raw_scale, m = self._trajectory_per_pivot(ctx, finest, m_pivot.detach())
+            traj_ctx = ctx if self.pivot_context is None else self.pivot_context(b, enc, ctx, finest)[0]
+            raw_loc, raw_scale, m = self._trajectory_per_pivot(traj_ctx, finest, m_pivot.detach())
         else:
             raw_loc, raw_scale, m = self._trajectory_reference(ctx, finest)
         if self.use_ptp:

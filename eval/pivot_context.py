@@ -1,0 +1,316 @@
+"""The pivot-context A/B's report (``eval/reports/pivot_context``): PCTP with pivot-local context
+(``pivot_context = "pivot"``, the sweep's ablation ``pivot_context``) against agent-centred context
+(``full``), paired on the same scenes and seeds, with intervals that resample what is independent.
+
+    pctp-sumo sweep eval/pivot_context.toml --out eval/reports/pivot_context/sweep
+    python eval/pivot_context.py rows   --spec eval/pivot_context.toml   # per-row errors of each cell
+    python eval/pivot_context.py report --spec eval/pivot_context.toml
+
+``rows`` scores each finished cell's best checkpoint on the spec's split (focal agents, as the sweep
+scores) and writes ``rows/<cell>.parquet`` into the report folder: per focal row its run, window,
+brier-minFDE₆, minFDE₆, minADE₆ and the min-over-modes error at every whole second, plus
+``steps/<cell>.json``, the per-step (0.1 s) diagnostics of ``pctp-sumo eval``. ``report`` reads only
+those committed files, so a fresh clone rebuilds ``report.md``, ``paired.csv``, ``steps.csv`` and
+``step_error.png`` without the cache.
+
+Intervals (95 %), both on the relative difference of means (pivot − agent) / agent in %:
+
+- **run-clustered**: a paired bootstrap that draws simulation runs with replacement (every scene of
+  a drawn run comes along; the run is the unit of independence: a run's windows overlap and share
+  tracks) crossed with seeds drawn with replacement, 4,000 replicates, percentile interval;
+- **seed-level**: each seed's paired gap over all rows, then a t-interval over the seeds (df = 2).
+
+The reading uses whichever is wider and says which; the minimum detectable effect at 80 % power is
+(t₀.₉₇₅ + t₀.₈) · sd(seed gaps) / √seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+REPLICATES = 4000
+LEVEL = 0.95
+POWER = 0.80
+CONTROL, TREATED = "full", "pivot_context"
+NAMES = {CONTROL: "agent", TREATED: "pivot"}
+METRICS = ("brier_minFDE_6", "minFDE_6", "minADE_6")
+
+
+def _cells(spec_path: Path):
+    sys.path.insert(0, str(ROOT))
+    from pctp_sumo.evaluation.spec import load_spec, plan
+
+    spec = load_spec(spec_path)
+    items = [it for it in plan(spec) if it.family == "ablations"]
+    return spec, items
+
+
+def cmd_rows(args: argparse.Namespace) -> None:
+    from pctp_sumo.evaluation.run_eval import step_diagnostics
+    from pctp_sumo.evaluation.sweep import _focal_tracks, default_runs
+    from pctp_sumo.fileio import atomic_path, atomic_write
+    from pctp_sumo.metrics.av2 import row_metrics
+    from pctp_sumo.training import predict
+
+    spec, items = _cells(args.spec)
+    runs = default_runs(spec, args.spec)
+    data = Path(spec.data.path)
+    manifest = pd.read_parquet(data / "manifest.parquet").set_index("scenario_id")
+    focal = _focal_tracks(data, spec.split)
+    out = args.out
+    (out / "rows").mkdir(parents=True, exist_ok=True)
+    (out / "steps").mkdir(parents=True, exist_ok=True)
+    for it in items:
+        key = it.cell.key
+        target = out / "rows" / f"{key}.parquet"
+        if target.is_file() or not (runs / key / "metrics.json").is_file():
+            continue
+        preds = predict(runs / key / "run", split=spec.split, data=data, all_scored=True)
+        keep = np.array([focal.get(str(s)) == str(t) for s, t in zip(preds.scenario_ids, preds.track_ids)])
+        preds = preds.subset(keep)
+        r6 = row_metrics(preds.loc, preds.prob, preds.target, preds.target_valid, ks=(6,))[6]
+        dist = np.linalg.norm(preds.loc - preds.target[:, None], axis=-1).min(1)  # (S, F)
+        sids = [str(s) for s in preds.scenario_ids]
+        rows = pd.DataFrame(
+            {
+                "scenario_id": sids,
+                "track_id": [str(t) for t in preds.track_ids],
+                "run_id": manifest.loc[sids, "run_id"].to_numpy(),
+                "window_start": manifest.loc[sids, "window_start"].to_numpy(),
+                "brier_minFDE_6": r6.brier_fde,
+                "minFDE_6": r6.fde,
+                "minADE_6": r6.ade,
+            }
+        )
+        for s in range(10, dist.shape[1] + 1, 10):
+            ok = preds.target_valid[:, s - 1]
+            rows[f"err_{s // 10}s"] = np.where(ok, dist[:, s - 1], np.nan)
+        rows = rows[np.isfinite(rows["brier_minFDE_6"])]
+        diag = step_diagnostics(preds.loc, preds.target, preds.target_valid)
+        with atomic_path(target) as tmp:
+            rows.to_parquet(tmp, index=False)
+        atomic_write(out / "steps" / f"{key}.json", json.dumps({"key": key, **diag}))
+        print(f"{key}: {len(rows)} focal rows", flush=True)
+
+
+def _load(out: Path, items) -> pd.DataFrame:
+    frames = []
+    for it in items:
+        f = out / "rows" / f"{it.cell.key}.parquet"
+        if f.is_file():
+            df = pd.read_parquet(f)
+            df["arm"], df["seed"], df["horizon_s"] = NAMES[it.label], it.cell.seed, it.cell.horizon / 10
+            frames.append(df)
+    if not frames:
+        sys.exit(f"{out}/rows: no cell rows; run `python eval/pivot_context.py rows` first")
+    return pd.concat(frames, ignore_index=True)
+
+
+def _paired(df: pd.DataFrame, metric: str) -> pd.DataFrame:
+    """(seed, run_id, a, b) rows of scenes both arms scored."""
+    keys = ["seed", "scenario_id", "track_id", "run_id"]
+    a = df[df.arm == "agent"][keys + [metric]].rename(columns={metric: "a"})
+    b = df[df.arm == "pivot"][keys + [metric]].rename(columns={metric: "b"})
+    m = a.merge(b, on=keys).dropna(subset=["a", "b"])
+    return m
+
+
+def clustered_interval(m: pd.DataFrame, rng: np.random.Generator) -> tuple[float, float, float]:
+    """Relative gap (%) of the means and its run × seed clustered paired-bootstrap interval."""
+    seeds = np.array(sorted(m.seed.unique()))
+    runs = np.array(sorted(m.run_id.unique()))
+    # sums and counts per (seed, run): a replicate is a weighted sum of these cells
+    g = m.groupby(["seed", "run_id"]).agg(a=("a", "sum"), b=("b", "sum"), n=("a", "size"))
+    cube = np.zeros((3, len(seeds), len(runs)))
+    si = {s: i for i, s in enumerate(seeds)}
+    ri = {r: i for i, r in enumerate(runs)}
+    for (s, r), row in g.iterrows():
+        cube[:, si[s], ri[r]] = (row.a, row.b, row.n)
+    point = 100 * (cube[1].sum() - cube[0].sum()) / cube[0].sum()
+    ws = rng.multinomial(len(seeds), np.full(len(seeds), 1 / len(seeds)), size=REPLICATES)  # (B, S)
+    wr = rng.multinomial(len(runs), np.full(len(runs), 1 / len(runs)), size=REPLICATES)  # (B, R)
+    tot = np.einsum("bs,br,ksr->bk", ws, wr, cube)
+    rel = 100 * (tot[:, 1] - tot[:, 0]) / tot[:, 0]
+    lo, hi = np.quantile(rel, [(1 - LEVEL) / 2, (1 + LEVEL) / 2])
+    return point, float(lo), float(hi)
+
+
+def seed_interval(m: pd.DataFrame) -> tuple[list[float], float, float, float]:
+    """Per-seed relative gaps (%), their t-interval over seeds, and the minimum detectable effect."""
+    from scipy import stats
+
+    gaps = [100 * (g.b.mean() - g.a.mean()) / g.a.mean() for _, g in m.groupby("seed")]
+    n = len(gaps)
+    mean, sd = float(np.mean(gaps)), float(np.std(gaps, ddof=1)) if n > 1 else float("nan")
+    t = stats.t.ppf((1 + LEVEL) / 2, n - 1) if n > 1 else float("nan")
+    half = t * sd / np.sqrt(n)
+    mde = (t + stats.t.ppf(POWER, n - 1)) * sd / np.sqrt(n) if n > 1 else float("nan")
+    return gaps, mean - half, mean + half, float(mde)
+
+
+def paired_table(df: pd.DataFrame) -> pd.DataFrame:
+    rng = np.random.default_rng(0)
+    out = []
+    seconds = sorted(int(c[4:-1]) for c in df.columns if c.startswith("err_") and df[c].notna().any())
+    for h in sorted(df.horizon_s.unique()):
+        sub = df[df.horizon_s == h]
+        metrics = list(METRICS) + [f"err_{s}s" for s in seconds if s <= h and sub[f"err_{s}s"].notna().any()]
+        for metric in metrics:
+            m = _paired(sub, metric)
+            if m.empty:
+                continue
+            point, lo, hi = clustered_interval(m, rng)
+            gaps, slo, shi, mde = seed_interval(m)
+            wider = "run-clustered" if hi - lo >= shi - slo else "seed-level"
+            out.append(
+                {
+                    "horizon_s": h,
+                    "metric": metric,
+                    "agent": m.a.mean(),
+                    "pivot": m.b.mean(),
+                    "gap_pct": point,
+                    "clustered_lo": lo,
+                    "clustered_hi": hi,
+                    "seed_gaps_pct": " / ".join(f"{g:+.1f}" for g in gaps),
+                    "seed_lo": slo,
+                    "seed_hi": shi,
+                    "mde_pct": mde,
+                    "reading": wider,
+                    "rows": len(m),
+                    "runs": m.run_id.nunique(),
+                    "seeds": m.seed.nunique(),
+                }
+            )
+    return pd.DataFrame(out)
+
+
+def steps_table(out: Path, items) -> pd.DataFrame:
+    frames = []
+    for it in items:
+        f = out / "steps" / f"{it.cell.key}.json"
+        if f.is_file():
+            d = json.loads(f.read_text())
+            frames.append(
+                pd.DataFrame(
+                    {
+                        "horizon_s": it.cell.horizon / 10,
+                        "arm": NAMES[it.label],
+                        "seed": it.cell.seed,
+                        "t_s": d["t_s"],
+                        "min_over_modes_m": d["min_over_modes_m"],
+                        "best_mode_m": d["best_mode_m"],
+                    }
+                )
+            )
+    return pd.concat(frames, ignore_index=True)
+
+
+def plot_steps(steps: pd.DataFrame, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    hs = sorted(steps.horizon_s.unique())
+    fig, axes = plt.subplots(2, len(hs), figsize=(5.5 * len(hs), 7), squeeze=False)
+    for j, h in enumerate(hs):
+        sub = steps[steps.horizon_s == h]
+        mean = sub.groupby(["arm", "t_s"]).min_over_modes_m.mean().unstack(0)
+        for arm, colour in (("agent", "tab:blue"), ("pivot", "tab:orange")):
+            for _, g in sub[sub.arm == arm].groupby("seed"):
+                axes[0, j].plot(g.t_s, g.min_over_modes_m, color=colour, lw=0.6, alpha=0.35)
+            axes[0, j].plot(mean.index, mean[arm], color=colour, lw=2, label=f"{arm} (mean of seeds)")
+        rel = 100 * (mean["pivot"] - mean["agent"]) / mean["agent"]
+        axes[1, j].axhline(0, color="grey", lw=0.8)
+        axes[1, j].plot(rel.index, rel.values, color="black")
+        axes[0, j].set_title(f"{h:g} s: min-over-modes error per 0.1 s step")
+        axes[0, j].set_ylabel("error (m)")
+        axes[1, j].set_ylabel("pivot − agent (% of agent)")
+        axes[1, j].set_xlabel("time into the future (s)")
+        axes[0, j].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, metadata={"Software": None})
+    plt.close(fig)
+
+
+def _fmt_row(r: pd.Series) -> str:
+    return (
+        f"| {r.horizon_s:g} s | {r.metric} | {r.agent:.3f} | {r.pivot:.3f} | {r.gap_pct:+.1f} % | "
+        f"[{r.clustered_lo:+.1f}, {r.clustered_hi:+.1f}] | {r.seed_gaps_pct} | "
+        f"[{r.seed_lo:+.1f}, {r.seed_hi:+.1f}] | "
+        f"{r.mde_pct:.1f} | {r.reading} |"
+    )
+
+
+def cmd_report(args: argparse.Namespace) -> None:
+    spec, items = _cells(args.spec)
+    out = args.out
+    df = _load(out, items)
+    table = paired_table(df)
+    table.to_csv(out / "paired.csv", index=False, float_format="%.4f")
+    steps = steps_table(out, items)
+    steps.to_csv(out / "steps.csv", index=False, float_format="%.4f")
+    plot_steps(steps, out / "step_error.png")
+    text = args.notes.read_text() if args.notes else ""
+    lines = [
+        f"# {spec.title}",
+        "",
+        "Built by `python eval/pivot_context.py report --spec eval/pivot_context.toml` from the committed",
+        "`rows/` and `steps/` of this folder (the sweep's own report, with its scene-level intervals and",
+        "learning curves, is in `sweep/`).",
+        "",
+        text,
+        "## Paired differences (pivot − agent)",
+        "",
+        "Gap: relative difference of the means over the scenes both arms scored, all seeds pooled.",
+        "Run-clustered: paired bootstrap over simulation runs × seeds (95 %). Seed-level: per-seed gaps",
+        "and their t-interval (df = seeds − 1). MDE: minimum detectable effect at 80 % power from the",
+        "per-seed spread. The reading uses the wider interval (last column). `err_Ns`: min-over-modes",
+        "error at N s. Negative = pivot context better.",
+        "",
+        "| horizon | metric | agent | pivot | gap | run-clustered CI | seed gaps | seed-level CI | MDE (%) "
+        "| read on |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+        *[_fmt_row(r) for _, r in table.iterrows()],
+        "",
+        "## Per-step error (0.1 s)",
+        "",
+        "![per-step error](step_error.png)",
+        "",
+        "Min-over-modes error per step, mean of seeds (thin: each seed), and pivot's relative gap; the",
+        "numbers are in `steps.csv`. At each whole second (mean of seeds, m):",
+        "",
+    ]
+    for h in sorted(steps.horizon_s.unique()):
+        sub = steps[(steps.horizon_s == h) & ((steps.t_s * 10).round() % 10 == 0)]
+        mean = sub.groupby(["t_s", "arm"]).min_over_modes_m.mean().unstack(1)
+        lines += [
+            f"{h:g} s: " + ", ".join(f"{t:g} s {r.agent:.2f} / {r.pivot:.2f}" for t, r in mean.iterrows()),
+            "",
+        ]
+    per_arm = df.groupby(["horizon_s", "arm"]).seed.nunique().to_dict()
+    lines += [f"Cells: {per_arm} seeds per (horizon, arm).", ""]
+    (out / "report.md").write_text("\n".join(lines))
+    print(table.to_string())
+    print(f"report: {out / 'report.md'}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("cmd", choices=["rows", "report"])
+    ap.add_argument("--spec", type=Path, default=ROOT / "eval" / "pivot_context.toml")
+    ap.add_argument("--out", type=Path, default=ROOT / "eval" / "reports" / "pivot_context")
+    ap.add_argument("--notes", type=Path, default=None, help="markdown put before the tables (the reading)")
+    args = ap.parse_args()
+    (cmd_rows if args.cmd == "rows" else cmd_report)(args)
+
+
+if __name__ == "__main__":
+    main()
