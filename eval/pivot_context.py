@@ -45,7 +45,7 @@ METRICS = ("brier_minFDE_6", "minFDE_6", "minADE_6")
 
 def _cells(spec_path: Path):
     sys.path.insert(0, str(ROOT))
-    from pctp_sumo.evaluation.spec import load_spec, plan
+    from pctp_sumo.sweep.spec import load_spec, plan
 
     spec = load_spec(spec_path)
     items = [it for it in plan(spec) if it.family == "ablations"]
@@ -54,16 +54,16 @@ def _cells(spec_path: Path):
 
 def cmd_rows(args: argparse.Namespace) -> None:
     from pctp_sumo.evaluation.run_eval import step_diagnostics
-    from pctp_sumo.evaluation.sweep import _focal_tracks, default_runs
     from pctp_sumo.fileio import atomic_path, atomic_write
     from pctp_sumo.metrics.av2 import row_metrics
+    from pctp_sumo.sweep.run import default_runs
     from pctp_sumo.training import predict
 
     spec, items = _cells(args.spec)
     runs = default_runs(spec, args.spec)
     data = Path(spec.data.path)
     manifest = pd.read_parquet(data / "manifest.parquet").set_index("scenario_id")
-    focal = _focal_tracks(data, spec.split)
+    focal = manifest["focal_track_id"].astype(str).to_dict()
     out = args.out
     (out / "rows").mkdir(parents=True, exist_ok=True)
     (out / "steps").mkdir(parents=True, exist_ok=True)

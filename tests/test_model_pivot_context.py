@@ -251,3 +251,37 @@ def test_frames_match_the_map_frame_conversion(batch):
     pos, _ = pivot_frames(finest, origin, theta)
     want = to_map_frame(finest.reshape(3, 8, 2), origin, theta).view(3, 2, 4, 2)
     torch.testing.assert_close(pos[:, :, 1:], want[:, :, :-1])
+
+
+def test_viz_draws_the_pivot_neighbourhoods(tmp_path, write_dataset, capsys):
+    from pctp_sumo.cli import main
+    from pctp_sumo.data.reader import read_map, read_scenario
+    from pctp_sumo.evaluation.viz import scenario_files
+    from pctp_sumo.evaluation.viz_pivot_context import pivot_neighbourhoods
+
+    data = write_dataset(tmp_path / "ds", {"train": 4, "val": 2})
+    run = tmp_path / "run"
+    cfg = tmp_path / "pivot.toml"
+    cfg.write_text(
+        'preset = "tiny"\n[model]\npivot_context = "pivot"\npivot_radius = 40.0\n[train]\nepochs = 1\n'
+    )
+    assert main(["train", "--data", str(data), "--config", str(cfg), "--out", str(run), "--quiet"]) == 0
+    scenario_dir = next((data / "val").iterdir())
+    _, parquet, map_json = scenario_files(scenario_dir)
+    nb = pivot_neighbourhoods(run, read_scenario(parquet), read_map(map_json))
+    assert len(nb.origins) == len(nb.polygons) == PRESETS["tiny"].pivot_schedule[-1]
+    assert sum(map(len, nb.polygons)) > 0 and nb.radius == 40.0
+    out = tmp_path / "pc.png"
+    assert main(["viz", str(scenario_dir), "--run", str(run), "--pivot-context", "--out", str(out)]) == 0
+    assert out.is_file() and out.stat().st_size > 10_000
+    # a run with agent-centred context, or no run, is refused in one line
+    agent_run = tmp_path / "agent"
+    cfg.write_text('preset = "tiny"\n[train]\nepochs = 1\n')
+    assert main(["train", "--data", str(data), "--config", str(cfg), "--out", str(agent_run), "--quiet"]) == 0
+    capsys.readouterr()
+    assert (
+        main(["viz", str(scenario_dir), "--run", str(agent_run), "--pivot-context", "--out", str(out)]) == 2
+    )
+    assert main(["viz", str(scenario_dir), "--pivot-context", "--out", str(tmp_path / "b.png")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and "pivot_context = 'agent'" in err[0] and "--run" in err[1]
