@@ -6,10 +6,10 @@
     python eval/pivot_context.py rows   --spec eval/pivot_context.toml   # per-row errors of each cell
     python eval/pivot_context.py report --spec eval/pivot_context.toml
 
-``rows`` scores each finished cell's best checkpoint on the spec's split (focal agents, as the sweep
-scores) and writes ``rows/<cell>.parquet`` into the report folder: per focal row its run, window,
-brier-minFDE₆, minFDE₆, minADE₆ and the min-over-modes error at every whole second, plus
-``steps/<cell>.json``, the per-step (0.1 s) diagnostics of ``pctp-sumo eval``. ``report`` reads only
+``rows`` copies each finished cell's focal rows (the sweep's ``rows.parquet``: brier-minFDE₆, minFDE₆,
+minADE₆, with each scene's simulation run and window from the manifest) into ``rows/<cell>.parquet``
+of the report folder, and its per-step (0.1 s) diagnostics (``metrics.json``, as ``pctp-sumo eval``
+prints them) into ``steps/<cell>.json``. ``report`` reads only
 those committed files, so a fresh clone rebuilds ``report.md``, ``paired.csv``, ``steps.csv`` and
 ``step_error.png`` without the cache.
 
@@ -53,49 +53,29 @@ def _cells(spec_path: Path):
 
 
 def cmd_rows(args: argparse.Namespace) -> None:
-    from pctp_sumo.evaluation.run_eval import step_diagnostics
     from pctp_sumo.fileio import atomic_path, atomic_write
-    from pctp_sumo.metrics.av2 import row_metrics
     from pctp_sumo.sweep.run import default_runs
-    from pctp_sumo.training import predict
 
     spec, items = _cells(args.spec)
     runs = default_runs(spec, args.spec)
-    data = Path(spec.data.path)
-    manifest = pd.read_parquet(data / "manifest.parquet").set_index("scenario_id")
-    focal = manifest["focal_track_id"].astype(str).to_dict()
+    manifest = pd.read_parquet(Path(spec.data.path) / "manifest.parquet").set_index("scenario_id")
     out = args.out
     (out / "rows").mkdir(parents=True, exist_ok=True)
     (out / "steps").mkdir(parents=True, exist_ok=True)
     for it in items:
         key = it.cell.key
-        target = out / "rows" / f"{key}.parquet"
-        if target.is_file() or not (runs / key / "metrics.json").is_file():
+        done = runs / key / "metrics.json"
+        if not done.is_file():
+            print(f"{key}: not finished", flush=True)
             continue
-        preds = predict(runs / key / "run", split=spec.split, data=data, all_scored=True)
-        keep = np.array([focal.get(str(s)) == str(t) for s, t in zip(preds.scenario_ids, preds.track_ids)])
-        preds = preds.subset(keep)
-        r6 = row_metrics(preds.loc, preds.prob, preds.target, preds.target_valid, ks=(6,))[6]
-        dist = np.linalg.norm(preds.loc - preds.target[:, None], axis=-1).min(1)  # (S, F)
-        sids = [str(s) for s in preds.scenario_ids]
-        rows = pd.DataFrame(
-            {
-                "scenario_id": sids,
-                "track_id": [str(t) for t in preds.track_ids],
-                "run_id": manifest.loc[sids, "run_id"].to_numpy(),
-                "window_start": manifest.loc[sids, "window_start"].to_numpy(),
-                "brier_minFDE_6": r6.brier_fde,
-                "minFDE_6": r6.fde,
-                "minADE_6": r6.ade,
-            }
-        )
-        for s in range(10, dist.shape[1] + 1, 10):
-            ok = preds.target_valid[:, s - 1]
-            rows[f"err_{s // 10}s"] = np.where(ok, dist[:, s - 1], np.nan)
-        rows = rows[np.isfinite(rows["brier_minFDE_6"])]
-        diag = step_diagnostics(preds.loc, preds.target, preds.target_valid)
-        with atomic_path(target) as tmp:
+        rows = pd.read_parquet(runs / key / "rows.parquet")
+        rows = rows[rows["is_focal"]].reset_index(drop=True)
+        rows["run_id"] = manifest.loc[rows["scenario_id"], "run_id"].to_numpy()
+        rows["window_start"] = manifest.loc[rows["scenario_id"], "window_start"].to_numpy()
+        rows = rows[["scenario_id", "track_id", "run_id", "window_start", *METRICS]]
+        with atomic_path(out / "rows" / f"{key}.parquet") as tmp:
             rows.to_parquet(tmp, index=False)
+        diag = json.loads(done.read_text())["step_diagnostics"]
         atomic_write(out / "steps" / f"{key}.json", json.dumps({"key": key, **diag}))
         print(f"{key}: {len(rows)} focal rows", flush=True)
 
@@ -158,11 +138,9 @@ def seed_interval(m: pd.DataFrame) -> tuple[list[float], float, float, float]:
 def paired_table(df: pd.DataFrame) -> pd.DataFrame:
     rng = np.random.default_rng(0)
     out = []
-    seconds = sorted(int(c[4:-1]) for c in df.columns if c.startswith("err_") and df[c].notna().any())
     for h in sorted(df.horizon_s.unique()):
         sub = df[df.horizon_s == h]
-        metrics = list(METRICS) + [f"err_{s}s" for s in seconds if s <= h and sub[f"err_{s}s"].notna().any()]
-        for metric in metrics:
+        for metric in METRICS:
             m = _paired(sub, metric)
             if m.empty:
                 continue

@@ -63,6 +63,9 @@ def test_sweep_writes_a_report_with_every_cell(swept: dict[str, Path]) -> None:
         assert (report / png).read_bytes()[:4] == b"\x89PNG"
     res = json.loads((swept["cells"] / "h030-pctp-s1_2_6-seed0" / "metrics.json").read_text())
     assert list(res["by_horizon_s"]) == ["1", "2", "3"] and res["rows"] == 4 and res["horizon_steps"] == 30
+    # the scored rows' per-step errors, one per 0.1 s step of the horizon
+    steps = res["step_diagnostics"]
+    assert len(steps["t_s"]) == len(steps["min_over_modes_m"]) == 30 and steps["rows"][0] == 4
 
 
 def test_rerun_skips_finished_cells(swept: dict[str, Path], capsys: pytest.CaptureFixture) -> None:

@@ -20,7 +20,9 @@ class CellResult:
     """``cell``: the cell's settings (``Cell``'s fields); ``metrics``: focal agents, or every scored
     agent with the spec's ``all_scored``; ``scored_rows``: agents in ``rows.parquet``;
     ``train_seconds``/``eval_seconds``: wall time; ``steps``: optimizer steps trained;
-    ``val_curve``: per evaluated epoch, ``step`` and the ``val_*`` metrics of ``log.csv``."""
+    ``val_curve``: per evaluated epoch, ``step`` and the ``val_*`` metrics of ``log.csv``;
+    ``step_diagnostics``: the scored rows' per-step (0.1 s) errors (``run_eval.step_diagnostics``;
+    None in cells written before it was kept)."""
 
     key: str
     cell: dict[str, Any]
@@ -30,6 +32,7 @@ class CellResult:
     eval_seconds: float
     steps: int
     val_curve: tuple[dict[str, float], ...] = ()
+    step_diagnostics: dict[str, Any] | None = None
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -41,6 +44,7 @@ class CellResult:
             "eval_seconds": self.eval_seconds,
             "steps": self.steps,
             "val_curve": list(self.val_curve),
+            **({} if self.step_diagnostics is None else {"step_diagnostics": self.step_diagnostics}),
         }
 
     @classmethod
@@ -59,6 +63,7 @@ class CellResult:
                     {str(k): float(v) for k, v in p.items() if v is not None}
                     for p in data.get("val_curve") or ()
                 ),
+                step_diagnostics=data.get("step_diagnostics"),
             )
         except (KeyError, TypeError, ValueError, AttributeError) as e:
             raise PctpError(f"{source}: not a sweep cell's metrics.json ({type(e).__name__}: {e})") from None

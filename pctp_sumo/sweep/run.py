@@ -21,7 +21,8 @@ cells' folders are absent (a fresh clone), from the rows and metrics archived in
 relative to the current directory.
 
 A finished cell also keeps ``rows.parquet``: the K = 6 metrics of every scored agent of the scored
-split, flagged focal or not, which the report pairs across cells (``pctp_sumo.metrics.paired``).
+split, flagged focal or not, which the report pairs across cells (``pctp_sumo.metrics.paired``);
+its ``metrics.json`` has the scored rows' per-step (0.1 s) errors (``step_diagnostics``, as ``eval``).
 ``workers > 1`` trains that many cells side by side on a process pool (give each
 ``train.threads = 1``); each invocation's wall time is appended to ``<runs>/sweep_log.json``.
 """
@@ -53,7 +54,7 @@ from pctp_sumo.constants import (
 )
 from pctp_sumo.data.manifest import has_manifest, read_manifest
 from pctp_sumo.errors import PctpError
-from pctp_sumo.evaluation.run_eval import focal_behaviours
+from pctp_sumo.evaluation.run_eval import focal_behaviours, step_diagnostics
 from pctp_sumo.fileio import atomic_path, atomic_write, cache_dir
 from pctp_sumo.metrics import MetricsRecord, score_predictions
 from pctp_sumo.overrides import Override
@@ -283,6 +284,7 @@ def run_cell(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path, progress: 
         eval_seconds=round(eval_s, 1),
         steps=_steps(run_dir),
         val_curve=tuple(_val_curve(run_dir)),
+        step_diagnostics=step_diagnostics(preds.loc, preds.target, preds.target_valid),
     )
     write_cell_result(done, result)
     return result
