@@ -13,15 +13,11 @@ prints them) into ``steps/<cell>.json``. ``report`` reads only
 those committed files, so a fresh clone rebuilds ``report.md``, ``paired.csv``, ``steps.csv`` and
 ``step_error.png`` without the cache.
 
-Intervals (95 %), both on the relative difference of means (pivot − agent) / agent in %:
-
-- **run-clustered**: a paired bootstrap that draws simulation runs with replacement (every scene of
-  a drawn run comes along; the run is the unit of independence: a run's windows overlap and share
-  tracks) crossed with seeds drawn with replacement, 4,000 replicates, percentile interval;
-- **seed-level**: each seed's paired gap over all rows, then a t-interval over the seeds (df = 2).
-
-The reading uses whichever is wider and says which; the minimum detectable effect at 80 % power is
-(t₀.₉₇₅ + t₀.₈) · sd(seed gaps) / √seeds.
+Intervals (95 %, ``pctp_sumo.metrics.paired``), on the relative difference of means
+(pivot − agent) / agent in %: the **run-clustered** paired bootstrap (simulation runs crossed with
+seeds, every scene of a drawn run; rows first reduced to one per run, window and track) and the
+**seed-level** t-interval over the per-seed gaps with its minimum detectable effect at 80 % power.
+The reading uses whichever is wider and says which.
 """
 
 from __future__ import annotations
@@ -31,13 +27,10 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 ROOT = Path(__file__).resolve().parents[1]
 REPLICATES = 4000
-LEVEL = 0.95
-POWER = 0.80
 CONTROL, TREATED = "full", "pivot_context"
 NAMES = {CONTROL: "agent", TREATED: "pivot"}
 METRICS = ("brier_minFDE_6", "minFDE_6", "minADE_6")
@@ -93,77 +86,38 @@ def _load(out: Path, items) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True)
 
 
-def _paired(df: pd.DataFrame, metric: str) -> pd.DataFrame:
-    """(seed, run_id, a, b) rows of scenes both arms scored."""
-    keys = ["seed", "scenario_id", "track_id", "run_id"]
-    a = df[df.arm == "agent"][keys + [metric]].rename(columns={metric: "a"})
-    b = df[df.arm == "pivot"][keys + [metric]].rename(columns={metric: "b"})
-    m = a.merge(b, on=keys).dropna(subset=["a", "b"])
-    return m
-
-
-def clustered_interval(m: pd.DataFrame, rng: np.random.Generator) -> tuple[float, float, float]:
-    """Relative gap (%) of the means and its run × seed clustered paired-bootstrap interval."""
-    seeds = np.array(sorted(m.seed.unique()))
-    runs = np.array(sorted(m.run_id.unique()))
-    # sums and counts per (seed, run): a replicate is a weighted sum of these cells
-    g = m.groupby(["seed", "run_id"]).agg(a=("a", "sum"), b=("b", "sum"), n=("a", "size"))
-    cube = np.zeros((3, len(seeds), len(runs)))
-    si = {s: i for i, s in enumerate(seeds)}
-    ri = {r: i for i, r in enumerate(runs)}
-    for (s, r), row in g.iterrows():
-        cube[:, si[s], ri[r]] = (row.a, row.b, row.n)
-    point = 100 * (cube[1].sum() - cube[0].sum()) / cube[0].sum()
-    ws = rng.multinomial(len(seeds), np.full(len(seeds), 1 / len(seeds)), size=REPLICATES)  # (B, S)
-    wr = rng.multinomial(len(runs), np.full(len(runs), 1 / len(runs)), size=REPLICATES)  # (B, R)
-    tot = np.einsum("bs,br,ksr->bk", ws, wr, cube)
-    rel = 100 * (tot[:, 1] - tot[:, 0]) / tot[:, 0]
-    lo, hi = np.quantile(rel, [(1 - LEVEL) / 2, (1 + LEVEL) / 2])
-    return point, float(lo), float(hi)
-
-
-def seed_interval(m: pd.DataFrame) -> tuple[list[float], float, float, float]:
-    """Per-seed relative gaps (%), their t-interval over seeds, and the minimum detectable effect."""
-    from scipy import stats
-
-    gaps = [100 * (g.b.mean() - g.a.mean()) / g.a.mean() for _, g in m.groupby("seed")]
-    n = len(gaps)
-    mean, sd = float(np.mean(gaps)), float(np.std(gaps, ddof=1)) if n > 1 else float("nan")
-    t = stats.t.ppf((1 + LEVEL) / 2, n - 1) if n > 1 else float("nan")
-    half = t * sd / np.sqrt(n)
-    mde = (t + stats.t.ppf(POWER, n - 1)) * sd / np.sqrt(n) if n > 1 else float("nan")
-    return gaps, mean - half, mean + half, float(mde)
-
-
 def paired_table(df: pd.DataFrame) -> pd.DataFrame:
-    rng = np.random.default_rng(0)
+    """pivot − agent per (horizon, metric), with the package's run-clustered and seed-level intervals."""
+    from pctp_sumo.metrics.paired import bootstrap_paired, pair_rows
+
     out = []
     for h in sorted(df.horizon_s.unique()):
         sub = df[df.horizon_s == h]
+        agent, pivot = sub[sub.arm == "agent"], sub[sub.arm == "pivot"]
         for metric in METRICS:
-            m = _paired(sub, metric)
-            if m.empty:
-                continue
-            point, lo, hi = clustered_interval(m, rng)
-            gaps, slo, shi, mde = seed_interval(m)
-            wider = "run-clustered" if hi - lo >= shi - slo else "seed-level"
+            d = bootstrap_paired(pair_rows(pivot, agent, metric), n_boot=REPLICATES)
+            per_seed = [
+                100 * (g_p[metric].mean() - g_a[metric].mean()) / g_a[metric].mean()
+                for (_, g_p), (_, g_a) in zip(pivot.groupby("seed"), agent.groupby("seed"))
+            ]
             out.append(
                 {
                     "horizon_s": h,
                     "metric": metric,
-                    "agent": m.a.mean(),
-                    "pivot": m.b.mean(),
-                    "gap_pct": point,
-                    "clustered_lo": lo,
-                    "clustered_hi": hi,
-                    "seed_gaps_pct": " / ".join(f"{g:+.1f}" for g in gaps),
-                    "seed_lo": slo,
-                    "seed_hi": shi,
-                    "mde_pct": mde,
-                    "reading": wider,
-                    "rows": len(m),
-                    "runs": m.run_id.nunique(),
-                    "seeds": m.seed.nunique(),
+                    "agent": d.mean_b,
+                    "pivot": d.mean_a,
+                    "gap_pct": d.pct,
+                    "clustered_lo": d.pct_low,
+                    "clustered_hi": d.pct_high,
+                    "seed_gaps_pct": " / ".join(f"{g:+.1f}" for g in per_seed),
+                    "seed_lo": d.pct_seed_low,
+                    "seed_hi": d.pct_seed_high,
+                    "mde_pct": d.pct_mde,
+                    "reading": "run-clustered" if d.reading.value == "bootstrap" else "seed-level",
+                    "excludes_zero": d.excludes_zero,
+                    "rows": d.rows,
+                    "runs": d.clusters,
+                    "seeds": d.seeds,
                 }
             )
     return pd.DataFrame(out)
