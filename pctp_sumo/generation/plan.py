@@ -24,7 +24,7 @@ import orjson
 
 from pctp_sumo import __version__
 from pctp_sumo.config import to_dict
-from pctp_sumo.constants import DATASET_INFO_FILE, MANIFEST_FILE, SPLITS
+from pctp_sumo.constants import DATASET_INFO_FILE, MANIFEST_FILE, MAX_WORKERS, SPLITS
 from pctp_sumo.errors import PctpError
 from pctp_sumo.fileio import atomic_write, is_disk_full, no_symlink
 from pctp_sumo.generation.job import RunTask
@@ -121,14 +121,28 @@ def _check_out(out: Path, digest: str) -> None:
     except OSError as e:
         raise PctpError(f"output folder {out} is not writable: {e.strerror}") from None
     marker = out / ".recipe-digest"
-    if marker.is_file() and marker.read_text().strip() != digest:
+    lines = marker.read_text().split() if marker.is_file() else []
+    if lines and lines[0] != digest.split()[0] and _holds_scenarios(out):
+        if len(lines) > 1 and lines[1:] == digest.split()[1:]:
+            raise PctpError(
+                f"output folder {out} holds a dataset of this recipe with other scenario counts; a "
+                "dataset cannot grow in place (its scenario ids carry the counts): use a new --out"
+            )
         raise PctpError(
             f"output folder {out} holds a dataset from another recipe/seed; use a new --out or delete it"
         )
-    if not marker.is_file():
-        if any(p.name in SPLITS for p in out.iterdir()):
+    if not lines or lines[0] != digest.split()[0]:  # new, or a failed run of another recipe left nothing
+        if not lines and any(p.name in SPLITS for p in out.iterdir()):
             raise PctpError(f"output folder {out} already holds data not made by this recipe")
-        marker.write_text(digest + "\n")
+        atomic_write(marker, digest + "\n")
+
+
+def _holds_scenarios(out: Path) -> bool:
+    """Whether ``out`` holds any finished run or scenario folder (what a failed first run never leaves)."""
+    runs = out / ".runs"
+    if runs.is_dir() and any(runs.glob("*.parquet")):
+        return True
+    return any(d.is_dir() and any(d.iterdir()) for d in (out / s for s in SPLITS))
 
 
 def _disk_bytes(out: Path) -> int:
@@ -156,12 +170,14 @@ def generate(
     workers = workers if workers is not None else (os.cpu_count() or 1)
     if workers < 1:
         raise PctpError(f"--workers must be >= 1, got {workers}")
+    if workers > MAX_WORKERS:
+        raise PctpError(f"--workers {workers} is beyond the limit of {MAX_WORKERS}")
     check_backend(backend)  # before anything is built or written
     nets = [resolve_network(ref, base) for ref in recipe.networks]
     for net in nets:
         network_map(build_network(net))  # a broken network fails here, before any output
     out = Path(out)
-    _check_out(out, recipe.digest())
+    _check_out(out, f"{recipe.digest()} {recipe.digest(counts=False)}")
     with _exclusive(out):
         try:
             return _generate_locked(recipe, nets, out, workers, backend, progress, t_start)

@@ -23,8 +23,8 @@ from typing import Any, Final
 
 import orjson
 
-from pctp_sumo.config import load_dataclass, read_toml, to_dict
-from pctp_sumo.constants import MAX_RUN_SIMULATED_S, SPLITS
+from pctp_sumo.config import check_seed, load_dataclass, read_toml, to_dict
+from pctp_sumo.constants import MAX_RUN_SIMULATED_S, MAX_SCENARIOS, SPLITS
 from pctp_sumo.errors import PctpError
 from pctp_sumo.scenarios.windows import WindowRecipe
 from pctp_sumo.sim.demand import DemandRecipe
@@ -45,6 +45,8 @@ class SplitCounts:
     def __post_init__(self) -> None:
         if min(self.train, self.val, self.test, self.dev) < 0 or self.total == 0:
             raise ValueError("scenarios: counts must be >= 0 and not all zero")
+        if self.total > MAX_SCENARIOS:
+            raise ValueError(f"scenarios: {self.total} in all is beyond the limit of {MAX_SCENARIOS}")
 
     @property
     def total(self) -> int:
@@ -55,6 +57,8 @@ class SplitCounts:
         least 1)."""
         if total < 1:
             raise PctpError(f"--scenarios must be >= 1, got {total}")
+        if total > MAX_SCENARIOS:
+            raise PctpError(f"--scenarios {total} is beyond the limit of {MAX_SCENARIOS}")
         ev = {s: round(total * getattr(self, s) / self.total) if getattr(self, s) else 0 for s in EVAL_SPLITS}
         if total >= 1 + sum(1 for s in EVAL_SPLITS if getattr(self, s)):
             ev = {s: max(n, 1 if getattr(self, s) else 0) for s, n in ev.items()}
@@ -112,6 +116,7 @@ class DatasetRecipe:
     def __post_init__(self) -> None:
         if not self.networks:
             raise ValueError("networks: at least one network is required")
+        check_seed("seed", self.seed)
         unknown = sorted(set(self.splits) - set(SPLITS))
         if unknown:
             raise ValueError(f"splits: unknown split(s) {', '.join(unknown)} (known: {', '.join(SPLITS)})")
@@ -178,13 +183,16 @@ class DatasetRecipe:
     def shipped_for(self, network: str) -> ShippedRoutes:
         return self.shipped_routes.get(network, ShippedRoutes())
 
-    def digest(self) -> str:
+    def digest(self, counts: bool = True) -> str:
         """A short content hash of the whole recipe (the dataset folder's marker); settings added
         after the first datasets (``LATER_SETTINGS``) count only where they are set, so a recipe
-        that leaves them empty hashes as it did before they existed."""
+        that leaves them empty hashes as it did before they existed. ``counts=False``: the hash
+        without the scenario counts (the same recipe grown or shrunk)."""
         data = to_dict(self)
         if not data["scenarios"]["dev"]:
             del data["scenarios"]["dev"]
+        if not counts:
+            del data["scenarios"]
         return _hash(_without_empty_later(data))
 
     def split_digest(self, split: str) -> str:
@@ -241,5 +249,8 @@ def with_overrides(recipe: DatasetRecipe, scenarios: int | None, seed: int | Non
     if scenarios is not None:
         recipe = replace(recipe, scenarios=recipe.scenarios.scaled(scenarios))
     if seed is not None:
-        recipe = replace(recipe, seed=seed)
+        try:
+            recipe = replace(recipe, seed=seed)
+        except ValueError as e:
+            raise PctpError(f"--seed: {e}") from None
     return recipe
