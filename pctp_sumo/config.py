@@ -8,12 +8,14 @@ so that a typo in a recipe is an error rather than a silently ignored setting.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 import types
 import typing
 from pathlib import Path
 from typing import Any, TypeVar
 
+from pctp_sumo.constants import MAX_SEED, MAX_WORKERS
 from pctp_sumo.errors import PctpError
 from pctp_sumo.fileio import read_text
 
@@ -54,7 +56,7 @@ def load_dataclass(cls: type[T], data: dict[str, Any], source: str = "<config>",
         obj = cls(**kwargs)
     except TypeError as e:  # a required field is missing
         raise PctpError(f"{source}: {e}") from None
-    except ValueError as e:  # __post_init__ validation
+    except (ValueError, OverflowError) as e:  # __post_init__ validation
         raise PctpError(f"{source}: {e}") from None
     return obj
 
@@ -98,6 +100,8 @@ def _convert(tp: Any, value: Any, source: str, key: str) -> Any:
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise PctpError(f"{source}: {key} must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise PctpError(f"{source}: {key} = {value!r} is not a finite number")
         return float(value)
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
@@ -114,6 +118,18 @@ def _convert(tp: Any, value: Any, source: str, key: str) -> Any:
     if tp is Any:
         return value
     raise PctpError(f"{source}: {key}: unsupported config type {tp!r}")
+
+
+def check_seed(name: str, value: int) -> None:
+    """ValueError unless ``value`` is a seed in [0, MAX_SEED]."""
+    if not 0 <= value <= MAX_SEED:
+        raise ValueError(f"{name} = {value} is not a seed in [0, {MAX_SEED}]")
+
+
+def check_workers(name: str, value: int, low: int = 0) -> None:
+    """ValueError unless ``low <= value <= MAX_WORKERS`` (a count of processes or threads)."""
+    if not low <= value <= MAX_WORKERS:
+        raise ValueError(f"{name} = {value} is outside [{low}, {MAX_WORKERS}]")
 
 
 def to_dict(obj: Any) -> Any:

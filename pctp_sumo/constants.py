@@ -39,6 +39,18 @@ MAX_WINDOW_STEPS: Final = 6000
 # memory, so a typo in a count or a duration would otherwise grow memory until the process is killed.
 MAX_RUN_SIMULATED_S: Final = 86_400.0
 
+# Seeds (recipes, training, sweeps, --seed) are whole numbers in [0, MAX_SEED]: NumPy's SeedSequence
+# takes no negative number, and 32 bits are what every generator seeded from them keeps.
+MAX_SEED = 2**32 - 1
+
+# A dataset of more scenarios than this (eight times AV2's 250,000) is refused before it is planned:
+# the plan holds one task per run in memory, so a typo in a count would otherwise fill it.
+MAX_SCENARIOS = 2_000_000
+
+# Worker processes (generate --workers, a sweep's workers, train's data and cache workers) above this
+# are refused: each is a process of its own.
+MAX_WORKERS = 1024
+
 # Dataset layout: <data>/<split>/<scenario_id>/{SCENARIO_FILE, MAP_FILE}, plus the manifest.
 MANIFEST_FILE: Final = "manifest.parquet"
 DATASET_INFO_FILE: Final = "dataset.json"

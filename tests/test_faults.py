@@ -424,7 +424,11 @@ FAULTS: list[Fault] = [
     ),
     Fault(
         "gen out from another recipe",
-        lambda c: (c.file("out/.recipe-digest", "0123\n"), _gen(c, None, "--scenarios", "3"))[1],
+        lambda c: (
+            c.file("out/.recipe-digest", "0123\n"),
+            c.file("out/.runs/train-00000.parquet", ""),
+            _gen(c, None, "--scenarios", "3"),
+        )[-1],
         r"out holds a dataset from another recipe/seed",
     ),
     Fault(
@@ -992,10 +996,124 @@ FAULTS: list[Fault] = [
     ),
     Fault(
         "stats rerun over its own datasheet",
-        lambda c: (main(_stats(c)), _stats(c))[1],
+        lambda c: _after(_stats(c), 0) or _stats(c),
         "",
         lambda c: {p.name for p in (c.tmp / "sheet").iterdir()} >= {"datasheet.md", "cv_fde.png"},
         rc=0,
+    ),
+    # --- generate: a failed or finished dataset and the next command
+    Fault(
+        "gen corrected recipe after a failed run",
+        lambda c: (
+            _after(_gen(c, c.recipe("density = 1.0", "density = 0.00001"), "--scenarios", "3"), 2)
+            or _gen(c, c.recipe(), "--scenarios", "3")
+        ),
+        "",
+        lambda c: (c.tmp / "out" / "manifest.parquet").is_file(),
+        rc=0,
+    ),
+    Fault(
+        "gen more scenarios over a finished dataset",
+        lambda c: (
+            _after(_gen(c, c.recipe(), "--scenarios", "3"), 0) or _gen(c, c.recipe(), "--scenarios", "4")
+        ),
+        r"out holds a dataset of this recipe with other scenario counts; a dataset cannot grow in place",
+        lambda c: len(list((c.tmp / "out").glob("*/*/scenario_*.parquet"))) == 3,
+    ),
+    # --- numbers that are not numbers, or out of range: refused at load time, naming the setting
+    Fault(
+        "gen warmup_s NaN",
+        lambda c: _gen(c, c.recipe("warmup_s = 20.0", "warmup_s = nan")),
+        r"recipe\.toml: warmup_s = nan is not a finite number",
+        no_scenarios,
+    ),
+    Fault(
+        "gen density infinite",
+        lambda c: _gen(c, c.recipe("density = 1.0", "density = inf")),
+        r"recipe\.toml: demand\.density = inf is not a finite number",
+        no_scenarios,
+    ),
+    Fault(
+        "gen map_radius NaN",
+        lambda c: _gen(c, c.recipe(W, W + "\nmap_radius = nan")),
+        r"recipe\.toml: window\.map_radius = nan is not a finite number",
+        no_scenarios,
+    ),
+    Fault(
+        "gen huge --seed",
+        lambda c: _gen(c, None, "--seed", str(2**70), "--scenarios", "3"),
+        r"--seed: seed = \d+ is not a seed in \[0, 4294967295\]",
+        no_scenarios,
+    ),
+    Fault(
+        "gen negative recipe seed",
+        lambda c: _gen(c, c.recipe("seed = 0", "seed = -1")),
+        r"recipe\.toml: seed = -1 is not a seed",
+        no_scenarios,
+    ),
+    Fault(
+        "gen --scenarios 1e9",
+        lambda c: _gen(c, None, "--scenarios", "1000000000"),
+        r"--scenarios 1000000000 is beyond the limit of 2000000",
+        no_scenarios,
+    ),
+    Fault(
+        "gen --workers 1e6",
+        lambda c: _gen(c, None, "--workers", "1000000", "--scenarios", "3"),
+        r"--workers 1000000 is beyond the limit of 1024",
+        no_scenarios,
+    ),
+    Fault(
+        "train lr NaN",
+        lambda c: _train(c, config=c.file("c.toml", 'preset = "tiny"\n[train]\nlr = nan')),
+        r"c\.toml: train\.lr = nan is not a finite number",
+        no_run,
+    ),
+    Fault(
+        "train grad_clip NaN",
+        lambda c: _train(c, config=c.file("c.toml", 'preset = "tiny"\n[train]\ngrad_clip = nan')),
+        r"c\.toml: train\.grad_clip = nan is not a finite number",
+        no_run,
+    ),
+    Fault(
+        "train huge --seed",
+        lambda c: _train(c, "--seed", str(2**64)),
+        r"train\.seed = \d+ is not a seed in \[0, 4294967295\]",
+        no_run,
+    ),
+    Fault(
+        "train num_history beyond the recorded steps",
+        lambda c: _train(c, config=c.file("c.toml", 'preset = "tiny"\n[train]\nnum_history = 500')),
+        r"num_history = 500 steps leaves no future of its 110 recorded steps",
+        no_run,
+    ),
+    Fault(
+        "sweep horizons_s NaN",
+        lambda c: [
+            "sweep",
+            str(_sweep_spec(c, 'methods = ["cv"]', horizons="[nan]")),
+            "--out",
+            str(c.tmp / "r"),
+        ],
+        r"spec\.toml: horizons_s\[0\] = nan is not a finite number",
+        lambda c: not (c.tmp / "r").exists() and not (c.tmp / "cells").exists(),
+    ),
+    Fault(
+        "sweep [train] lr infinite",
+        lambda c: [
+            "sweep",
+            str(_sweep_spec(c, 'methods = ["cv"]\n[train]\nlr = inf')),
+            "--out",
+            str(c.tmp / "r"),
+        ],
+        r"spec\.toml: train\.lr = inf is not a finite number",
+        lambda c: not (c.tmp / "r").exists() and not (c.tmp / "cells").exists(),
+    ),
+    Fault(
+        "sweep negative seed",
+        lambda c: ["sweep", str(_sweep_spec(c, 'methods = ["cv"]\nseeds = [-3]')), "--out", str(c.tmp / "r")],
+        r"spec\.toml: seeds = -3 is not a seed",
+        lambda c: not (c.tmp / "r").exists() and not (c.tmp / "cells").exists(),
     ),
     # --- the shared cache never runs code
     Fault(
@@ -1060,6 +1178,11 @@ def _poisoned_map_cache(c: Ctx) -> list[str]:
         entry.write_bytes(pickle.dumps(_Payload(c.tmp / "pwned")))
     job.network_map.cache_clear()
     return argv
+
+
+def _after(argv: list[str], rc: int) -> None:
+    """Run an earlier command of a row (which must exit with ``rc``)."""
+    assert main(argv) == rc, argv
 
 
 def _stats(c: Ctx) -> list[str]:

@@ -71,6 +71,11 @@ def _agent_features(scenario: Scenario, H: int) -> dict:
             f"in the first {H} steps"
         )
     N, T = len(tracks), scenario.num_timestamps
+    if H >= T:
+        raise PctpError(
+            f"scenario {scenario.scenario_id}: num_history = {H} steps leaves no future of its {T} recorded "
+            "steps; lower train.num_history"
+        )
     pos = np.zeros((N, T, 2), np.float64)
     vel = np.zeros((N, T, 2), np.float64)
     head = np.zeros((N, T), np.float64)

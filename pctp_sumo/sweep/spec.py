@@ -11,8 +11,8 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Literal
 
-from pctp_sumo.config import load_dataclass, read_toml
-from pctp_sumo.constants import STEP_HZ
+from pctp_sumo.config import check_seed, check_workers, load_dataclass, read_toml
+from pctp_sumo.constants import MAX_SCENARIOS, STEP_HZ
 from pctp_sumo.errors import PctpError
 from pctp_sumo.model.config import Method, ModelConfig
 from pctp_sumo.model.pivots import pivot_layout, scale_schedule
@@ -44,6 +44,16 @@ class DataSpec:
     scenarios: int | None = None
     seed: int | None = None
     workers: int | None = None
+
+    def __post_init__(self) -> None:
+        if not self.path.strip():
+            raise ValueError("data.path is empty")
+        if self.seed is not None:
+            check_seed("data.seed", self.seed)
+        if self.workers is not None:
+            check_workers("data.workers", self.workers, low=1)
+        if self.scenarios is not None and not 1 <= self.scenarios <= MAX_SCENARIOS:
+            raise ValueError(f"data.scenarios = {self.scenarios} is outside [1, {MAX_SCENARIOS}]")
 
 
 @dataclass(frozen=True)
@@ -85,8 +95,10 @@ class SweepSpec:
         for key in ("horizon", "seed"):
             if key in self.train:
                 raise ValueError(f"train.{key} is set by the grid, not in [train]")
-        if self.workers < 1:
-            raise ValueError(f"workers must be at least 1, got {self.workers}")
+        check_workers("workers", self.workers, low=1)
+        for name in ("seeds", "schedule_seeds", "ablation_seeds"):
+            for seed in getattr(self, name) or ():
+                check_seed(name, seed)
         for a in self.ablations:
             for key in ("method", "pivot_schedule", "use_pp", "use_msp", "use_ptp"):
                 if key in a.model:

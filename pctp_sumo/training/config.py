@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final, Literal, get_args
 
-from pctp_sumo.config import load_dataclass, read_toml, to_dict
+from pctp_sumo.config import check_seed, check_workers, load_dataclass, read_toml, to_dict
 from pctp_sumo.constants import AV2_HISTORY_STEPS
 from pctp_sumo.errors import PctpError
 from pctp_sumo.model import PRESETS as MODEL_PRESETS
@@ -127,6 +127,10 @@ class TrainConfig:
             raise ValueError(
                 f"train.loss_balance must be one of {', '.join(LOSS_BALANCES)}, got {self.loss_balance!r}"
             )
+        check_seed("train.seed", self.seed)
+        check_workers("train.num_workers", self.num_workers, low=-1)
+        for name in ("cache_workers", "threads"):
+            check_workers(f"train.{name}", getattr(self, name))
         if self.horizon is not None and self.horizon < 1:
             raise ValueError(f"train.horizon must be at least 1 step, got {self.horizon}")
 
