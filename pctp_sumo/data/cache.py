@@ -32,7 +32,7 @@ from pctp_sumo.data.batch import FIELD_GROUPS, SceneFeatures
 from pctp_sumo.data.features import FEATURES_VERSION, build_features
 from pctp_sumo.data.reader import ScenarioFiles, list_scenarios, read_map, read_scenario
 from pctp_sumo.errors import PctpError
-from pctp_sumo.fileio import cache_env
+from pctp_sumo.fileio import cache_env, is_disk_full
 
 # (field, group whose per-scene count offsets it); edges are stored (E, 2), transposed at read time.
 _FIELDS: tuple[tuple[str, str], ...] = tuple((n, g) for g, names in FIELD_GROUPS.items() for n in names)
@@ -95,7 +95,15 @@ def ensure_cache(
             f"{root}: cannot write the feature cache ({e}); set PCTP_SUMO_CACHE to a writable folder"
         ) from None
     try:
-        _write(tmp, _iter_features(files, num_history, workers, progress, split), num_history)
+        try:
+            _write(tmp, _iter_features(files, num_history, workers, progress, split), num_history)
+        except OSError as e:
+            if not is_disk_full(e):
+                raise
+            raise PctpError(
+                f"{root}: disk full while building the feature cache of {data / split} ({e.strerror or e}); "
+                "free some space (or set PCTP_SUMO_CACHE to another disk) and rerun the same command"
+            ) from None
         try:
             os.replace(tmp, final)
         except OSError:  # another process (a DDP rank) finished the same build first: keep theirs

@@ -3,22 +3,33 @@
 A checkpoint holds only tensors, numbers, strings and containers of them, so that it loads with
 ``torch.load(..., weights_only=True)``: model/optimizer/scheduler state dicts, the completed epoch
 count, the optimizer step, the best val metric so far, and the torch RNG state at the end of that epoch
-(which is what makes a resumed run continue the same curve).
+(which is what makes a resumed run continue the same curve), and the id of the run that wrote it.
+
+An epoch is committed by ``commit_epoch`` in a fixed order: ``best.pt`` (on a new best) first, then
+``last.pt``, then ``log.csv``. ``last.pt`` is the commit point: a kill before it leaves the previous
+epoch's ``last.pt``, and the resumed run redoes the epoch and rewrites ``best.pt`` with the same
+content; a kill after it leaves at most a stale ``log.csv``, which ``settle_resume`` rewrites from the
+log rows that ``last.pt`` carries. So a run killed at any moment resumes to the files of an
+uninterrupted run.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import fcntl
 import io
 import json
+import os
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from pctp_sumo.constants import BEST_CHECKPOINT, LAST_CHECKPOINT
+from pctp_sumo.constants import BEST_CHECKPOINT, LAST_CHECKPOINT, RUN_LOG_FILE
 from pctp_sumo.errors import PctpError
-from pctp_sumo.fileio import atomic_write
+from pctp_sumo.fileio import atomic_write, is_disk_full
 
 LAST, BEST = LAST_CHECKPOINT, BEST_CHECKPOINT
 
@@ -49,6 +60,10 @@ def write_json(path: Path, data: Any) -> None:
 
 def write_log_csv(path: Path, rows: list[dict[str, Any]]) -> None:
     """The whole per-epoch log, rewritten each epoch (columns: union over rows, first-seen order)."""
+    atomic_write_bytes(path, _log_csv_text(rows).encode())
+
+
+def _log_csv_text(rows: list[dict[str, Any]]) -> str:
     columns: list[str] = []
     for row in rows:
         columns += [k for k in row if k not in columns]
@@ -57,7 +72,7 @@ def write_log_csv(path: Path, rows: list[dict[str, Any]]) -> None:
     w.writeheader()
     for row in rows:
         w.writerow({k: _fmt(v) for k, v in row.items()})
-    atomic_write_bytes(path, buf.getvalue().encode())
+    return buf.getvalue()
 
 
 def _fmt(v: Any) -> Any:
@@ -69,3 +84,68 @@ def read_log_csv(path: Path) -> list[dict[str, str]]:
         return []
     with open(path, newline="") as f:
         return list(csv.DictReader(f))
+
+
+def commit_epoch(out: Path, ckpt: dict[str, Any], improved: bool, rows: list[dict[str, Any]] | None) -> None:
+    """Write one finished epoch: ``best.pt`` if ``improved``, then ``last.pt``, then ``log.csv`` (the
+    order the module's docstring explains); ``rows=None``: a mid-epoch ``last.pt`` alone. A full disk
+    is a PctpError saying what was kept."""
+    ckpt_dir = out / "checkpoints"
+    try:
+        if improved:
+            save_checkpoint(ckpt_dir / BEST, ckpt)
+        save_checkpoint(ckpt_dir / LAST, ckpt)
+        if rows is not None:
+            write_log_csv(out / RUN_LOG_FILE, rows)
+    except OSError as e:
+        if not is_disk_full(e):
+            raise
+        kept = (
+            "the checkpoints written before are kept: free some space and rerun with --resume"
+            if (ckpt_dir / LAST).is_file()
+            else "no checkpoint was kept: free some space and rerun the same command"
+        )
+        raise PctpError(
+            f"{ckpt_dir}: disk full while writing epoch {ckpt['epoch']}'s checkpoint "
+            f"({e.strerror or e}); {kept}"
+        ) from None
+
+
+def check_run_id(path: Path, ckpt: dict[str, Any], run_id: str) -> None:
+    """A checkpoint must come from the run whose ``config.json`` records ``run_id`` (runs made before
+    run ids were kept have none on either side)."""
+    theirs = ckpt.get("run_id", "")
+    if theirs != run_id:
+        raise PctpError(
+            f"{path}: a checkpoint of another run (run id {theirs or 'none'}, config.json has "
+            f"{run_id or 'none'}); resume a run only from its own last.pt"
+        )
+
+
+def settle_resume(out: Path, ckpt: dict[str, Any]) -> None:
+    """Before a resumed run goes on: drop the temporary files a killed writer left in the run folder,
+    and rewrite ``log.csv`` from ``last.pt``'s rows if a kill came between the two."""
+    for folder in (out, out / "checkpoints"):
+        for name in (LAST, BEST, RUN_LOG_FILE, "config.json"):
+            for stale in folder.glob(f".{name}.tmp-*"):
+                with contextlib.suppress(OSError):
+                    stale.unlink()
+    rows, log = list(ckpt.get("log", [])), out / RUN_LOG_FILE
+    if rows and (not log.is_file() or log.read_text() != _log_csv_text(rows)):
+        write_log_csv(log, rows)
+
+
+@contextlib.contextmanager
+def run_lock(out: Path) -> Iterator[None]:
+    """Hold ``<out>/.lock`` while a run trains, so that a second ``train`` on the same run folder stops
+    with a clear error instead of interleaving its checkpoints with the first one's."""
+    out.mkdir(parents=True, exist_ok=True)
+    fd = os.open(out / ".lock", os.O_WRONLY | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise PctpError(f"run folder {out} is in use by another pctp-sumo train") from None
+        yield
+    finally:
+        os.close(fd)

@@ -13,12 +13,14 @@ Methods with no weights (``cv``) are evaluated once and checkpointed, not fitted
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import math
 import os
 import sys
 import time
+import uuid
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,14 +28,14 @@ from typing import Any
 
 import torch
 
-from pctp_sumo.constants import CHECKPOINT_DIR, RUN_CONFIG_FILE, RUN_LOG_FILE
+from pctp_sumo.constants import CHECKPOINT_DIR, RUN_CONFIG_FILE
 from pctp_sumo.data.cache import SceneCache
 from pctp_sumo.errors import PctpError
 from pctp_sumo.fileio import writable_dir
 from pctp_sumo.overrides import Override
 from pctp_sumo.training import distributed as D
 from pctp_sumo.training.balance import measure_balance
-from pctp_sumo.training.checkpoint import BEST, LAST, load_checkpoint, save_checkpoint, write_log_csv
+from pctp_sumo.training.checkpoint import BEST, LAST, commit_epoch, load_checkpoint, run_lock, save_checkpoint
 from pctp_sumo.training.config import RunConfig, num_epochs, resolve_config, total_steps
 from pctp_sumo.training.device import AUTO, resolve_device
 from pctp_sumo.training.fit import Fit, epoch_batches, setup_fit
@@ -48,6 +50,7 @@ from pctp_sumo.training.progress import (
     restore_progress,
 )
 from pctp_sumo.training.rng import gather_rng, set_rng_state
+from pctp_sumo.training.runinfo import read_run_info
 from pctp_sumo.training.runlog import (
     close_logger,
     progress_bar,
@@ -95,7 +98,8 @@ def train(
     writable_dir(out, "run folder", create=False)  # before any data is read or written
     info = D.setup(resolve_device(device)[0])
     try:
-        return _train(data, run, out, info, resume, progress, build_model)
+        with run_lock(out) if info.is_main else contextlib.nullcontext():
+            return _train(data, run, out, info, resume, progress, build_model)
     finally:
         D.cleanup(info)
 
@@ -142,11 +146,13 @@ def _train(
     torch.manual_seed(t.seed)
     model = build_model(run.model, num_history=t.num_history, horizon=horizon).to(info.device)
     n_params = sum(p.numel() for p in model.parameters())
+    resumed = resume and (out / RUN_CONFIG_FILE).is_file()
+    run_id = read_run_info(out).run_id if resumed else uuid.uuid4().hex
 
     def start_folder() -> None:
         ckpt_dir.mkdir(parents=True, exist_ok=True)
         if not resume:
-            write_run_config(out, data, run, horizon, train_set, val_set, info, n_params)
+            write_run_config(out, data, run, horizon, train_set, val_set, info, n_params, run_id)
         else:
             record_resume(out, run)
 
@@ -164,14 +170,14 @@ def _train(
         + ("" if huge or not t.huge_pages else "; train.huge_pages: transparent huge pages are off here")
     )
     if not (bool(getattr(model, "trainable", True)) and n_params > 0):
-        return evaluate_only(model, val_set, horizon, run, out, info, log)
+        return evaluate_only(model, val_set, horizon, run, out, info, log, run_id)
 
     fit = setup_fit(model, train_set, horizon, t, info, log)
     if resume and not restart:
         state = restore_progress(ckpt_dir / LAST, fit, info)
         log.info(f"resume: from step {state.step} (epoch {state.epoch + 1}, batch {state.batch})")
     else:
-        state = fresh_progress(t, info)
+        state = fresh_progress(t, info, run_id)
     total, epochs = total_steps(t, fit.steps_per_epoch), num_epochs(t, fit.steps_per_epoch)
     warn_warmup(t, total, log, info)
     ctx = _Context(run, out, info, log, tensorboard_writer(out, info.is_main), val_set, horizon)
@@ -282,7 +288,7 @@ def _save_mid_epoch(
     if info.is_main:
         done = {k: float(v) for k, v in zip(keys, totals[:-1])}
         within = WithinEpoch(batch, done, int(totals[-1]), seconds)
-        save_checkpoint(ctx.ckpt_dir / LAST, checkpoint_state(fit, state, epoch, rng, within))
+        commit_epoch(ctx.out, checkpoint_state(fit, state, epoch, rng, within), False, None)
     state.saved_step = state.step
     D.barrier(info)
 
@@ -317,11 +323,7 @@ def _end_of_epoch(
         metric = row.get(f"val_{BEST_METRIC}", math.nan)
         improved = math.isfinite(metric) and metric < state.best
         state.best = metric if improved else state.best
-        ckpt = checkpoint_state(fit, state, epoch, rng)
-        save_checkpoint(ctx.ckpt_dir / LAST, ckpt)
-        if improved:
-            save_checkpoint(ctx.ckpt_dir / BEST, ckpt)
-        write_log_csv(ctx.out / RUN_LOG_FILE, state.rows)
+        commit_epoch(ctx.out, checkpoint_state(fit, state, epoch, rng), improved, state.rows)
         ctx.log.info(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()))
         if ctx.tb is not None:
             for k, v in row.items():

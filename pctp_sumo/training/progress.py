@@ -10,10 +10,11 @@ from typing import Any
 import torch
 
 from pctp_sumo.training import distributed as D
-from pctp_sumo.training.checkpoint import load_checkpoint
+from pctp_sumo.training.checkpoint import check_run_id, load_checkpoint, settle_resume
 from pctp_sumo.training.config import TrainConfig
 from pctp_sumo.training.fit import Fit
 from pctp_sumo.training.rng import set_rng_state
+from pctp_sumo.training.runinfo import read_run_info
 
 
 @dataclass
@@ -33,6 +34,7 @@ class Progress:
     seconds: float = 0.0
     rng: Any = None  # set by a mid-epoch restore, consumed by the epoch that continues
     saved_step: int | None = None  # the step of the newest last.pt (None: none yet)
+    run_id: str = ""  # config.json's; every checkpoint carries it, so a foreign last.pt is refused
 
 
 @dataclass(frozen=True)
@@ -45,9 +47,9 @@ class WithinEpoch:
     seconds: float
 
 
-def fresh_progress(t: TrainConfig, info: D.DistInfo) -> Progress:
+def fresh_progress(t: TrainConfig, info: D.DistInfo, run_id: str) -> Progress:
     torch.manual_seed(t.seed + 1 + info.rank)  # dropout streams differ per rank, fixed per seed
-    return Progress()
+    return Progress(run_id=run_id)
 
 
 def restore_progress(path: Path, fit: Fit, info: D.DistInfo) -> Progress:
@@ -58,6 +60,11 @@ def restore_progress(path: Path, fit: Fit, info: D.DistInfo) -> Progress:
     the parameters' device, and the RNG states must stay CPU byte tensors (``torch.set_rng_state``
     and ``torch.cuda.set_rng_state`` take nothing else)."""
     ckpt = load_checkpoint(path, map_location="cpu")
+    run_dir = path.parent.parent
+    run_id = read_run_info(run_dir).run_id
+    check_run_id(path, ckpt, run_id)
+    if info.is_main:
+        settle_resume(run_dir, ckpt)
     fit.model.load_state_dict(ckpt["model"])
     fit.optimizer.load_state_dict(ckpt["optimizer"])
     fit.scheduler.load_state_dict(ckpt["scheduler"])
@@ -80,7 +87,7 @@ def restore_progress(path: Path, fit: Fit, info: D.DistInfo) -> Progress:
         state.batch, state.rng, state.seconds = batch, rng, float(ckpt.get("epoch_seconds", 0.0))
         if info.is_main:  # the other processes' shares are in rank 0's sums already
             state.sums, state.batches = dict(ckpt["epoch_sums"]), int(ckpt["epoch_batches"])
-    state.saved_step = state.step
+    state.saved_step, state.run_id = state.step, run_id
     return state
 
 
@@ -100,6 +107,7 @@ def checkpoint_state(
         "rng": rng,
         "log": state.rows,
         "grad_norms": state.grad_norms,
+        "run_id": state.run_id,
     }
     if fit.scaler.is_enabled():
         ckpt["scaler"] = fit.scaler.state_dict()

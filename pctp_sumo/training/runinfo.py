@@ -41,6 +41,7 @@ class RunRecord:
     num_parameters: int = 0
     versions: dict[str, str] = field(default_factory=dict)
     command: str = ""
+    run_id: str = ""  # written by train at a run's start; empty in runs made before run ids were kept
     resumed: tuple[dict[str, Any], ...] = ()  # per extending resume: train setting → [before, after]
 
     def __post_init__(self) -> None:
@@ -107,6 +108,10 @@ class RunInfo:
     @property
     def command(self) -> str:
         return self.record.command
+
+    @property
+    def run_id(self) -> str:
+        return self.record.run_id
 
     def checkpoint(self, which: str = "best") -> Path:
         """Path of the run's best (or last) checkpoint; PctpError if the run has none."""

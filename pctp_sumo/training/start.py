@@ -105,7 +105,7 @@ def resolve_horizon(data: Path, t: TrainConfig, train_set: SceneCache, val_set: 
     return horizon
 
 
-def write_run_config(out, data, run, horizon, train_set, val_set, info, n_params) -> None:
+def write_run_config(out, data, run, horizon, train_set, val_set, info, n_params, run_id: str) -> None:
     """``config.json`` of a new run (``pctp_sumo.training.runinfo.RunInfo``)."""
     record = RunRecord(
         horizon=horizon,
@@ -119,6 +119,7 @@ def write_run_config(out, data, run, horizon, train_set, val_set, info, n_params
         num_parameters=n_params,
         versions=versions(),
         command=" ".join(sys.argv),
+        run_id=run_id,
     )
     write_run_info(out, run, record)
 

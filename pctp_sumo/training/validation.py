@@ -10,12 +10,12 @@ from typing import Any
 
 import torch
 
-from pctp_sumo.constants import CHECKPOINT_DIR, RUN_LOG_FILE, SELECTION_METRIC
+from pctp_sumo.constants import SELECTION_METRIC
 from pctp_sumo.data.cache import SceneCache
 from pctp_sumo.metrics import compute_metrics
 from pctp_sumo.metrics.av2 import check_predictions
 from pctp_sumo.training import distributed as D
-from pctp_sumo.training.checkpoint import BEST, LAST, save_checkpoint, write_log_csv
+from pctp_sumo.training.checkpoint import commit_epoch
 from pctp_sumo.training.config import RunConfig
 from pctp_sumo.training.predict import collect_predictions
 from pctp_sumo.training.runlog import close_logger
@@ -34,7 +34,7 @@ def val_metrics(model, val: SceneCache, horizon: int, run: RunConfig, device, ou
     return {f"val_{k}": float(v) for k, v in metrics.items()}
 
 
-def evaluate_only(model, val_set, horizon, run, out, info, log) -> Path:
+def evaluate_only(model, val_set, horizon, run, out, info, log, run_id: str) -> Path:
     def evaluate_and_save() -> None:
         row: dict[str, Any] = {"epoch": 0, "step": 0, "lr": 0.0}
         t0 = time.perf_counter()
@@ -47,10 +47,9 @@ def evaluate_only(model, val_set, horizon, run, out, info, log) -> Path:
             "best": row.get(f"val_{BEST_METRIC}", math.nan),
             "rng": [torch.get_rng_state()],
             "log": [row],
+            "run_id": run_id,
         }
-        for name in (LAST, BEST):
-            save_checkpoint(out / CHECKPOINT_DIR / name, state)
-        write_log_csv(out / RUN_LOG_FILE, [row])
+        commit_epoch(out, state, True, [row])
         log.info(
             f"{run.model.method} has no weights: evaluated only; "
             + " ".join(f"{k}={v:.4g}" for k, v in row.items() if isinstance(v, float))
