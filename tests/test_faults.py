@@ -161,6 +161,32 @@ def _unknown_category(table: pa.Table) -> pa.Table:
     return _set_column(table, "object_category", pa.array([7] * table.num_rows, pa.int64()))
 
 
+def _duplicated_rows(table: pa.Table) -> pa.Table:
+    return pa.concat_tables([table, table.slice(10, 3)])
+
+
+def _shared_track_id(table: pa.Table) -> pa.Table:
+    """The pedestrian (track '3') renamed to a vehicle's id: two tracks, one id."""
+    ids = ["2" if v == "3" else v for v in table.column("track_id").to_pylist()]
+    return _set_column(table, "track_id", pa.array(ids))
+
+
+def _float_timesteps(table: pa.Table) -> pa.Table:
+    t = table.column("timestep").to_numpy().astype(np.float64)
+    t[0] += 0.5
+    return _set_column(table, "timestep", pa.array(t))
+
+
+def _huge_position(table: pa.Table) -> pa.Table:
+    x = table.column("position_x").to_numpy().copy()
+    x[7] = 1e300
+    return _set_column(table, "position_x", pa.array(x))
+
+
+def _huge_num_timestamps(table: pa.Table) -> pa.Table:
+    return _set_column(table, "num_timestamps", pa.array([10**12] * table.num_rows, pa.int64()))
+
+
 def _disconnected_net(c: Ctx) -> Path:
     from pctp_sumo.sim.toolchain import sumo_home
 
@@ -556,6 +582,37 @@ FAULTS: list[Fault] = [
         "train corrupt map JSON",
         lambda c: _train(c, data=_corrupt(c.copy_data(), "json")),
         r"log_map_archive_\w+\.json: not valid JSON",
+        no_run,
+    ),
+    # --- train: scenario tables that are AV2 in form but not in content
+    Fault(
+        "train duplicated scenario rows",
+        lambda c: _train(c, data=(d := c.copy_data(), _edit_scenario(d, _duplicated_rows))[0]),
+        r"scenario_\w+\.parquet: 3 duplicated \(track, timestep\) state\(s\) \(first: track ",
+        no_run,
+    ),
+    Fault(
+        "train two tracks sharing a track_id",
+        lambda c: _train(c, data=(d := c.copy_data(), _edit_scenario(d, _shared_track_id))[0]),
+        r"scenario_\w+\.parquet: track '\w+' has more than one object_(type|category) \(two tracks share",
+        no_run,
+    ),
+    Fault(
+        "train float timesteps",
+        lambda c: _train(c, data=(d := c.copy_data(), _edit_scenario(d, _float_timesteps))[0]),
+        r"scenario_\w+\.parquet: timestep 0\.5 is not a whole number",
+        no_run,
+    ),
+    Fault(
+        "train positions of 1e300",
+        lambda c: _train(c, data=(d := c.copy_data(), _edit_scenario(d, _huge_position))[0]),
+        r"scenario_\w+\.parquet: position beyond 1e\+07 m from the origin in 1 state\(s\)",
+        no_run,
+    ),
+    Fault(
+        "train num_timestamps of 1e12",
+        lambda c: _train(c, data=(d := c.copy_data(), _edit_scenario(d, _huge_num_timestamps))[0]),
+        r"scenario_\w+\.parquet: num_timestamps must be one whole number in \[1, 6000\]",
         no_run,
     ),
     # --- train: the run folder
@@ -1115,6 +1172,33 @@ FAULTS: list[Fault] = [
         r"spec\.toml: seeds = -3 is not a seed",
         lambda c: not (c.tmp / "r").exists() and not (c.tmp / "cells").exists(),
     ),
+    # --- train: two writers, foreign checkpoints, full disks
+    Fault(
+        "train concurrent on one run folder",
+        lambda c: _hold_lock(c.tmp / "run") or _train(c),
+        r"run folder .*run is in use by another pctp-sumo train",
+        no_run,
+    ),
+    Fault(
+        "train resume a last.pt of another run",
+        lambda c: _train(c, "--resume", out=_foreign_last(c), config=None),
+        r"last\.pt: a checkpoint of another run \(run id \w+, config\.json has \w+\)",
+        run_unchanged,
+    ),
+    Fault(
+        "train disk full on a checkpoint",
+        lambda c: _disk_full_on_pt(c, after=2) or _train(c),
+        r"checkpoints: disk full while writing epoch 2's checkpoint \(No space left on device\); "
+        r"the last finished epoch's checkpoints are kept: free some space and rerun with --resume",
+        lambda c: _resumes_to_two_epochs(c),
+    ),
+    Fault(
+        "train disk full in the feature cache",
+        lambda c: _disk_full_in_cache(c) or _train(c, data=c.copy_data()),
+        r"cache.*: disk full while building the feature cache of .*data/train \(No space left on device\); "
+        r"free some space",
+        lambda c: no_run(c) and not list((c.tmp / "cache").rglob("*.bin")),
+    ),
     # --- the shared cache never runs code
     Fault(
         "gen map cache replaced by a pickle",
@@ -1183,6 +1267,59 @@ def _poisoned_map_cache(c: Ctx) -> list[str]:
 def _after(argv: list[str], rc: int) -> None:
     """Run an earlier command of a row (which must exit with ``rc``)."""
     assert main(argv) == rc, argv
+
+
+def _hold_lock(folder: Path) -> None:
+    """Hold ``folder/.lock`` as a running command does (released by the row's teardown)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    held = open(folder / ".lock", "w")  # noqa: SIM115 (closed by the row's teardown)
+    fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    _UNDO.append(held.close)
+
+
+def _foreign_last(c: Ctx) -> Path:
+    """A copy of the pctp run whose last.pt comes from another run of the same config."""
+    from pctp_sumo.training import train
+
+    other = train(c.world.data, {"preset": "tiny", "train": {"epochs": 1}}, c.tmp / "other", progress=False)
+    run = c.copy_run(c.world.pctp)
+    shutil.copy(other / "checkpoints" / "last.pt", run / "checkpoints" / "last.pt")
+    return run
+
+
+def _disk_full_on_pt(c: Ctx, after: int) -> None:
+    """Let ``after`` checkpoint files be written, then fail every further one as a full disk does."""
+    from pctp_sumo.training import checkpoint
+
+    original, count = checkpoint.atomic_write_bytes, {"pt": 0}
+
+    def write(path: Path, data: bytes) -> None:
+        if path.suffix == ".pt":
+            count["pt"] += 1
+            if count["pt"] > after:
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+        original(path, data)
+
+    c.monkeypatch.setattr(checkpoint, "atomic_write_bytes", write)
+
+
+def _resumes_to_two_epochs(c: Ctx) -> bool:
+    """With space again, --resume finishes the run: log.csv holds both epochs of the tiny preset."""
+    c.monkeypatch.undo()
+    c.monkeypatch.setenv("PCTP_SUMO_CACHE", str(c.tmp / "cache"))
+    assert main(_train(c, "--resume", config=None)) == 0
+    return len((c.tmp / "run" / "log.csv").read_text().strip().splitlines()) == 3
+
+
+def _disk_full_in_cache(c: Ctx) -> None:
+    """Fail the feature cache's writes as a full disk does."""
+    from pctp_sumo.data import cache
+
+    def full(folder: Path, *args: object) -> None:
+        (folder / "loc.bin").write_bytes(b"partial")
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(folder / "loc.bin"))
+
+    c.monkeypatch.setattr(cache, "_write", full)
 
 
 def _stats(c: Ctx) -> list[str]:

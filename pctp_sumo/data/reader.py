@@ -22,6 +22,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from pctp_sumo.constants import AV2_HISTORY_STEPS, map_file, scenario_file
+from pctp_sumo.data.checks import check_magnitudes, check_num_timestamps, check_timesteps, check_track_kinds
 from pctp_sumo.errors import PctpError
 from pctp_sumo.scenarios.types import (
     DrivableArea,
@@ -119,7 +120,11 @@ def read_scenario(path: str | Path, num_observed: int = AV2_HISTORY_STEPS) -> Sc
     starts = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])
     bounds = np.r_[starts, len(ids)]
     track_ids = ids[starts]
-    timestep = col["timestep"].astype(np.int64)
+    check_track_kinds(
+        path, ids, starts, {"object_type": col["object_type"], "object_category": col["object_category"]}
+    )
+    num_timestamps = check_num_timestamps(path, col["num_timestamps"])
+    timestep = check_timesteps(path, ids, col["timestep"], num_timestamps)
     position = np.stack([col["position_x"], col["position_y"]], axis=1).astype(np.float64)
     velocity = np.stack([col["velocity_x"], col["velocity_y"]], axis=1).astype(np.float64)
     heading = col["heading"].astype(np.float64)
@@ -131,6 +136,7 @@ def read_scenario(path: str | Path, num_observed: int = AV2_HISTORY_STEPS) -> Sc
                 f"{path}: {name} is NaN or infinite in {int(bad.sum())} state(s) "
                 f"(first: track {str(ids[row])!r}, timestep {int(timestep[row])})"
             )
+    check_magnitudes(path, ids, timestep, position, velocity)
     obj_type, category = col["object_type"], col["object_category"]
     tracks = []
     for i, tid in enumerate(track_ids):
@@ -144,9 +150,6 @@ def read_scenario(path: str | Path, num_observed: int = AV2_HISTORY_STEPS) -> Sc
                 "not an AV2 value"
             ) from None
         tracks.append(Track(str(tid), otype, cat, timestep[a:b], position[a:b], heading[a:b], velocity[a:b]))
-    num_timestamps = int(col["num_timestamps"][0])
-    if timestep.min() < 0 or timestep.max() >= num_timestamps:
-        raise PctpError(f"{path}: timestep outside [0, {num_timestamps})")
     return Scenario(
         scenario_id=str(col["scenario_id"][0]),
         tracks=tracks,
