@@ -1027,6 +1027,37 @@ FAULTS: list[Fault] = [
         case=1,
         rc=0,
     ),
+    # --- sweep: outputs checked first, damaged logs and rows
+    Fault(
+        "sweep --out under a file",
+        lambda c: [
+            "sweep",
+            str(_sweep_spec(c, 'methods = ["cv"]')),
+            "--out",
+            str(c.file("f", "") / "report"),
+        ],
+        r"report folder .*f/report is not a folder",
+        lambda c: not (c.tmp / "cells").exists(),
+    ),
+    Fault(
+        "sweep with a damaged sweep_log.json",
+        lambda c: (c.file("cells/sweep_log.json", '{"invocations": [{"started": '), _cv_sweep(c))[1],
+        "",
+        lambda c: "was unreadable" in (c.tmp / "report" / "report.md").read_text(),
+        rc=0,
+    ),
+    Fault(
+        "sweep --report-only with a garbage rows.parquet",
+        lambda c: (
+            _after(_cv_sweep(c), 0)
+            or (
+                c.file("cells/h030-cv-seed0/rows.parquet", b"PAR1 garbage PAR1"),
+                _cv_sweep(c, "--report-only", out="r2"),
+            )[1]
+        ),
+        r"cells/h030-cv-seed0/rows\.parquet: unreadable \(\w+\); delete it and the cell's metrics\.json",
+        lambda c: not (c.tmp / "r2").exists(),
+    ),
     # --- stats: its output folder
     Fault(
         "stats --out the dataset itself",
@@ -1189,7 +1220,7 @@ FAULTS: list[Fault] = [
         "train disk full on a checkpoint",
         lambda c: _disk_full_on_pt(c, after=2) or _train(c),
         r"checkpoints: disk full while writing epoch 2's checkpoint \(No space left on device\); "
-        r"the last finished epoch's checkpoints are kept: free some space and rerun with --resume",
+        r"the checkpoints written before are kept: free some space and rerun with --resume",
         lambda c: _resumes_to_two_epochs(c),
     ),
     Fault(
@@ -1320,6 +1351,11 @@ def _disk_full_in_cache(c: Ctx) -> None:
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(folder / "loc.bin"))
 
     c.monkeypatch.setattr(cache, "_write", full)
+
+
+def _cv_sweep(c: Ctx, *extra: str, out: str = "report") -> list[str]:
+    """A sweep of the cv cell alone (nothing to fit: seconds)."""
+    return ["sweep", str(_sweep_spec(c, 'methods = ["cv"]')), "--quiet", "--out", str(c.tmp / out), *extra]
 
 
 def _stats(c: Ctx) -> list[str]:

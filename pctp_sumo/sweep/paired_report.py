@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 from pctp_sumo.constants import CELL_ROWS_FILE, HEADLINE_METRICS, SELECTION_METRIC, STEP_HZ
+from pctp_sumo.errors import PctpError
 from pctp_sumo.fileio import atomic_path
 from pctp_sumo.metrics.intervals import MIN_RUNS, MIN_SEEDS, POWER
 from pctp_sumo.metrics.paired import (
@@ -56,12 +57,12 @@ LATE_SHARE = 0.2  # "settled": the val metric moves < 2 % over the last 20 % of 
 
 def cached_rows(items: Sequence[PlanItem], runs: Path) -> dict[str, pd.DataFrame]:
     """Cell key → its ``rows.parquet`` in the sweep's cell folders (cells without one, unfinished or
-    made before it existed, are left out)."""
+    made before it existed, are left out; a damaged one is a PctpError naming it)."""
     out = {}
     for it in items:
         path = runs / it.cell.key / CELL_ROWS_FILE
         if it.cell.key not in out and path.is_file():
-            out[it.cell.key] = pd.read_parquet(path)
+            out[it.cell.key] = _read_rows(path)
     return out
 
 
@@ -77,6 +78,21 @@ def load_rows(
             df = by_key[it.cell.key].assign(seed=it.cell.seed)
             frames.setdefault((it.family, it.label, it.cell.horizon / STEP_HZ), []).append(df)
     return {k: pd.concat(v, ignore_index=True) for k, v in frames.items()}
+
+
+_ROW_KEYS = ("scenario_id", "track_id", "is_focal")
+
+
+def _read_rows(path: Path) -> pd.DataFrame:
+    redo = "delete it and the cell's metrics.json to redo that cell"
+    try:
+        df = pd.read_parquet(path)
+    except Exception as e:  # noqa: BLE001 - pyarrow raises several kinds for a damaged file
+        raise PctpError(f"{path}: unreadable ({type(e).__name__}); {redo}") from None
+    missing = [c for c in _ROW_KEYS if c not in df.columns]
+    if missing:
+        raise PctpError(f"{path}: not a cell's rows (no column {missing[0]!r}); {redo}")
+    return df
 
 
 def _subsets(df: pd.DataFrame) -> dict[str, pd.DataFrame]:

@@ -16,7 +16,6 @@ computed per seed on the same data, then averaged; positive means PCTP has the l
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -31,6 +30,7 @@ from pctp_sumo.evaluation.run_eval import CONVENTIONS
 from pctp_sumo.fileio import atomic_path, atomic_write
 from pctp_sumo.metrics import metric_columns
 from pctp_sumo.sweep import archive, plots
+from pctp_sumo.sweep.invocations import read_sweep_log
 from pctp_sumo.sweep.paired_report import (
     PAIRED_METRICS,
     cached_rows,
@@ -281,7 +281,10 @@ def write_report(
 ) -> Path:
     """Write every report file into ``out``; returns the path of ``report.md``. ``failed`` maps the
     keys of cells that raised to their error, listed in the report. With no finished cell the report
-    holds only the header, the failures and the provenance."""
+    holds only the header, the failures and the provenance. The cells' rows are read (and a damaged
+    one refused) before any file of the report is written."""
+    if runs is not None:
+        cached_rows(items, runs)
     out.mkdir(parents=True, exist_ok=True)
     df = results_frame(items, results)
     full = df[df["cut_s"] == df["horizon_s"]] if not df.empty else df
@@ -611,15 +614,20 @@ def _compute_section(r: _Report) -> list[str]:
         f"Summed over the {len(cells)} finished cells: {train_s / 3600:.2f} h training + "
         f"{eval_s / 3600:.2f} h scoring (one process each; {r.spec.workers} ran side by side)."
     )
-    log = r.runs / SWEEP_LOG_FILE if r.runs is not None else None
-    if log is None or not log.is_file():
-        log = r.out / SWEEP_LOG_FILE  # the report's archived copy (a fresh clone)
-    if log.is_file():
-        runs = json.loads(log.read_text()).get("invocations", [])
+    log = read_sweep_log(r.runs) if r.runs is not None else None
+    if log is None:
+        log = read_sweep_log(r.out)  # the report's archived copy (a fresh clone)
+    if log is not None and log.invocations:
+        runs = log.invocations
         wall = sum(x["wall_seconds"] for x in runs)
         lines.append(
             f"Measured wall time of the sweep: {wall / 3600:.2f} h over {len(runs)} invocation(s) "
             f"on this machine ({os.cpu_count()} CPU cores)."
+        )
+    if log is not None and log.lost_earlier:
+        lines.append(
+            f"Part of the sweep's wall-time log ({SWEEP_LOG_FILE}) was unreadable: the invocations it "
+            "lost are not counted above."
         )
     return lines + [""]
 

@@ -55,7 +55,7 @@ from pctp_sumo.constants import (
 from pctp_sumo.data.manifest import has_manifest, read_manifest
 from pctp_sumo.errors import PctpError
 from pctp_sumo.evaluation.run_eval import focal_behaviours, step_diagnostics
-from pctp_sumo.fileio import atomic_path, atomic_write, cache_dir
+from pctp_sumo.fileio import atomic_path, atomic_write, cache_dir, writable_dir
 from pctp_sumo.metrics import MetricsRecord, score_predictions
 from pctp_sumo.overrides import Override
 from pctp_sumo.resources import SPEC, resolve
@@ -63,6 +63,7 @@ from pctp_sumo.sweep import archive
 from pctp_sumo.sweep.dataset import check_dataset
 from pctp_sumo.sweep.destination import report_folder
 from pctp_sumo.sweep.estimate import dry_run_lines, estimate_cells
+from pctp_sumo.sweep.invocations import append_invocation
 from pctp_sumo.sweep.ray_cells import run_cells_on_ray
 from pctp_sumo.sweep.result import CellResult, read_cell_result, write_cell_result
 from pctp_sumo.sweep.spec import Cell, SweepSpec, cell_config, load_spec, plan, steps
@@ -385,13 +386,10 @@ SWEEP_LOG = SWEEP_LOG_FILE
 def _log_invocation(runs: Path, started: str, seconds: float, cells_run: int, workers: int) -> None:
     """Append this invocation's wall time to ``<runs>/sweep_log.json``: the study's measured cost
     summed over its (possibly interrupted) runs."""
-    path = runs / SWEEP_LOG
-    log = json.loads(path.read_text()).get("invocations", []) if path.is_file() else []
-    log.append(
-        {"started": started, "wall_seconds": round(seconds, 1), "cells_run": cells_run, "workers": workers}
+    append_invocation(
+        runs,
+        {"started": started, "wall_seconds": round(seconds, 1), "cells_run": cells_run, "workers": workers},
     )
-    runs.mkdir(parents=True, exist_ok=True)
-    _write_json(path, {"invocations": log})
 
 
 def run_sweep(
@@ -430,6 +428,7 @@ def run_sweep(
     cells = {it.cell.key: it.cell for it in items}
     runs = default_runs(spec, spec_path)
     out = report_folder(runs, out, report_to)
+    writable_dir(out, "report folder", create=False)  # before any cell trains
     if dry_run:
         estimates = estimate_cells(spec, cells, runs, Path(spec.data.path), cell_config)
         print("\n".join(dry_run_lines(spec, estimates, Path(spec.data.path), spec.workers)), flush=True)
@@ -461,8 +460,8 @@ def run_sweep(
                         print(f"[{i}/{len(cells)}] {key}: {state}", flush=True)
                     try:
                         results[key] = run_cell(spec, cell, runs / key, data, progress)
-                    except PctpError as e:  # e.g. a loss that turned NaN: go on, report it, retry on rerun
-                        failed[key] = str(e)
+                    except Exception as e:  # noqa: BLE001 - e.g. a loss that turned NaN: listed, the rest go on
+                        failed[key] = str(e) if isinstance(e, PctpError) else f"{type(e).__name__}: {e}"
                         print(f"[{i}/{len(cells)}] {key}: failed: {e}", flush=True)
             else:
                 _run_pool(spec, cells, runs, data, results, failed, progress, backend)
