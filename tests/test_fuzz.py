@@ -2,7 +2,8 @@
 
 The property, for every generated input: ``pctp-sumo`` exits 0 with a valid result, or exits 2 with
 exactly one line ``pctp-sumo CMD: error: ...``; never a traceback (an exception out of ``main``), and
-nothing written outside the output folder (and the cache).
+nothing written outside the output folder (and the cache). What a loader accepts must be valid too:
+every number of a loaded recipe, config or spec finite and within 64 bits.
 
 Each command is cut short once its input has been read, so that an example costs milliseconds: a
 recipe goes to ``generate --workers 0`` (refused after the recipe is loaded), a config to ``train``
@@ -33,10 +34,15 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from pctp_sumo.cli import main
+from pctp_sumo.config import to_dict
+from pctp_sumo.errors import PctpError
+from pctp_sumo.generation.recipe import load_recipe
+from pctp_sumo.sweep.spec import load_spec
+from pctp_sumo.training.config import resolve_config
 
 SCALE = max(1, int(os.environ.get("PCTP_SUMO_FUZZ_EXAMPLES", "1")))
 FUZZ = settings(
-    max_examples=25 * SCALE,
+    max_examples=40 * SCALE,
     deadline=None,
     derandomize=SCALE == 1,  # CI: the same examples every run; a nightly budget explores anew
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
@@ -51,7 +57,10 @@ NUMBERS = st.one_of(
     st.integers(min_value=-(2**63), max_value=2**63 - 1),
     st.sampled_from([0, -1, 1, 2**31, 2**32, 2**62, -(2**63)]),
 )
+NONFINITE = st.sampled_from([math.nan, math.inf, -math.inf])
 VALUES = st.one_of(
+    NONFINITE,  # first and as likely as every other kind: what a loader most often lets through
+    FINITE_EDGES,
     NUMBERS,
     st.text(max_size=4),
     st.just(""),
@@ -117,6 +126,28 @@ def _check(argv: list[str], root: Path, out: Path) -> int:
     return rc
 
 
+def _sane(data: Any, where: str = "") -> str | None:
+    """None if every number in ``data`` (a loaded recipe, config or spec as plain data) is finite and
+    fits 64 bits, else where one is not: what a loader accepts must be usable."""
+    if isinstance(data, dict):
+        return next((w for k, v in data.items() if (w := _sane(v, f"{where}.{k}"))), None)
+    if isinstance(data, (list, tuple)):
+        return next((w for i, v in enumerate(data) if (w := _sane(v, f"{where}[{i}]"))), None)
+    if isinstance(data, float) and not math.isfinite(data):
+        return f"{where} = {data}"
+    if isinstance(data, int) and not isinstance(data, bool) and not -(2**63) <= data < 2**63:
+        return f"{where} = {data}"
+    return None
+
+
+def _loaded(load: Any, *args: Any) -> Any:
+    """What ``load(*args)`` returns as plain data, or None where it refuses (PctpError)."""
+    try:
+        return to_dict(load(*args))
+    except PctpError:
+        return None
+
+
 def _root(base: Path) -> Path:
     root = base / uuid.uuid4().hex[:12]
     (root / "cache").mkdir(parents=True)
@@ -147,10 +178,9 @@ def test_recipe_values(cache_env: Path, tiny_recipe: str, key: str, value: Any) 
     recipe.write_text(_toml(_with(tomllib.loads(tiny_recipe), key, value)))
     out = root / "out"
     # --workers 0 stops a recipe that loads before anything is simulated or written
-    rc = _check(
-        ["generate", "--quiet", "--recipe", str(recipe), "--out", str(out), "--workers", "0"], root, out
-    )
-    assert rc == 2 and not out.exists()
+    argv = ["generate", "--quiet", "--recipe", str(recipe), "--out", str(out), "--workers", "0"]
+    assert _check(argv, root, out) == 2 and not out.exists()
+    assert _sane(_loaded(lambda p: load_recipe(p)[0], recipe)) is None
 
 
 @FUZZ
@@ -186,6 +216,7 @@ def test_config_values(cache_env: Path, key: str, value: Any) -> None:
     argv = ["train", "--quiet", "--data", str(root / "nodata"), "--out", str(out), "--config", str(config)]
     assert _check(argv, root, out) == 2
     assert not (out / "config.json").exists()
+    assert _sane(_loaded(resolve_config, config)) is None
 
 
 # ------------------------------------------------------------------------------------------- specs
@@ -208,6 +239,7 @@ def test_spec_values(cache_env: Path, key: str, value: Any) -> None:
     # --report-only with no finished cell stops a spec that loads and plans before anything is trained
     assert _check(["sweep", str(spec), "--report-only", "--out", str(out)], root, out) == 2
     assert not out.exists()
+    assert _sane(_loaded(load_spec, spec)) is None
 
 
 # --------------------------------------------------------------------------------- scenario tables
@@ -267,9 +299,26 @@ def test_scenario_tables(cache_env: Path, write_scenario, edits: list[tuple]) ->
     root = _root(cache_env)
     d = write_scenario(root / "data" / "val", "val0000", np.random.default_rng(0))
     path = d / "scenario_val0000.parquet"
-    pq.write_table(_edited(pq.read_table(path), edits), path)
+    table = _edited(pq.read_table(path), edits)
+    pq.write_table(table, path)
     out = root / "pic"
     png = out / "a.png"
     out.mkdir()
     if _check(["viz", str(d), "--out", str(png)], root, out) == 0:
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert (why := _not_av2(table)) is None, f"read and drawn although {why}"
+
+
+def _not_av2(table: pa.Table) -> str | None:
+    """Why ``table`` is not a usable AV2 scenario (an oracle independent of the reader), or None."""
+    df = table.to_pandas()
+    t, n = df["timestep"].to_numpy(np.float64), df["num_timestamps"].to_numpy(np.float64)
+    if df.duplicated(["track_id", "timestep"]).any():
+        return "a (track, timestep) is duplicated"
+    if (t != np.round(t)).any() or (t < 0).any() or (t >= n).any():
+        return "a timestep is not a whole number inside the scenario"
+    for c in ("position_x", "position_y", "velocity_x", "heading"):
+        v = df[c].to_numpy(np.float64)
+        if not np.isfinite(v).all() or (c.startswith("position") and (np.abs(v) > 1e7).any()):
+            return f"{c} is not finite or implausibly large"
+    return None
