@@ -197,3 +197,67 @@ def test_loader_workers_and_pinning_default_on_cuda_only():
     assert "lr" in config_changes(
         saved, dataclasses.replace(saved, train=dataclasses.replace(saved.train, lr=1.0)), None
     )
+
+
+@pytest.mark.parametrize(
+    "error",
+    [
+        "torch._dynamo.exc.InvalidBackend",
+        "torch._inductor.exc.InvalidCxxCompiler",
+        "torch._inductor.exc.CppCompileError",
+        "torch._dynamo.exc.Unsupported",
+    ],
+)
+def test_compile_failures_fall_back_to_eager_with_one_line(monkeypatch, error):
+    import importlib
+
+    from pctp_sumo.training import torch_compile
+
+    module_name, cls_name = error.rsplit(".", 1)
+    cls = getattr(importlib.import_module(module_name), cls_name)
+    exc = cls.__new__(cls)
+    Exception.__init__(exc, "compilation failed here\nsecond line")
+
+    def broken(*args, **kwargs):
+        raise exc
+
+    monkeypatch.setattr(torch_compile, "compile_available", lambda device: None)
+    monkeypatch.setattr(torch, "compile", lambda module, **kw: broken)
+    lines: list[str] = []
+    net = torch.nn.Linear(3, 2)
+    call = torch_compile.compiled(net, lines.append)
+    x = torch.randn(4, 3)
+    assert torch.equal(call(x), net(x)) and torch.equal(call(x), net(x))
+    assert lines == [f"train.compile: {cls_name}: compilation failed here; running eager"]
+
+
+# Host syncs a `tiny` training step still has (fixed loss balance, grad_clip on, one process), each
+# a value-sized output: 6 radius graphs' edge lists (nonzero), the encoder's temporal edges of 4 lags,
+# the map subset and the decoder's queries (boolean indexing and nonzero), the map edges' merge
+# (unique), the decoder's 3 padded-attention widths, and the loss's one read-back for the log and
+# the NaN stop. Group counts and sizes come from the batch (Batch.max_agents/max_polygons), each
+# edge set's width is read once per forward, and clipping and its log stay on the device.
+SYNCS_PER_STEP = 23
+
+
+def test_host_syncs_per_training_step_are_counted(tmp_path, write_dataset):
+    from pctp_sumo.training.host_syncs import CountHostSyncs
+
+    data = write_dataset(tmp_path / "ds", {"train": 8, "val": 2})
+    counts = {}
+    for steps in (2, 6):  # the difference is the steps' alone (set-up and validation cancel out)
+        cfg = RunConfig(
+            model=PRESETS["tiny"],
+            train=dataclasses.replace(
+                TRAIN_PRESETS["tiny"], epochs=1, batch_size=1, steps_per_epoch=steps, grad_clip=1.0
+            ),
+            preset="tiny",
+        )
+        with CountHostSyncs() as c:
+            train(data, cfg, tmp_path / f"run{steps}", progress=False)
+        counts[steps] = c.where
+    per_step = counts[6].copy()
+    per_step.subtract(counts[2])
+    where = {k: v / 4 for k, v in per_step.items() if v}
+    assert sum(where.values()) == SYNCS_PER_STEP, sorted(where.items(), key=lambda kv: -kv[1])
+    assert not any(k[0] in ("__float__", "__bool__", "item") for k in where), where  # no scalar reads

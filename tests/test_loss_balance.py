@@ -63,7 +63,7 @@ def test_one_update_halves_the_log_spread_on_the_real_model() -> None:
     assert _log_spread(after) == pytest.approx((1 - BALANCE_RATE) * _log_spread(before), rel=1e-5)
     # and the total loss is that weighting of the terms
     total, parts = model.loss(batch, pred, balance.weights())
-    weighted = sum(parts[k] * balance.multipliers[k] for k in parts)
+    weighted = sum(float(parts[k]) * balance.multipliers[k] for k in parts)
     assert float(total.detach()) == pytest.approx(weighted, rel=1e-6)
 
 

@@ -143,6 +143,10 @@ class Batch:
     point_magnitude: torch.Tensor
     point_type: torch.Tensor
     point_side: torch.Tensor
+    # the largest scene's agent and polygon counts, known at collate time (0: not known), so that
+    # the graph builders size their padded blocks without reading a count back from the GPU
+    max_agents: int = 0
+    max_polygons: int = 0
 
     @property
     def num_scenes(self) -> int:
@@ -190,8 +194,20 @@ class Batch:
             np.array([s.focal_index + o for s, o in zip(scenes, agent_offset)], dtype=np.int64)
         )
         return cls(
-            scenario_ids=[s.scenario_id for s in scenes], track_ids=[s.track_ids for s in scenes], **out
+            scenario_ids=[s.scenario_id for s in scenes],
+            track_ids=[s.track_ids for s in scenes],
+            **out,
+            max_agents=max(n_agents),
+            max_polygons=max(n_polygons),
         )
+
+    def group_bounds(self, src_max: int, dst_max: int, per_scene: int = 1) -> tuple[int, int, int] | None:
+        """``radius_edges``' static ``bounds`` for groups that are scenes (``per_scene`` > 1: each
+        scene's steps): (groups, largest source group, largest destination group); None when the
+        batch does not know its scene sizes."""
+        if not (self.max_agents and self.max_polygons):
+            return None
+        return self.num_scenes * per_scene, src_max, dst_max
 
     def pin_memory(self) -> Batch:
         """The batch with its tensors in page-locked memory (what ``DataLoader(pin_memory=True)``

@@ -152,6 +152,7 @@ class MapEncoder(nn.Module):
             self.cfg.pl2pl_radius,
             self.cfg.max_neighbors,
             exclude_self=True,
+            bounds=b.group_bounds(b.max_polygons, b.max_polygons),
         )
         edges = torch.cat([near, b.polygon_edge_index], dim=1)
         types = torch.cat([near.new_zeros(near.shape[1]), b.polygon_edge_type])
@@ -196,6 +197,7 @@ class AgentEncoder(nn.Module):
             self.cfg.pl2a_radius,
             self.cfg.max_neighbors,
             mask_dst=valid.reshape(-1),
+            bounds=b.group_bounds(b.max_polygons, b.max_agents * t),
         )
 
     def forward(self, b: Batch, x_pl: torch.Tensor, e_pl2a: torch.Tensor | None = None) -> SceneEncoding:
@@ -245,6 +247,7 @@ class AgentEncoder(nn.Module):
             exclude_self=True,
             mask_src=flat_valid,
             mask_dst=flat_valid,
+            bounds=b.group_bounds(b.max_agents, b.max_agents, per_scene=t),
         )
         src, dst = e_a2a
         r_a2a = self.r_a2a_emb(
@@ -313,6 +316,7 @@ def reachable_polygons(b: Batch, cfg: ModelConfig, e_pl2a: torch.Tensor) -> torc
         cfg.pl2m_radius,
         cfg.max_neighbors,
         mask_dst=b.agent_valid[:, -1],
+        bounds=b.group_bounds(b.max_polygons, b.max_agents),
     )
     keep[e_pl2m[0]] = True
     return keep

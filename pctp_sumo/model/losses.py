@@ -133,10 +133,11 @@ def compute_loss(
     batch: Batch,
     pred: Prediction,
     multipliers: Mapping[str, float] | None = None,
-) -> tuple[torch.Tensor, dict[str, float]]:
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """Total loss (sum of ``loss_terms``, each times its ``multipliers`` entry if any: the training
-    loop's loss balance) and each term before that multiplier as a float for logging."""
+    loop's loss balance) and each term before that multiplier, detached, for logging (0-d tensors
+    on the loss's device: the caller reads them back in one go)."""
     terms = loss_terms(cfg, layout, batch, pred)
     m = multipliers or {}
     total = sum(v * m.get(k, 1.0) for k, v in terms.items())
-    return total, {name: float(v.detach()) for name, v in terms.items()}
+    return total, {name: v.detach() for name, v in terms.items()}

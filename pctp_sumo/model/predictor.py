@@ -66,7 +66,7 @@ class Predictor(nn.Module):
 
     def loss(
         self, batch: Batch, pred: Prediction, multipliers: Mapping[str, float] | None = None
-    ) -> tuple[torch.Tensor, dict[str, float]]:
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         self._check_horizon(batch)
         return compute_loss(self.cfg, self.layout, batch, pred, multipliers)
 

@@ -1,7 +1,8 @@
 """Multi-process training under ``torchrun``: process-group set-up and the few collectives the loop uses.
 
 ``torchrun --nproc_per_node N -m pctp_sumo.cli train ...`` sets ``RANK``/``WORLD_SIZE``/``LOCAL_RANK``;
-without them this is a single process and every helper is a no-op. Backend: gloo on CPU, NCCL on GPU.
+without them this is a single process and every helper is a no-op. Backend: gloo on CPU, NCCL on GPU
+(one card per process, by ``LOCAL_RANK``); ``--device cuda:N`` puts every process on card N under gloo.
 """
 
 from __future__ import annotations
@@ -47,20 +48,26 @@ def setup(device: str) -> DistInfo:
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
     local = int(os.environ.get("LOCAL_RANK", "0"))
+    shared_card = False
     if device.startswith("cuda"):
         if not torch.cuda.is_available():
             raise PctpError(f"--device {device}: CUDA is not available in this torch build/machine")
-        dev = torch.device("cuda", local if world > 1 else (torch.device(device).index or 0))
+        index = torch.device(device).index
+        # several processes: each its LOCAL_RANK's card, unless one card is named (cuda:N), which they
+        # then share under gloo (NCCL refuses two ranks on one GPU): for testing DDP on one card
+        shared_card = world > 1 and index is not None
+        dev = torch.device("cuda", local if world > 1 and index is None else (index or 0))
         torch.cuda.set_device(dev)
     elif device == "cpu":
         dev = torch.device("cpu")
     else:
         raise PctpError(f"--device {device!r}: expected cpu or cuda")
     if world > 1 and not dist.is_initialized():
+        nccl = dev.type == "cuda" and not shared_card
         dist.init_process_group(
-            "nccl" if dev.type == "cuda" else "gloo",
+            "nccl" if nccl else "gloo",
             timeout=COLLECTIVE_TIMEOUT,
-            device_id=dev if dev.type == "cuda" else None,  # binds NCCL's communicator to this card
+            device_id=dev if nccl else None,  # binds NCCL's communicator to this card
         )
     return DistInfo(rank, world, local, dev)
 

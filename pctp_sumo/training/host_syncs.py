@@ -35,6 +35,14 @@ def _tensor_repeats(args: tuple[Any, ...], kwargs: dict[str, Any]) -> bool:
     return isinstance(repeats, torch.Tensor) and repeats.numel() > 1 and kwargs.get("output_size") is None
 
 
+def _caller() -> str:
+    """'file:line' of the innermost pctp_sumo frame on the stack (else the innermost frame)."""
+    stack = traceback.extract_stack()[:-2]
+    ours = [f for f in stack if "/pctp_sumo/" in f.filename and not f.filename.endswith("host_syncs.py")]
+    frame = (ours or stack)[-1]
+    return f"{frame.filename.rsplit('/pctp_sumo/', 1)[-1]}:{frame.lineno}"
+
+
 class CountHostSyncs(TorchFunctionMode):
     """``with CountHostSyncs() as c: ...`` → ``c.total`` and ``c.where`` (a Counter of
     (call, 'file:line') of the calling frame, in pctp_sumo's own code where it is the caller)."""
@@ -56,6 +64,5 @@ class CountHostSyncs(TorchFunctionMode):
             or (name == "repeat_interleave" and _tensor_repeats(args, kwargs))
             or (name in _INDEXING and _is_bool_index(args))
         ):
-            frame = traceback.extract_stack(limit=3)[0]
-            self.where[(name, f"{frame.filename.rsplit('/pctp_sumo/', 1)[-1]}:{frame.lineno}")] += 1
+            self.where[(name, _caller())] += 1
         return func(*args, **kwargs)

@@ -36,11 +36,11 @@ from pctp_sumo.overrides import Override
 from pctp_sumo.training import distributed as D
 from pctp_sumo.training.balance import measure_balance
 from pctp_sumo.training.checkpoint import BEST, LAST, commit_epoch, load_checkpoint, run_lock, save_checkpoint
-from pctp_sumo.training.config import RunConfig, num_epochs, resolve_config, total_steps
+from pctp_sumo.training.config import RunConfig, TrainConfig, num_epochs, resolve_config, total_steps
 from pctp_sumo.training.device import AUTO, resolve_device
 from pctp_sumo.training.fit import Fit, epoch_batches, setup_fit
 from pctp_sumo.training.memory import keep_freed_memory, use_huge_pages
-from pctp_sumo.training.optim import clip_gradients
+from pctp_sumo.training.optim import clip_gradients_on_device
 from pctp_sumo.training.precision import autocast, resolve_precision, to_float32
 from pctp_sumo.training.progress import (
     Progress,
@@ -202,6 +202,15 @@ def _train(
     return out
 
 
+def _add_clip_sums(sums: dict[str, float], clip_sums: torch.Tensor, t: TrainConfig) -> None:
+    """Move the device's (steps clipped, norm sum) into ``sums`` (one read-back) and zero them."""
+    if t.grad_clip > 0 or t.grad_clip_quantile > 0:
+        clipped, norms = clip_sums.tolist()
+        sums["clipped"] = sums.get("clipped", 0.0) + clipped
+        sums["grad_norm"] = sums.get("grad_norm", 0.0) + norms
+        clip_sums.zero_()
+
+
 def _train_epoch(ctx: _Context, fit: Fit, state: Progress, epoch: int, stop: int, bar) -> dict[str, float]:
     """The epoch's ``stop`` batches of this rank's share of the train split (from ``state.batch`` on
     after a mid-epoch resume), with ``last.pt`` every ``train.checkpoint_every`` steps; the per-term
@@ -209,6 +218,8 @@ def _train_epoch(ctx: _Context, fit: Fit, state: Progress, epoch: int, stop: int
     t, info, ckpt_dir = ctx.run.train, ctx.info, ctx.ckpt_dir
     fit.net.train()
     sums, n_batches = state.sums, state.batches
+    # steps clipped and their norms, summed on the device and read at checkpoints and the epoch's end
+    clip_sums = torch.zeros(2, dtype=torch.float64, device=info.device)
     batches = iter(epoch_batches(fit, epoch, stop))
     for _ in range(state.batch):  # a mid-epoch resume: the batches done before the checkpoint
         next(batches)
@@ -225,7 +236,10 @@ def _train_epoch(ctx: _Context, fit: Fit, state: Progress, epoch: int, stop: int
         loss, parts = fit.model.loss(
             batch, to_float32(pred), fit.balance.weights() if fit.balance is not None else None
         )
-        if D.any_flag(info, not bool(torch.isfinite(loss))):
+        # the step's one read-back of the loss: for the log, the progress bar and the NaN stop
+        logged = dict(zip(["loss", *parts], torch.stack([loss.detach(), *parts.values()]).tolist()))
+        parts = {k: v for k, v in logged.items() if k != "loss"}
+        if D.any_flag(info, not math.isfinite(logged["loss"])):
             bar.close()
             kept = (
                 f"{ckpt_dir / LAST} from step {state.saved_step} kept"
@@ -242,23 +256,26 @@ def _train_epoch(ctx: _Context, fit: Fit, state: Progress, epoch: int, stop: int
         fit.scaler.scale(loss).backward()
         if t.grad_clip > 0 or t.grad_clip_quantile > 0:
             fit.scaler.unscale_(fit.optimizer)
-            norm, limit = clip_gradients(fit.model, t, state.grad_norms)
-            # train_clipped in log.csv: the share of steps clipping was active on
-            sums["clipped"] = sums.get("clipped", 0.0) + float(norm > limit)
-            sums["grad_norm"] = sums.get("grad_norm", 0.0) + norm
+            norm, limit = clip_gradients_on_device(fit.model, t, state.grad_norms)
+            # train_clipped in log.csv: the share of steps clipping was active on (summed on the
+            # device, read at checkpoints and at the end of the epoch)
+            clip_sums = clip_sums + torch.stack([(norm > limit).double(), norm.double()])
         fit.scaler.step(fit.optimizer)
         fit.scaler.update()
         fit.scheduler.step()
         state.step += 1
         n_batches += 1
-        loss_value = float(loss.detach())
-        for k, v in {"loss": loss_value, **{k: float(v) for k, v in parts.items()}}.items():
+        for k, v in logged.items():
             sums[k] = sums.get(k, 0.0) + v
         bar.update()
-        bar.set_postfix(epoch=epoch + 1, loss=f"{loss_value:.3f}", lr=f"{fit.scheduler.get_last_lr()[0]:.2e}")
+        bar.set_postfix(
+            epoch=epoch + 1, loss=f"{logged['loss']:.3f}", lr=f"{fit.scheduler.get_last_lr()[0]:.2e}"
+        )
         if t.checkpoint_every and state.step % t.checkpoint_every == 0 and i + 1 < stop:
+            _add_clip_sums(sums, clip_sums, t)
             within = (i + 1, sums, n_batches, time.perf_counter() - t_epoch)
             _save_mid_epoch(ctx, fit, state, epoch, *within)
+    _add_clip_sums(sums, clip_sums, t)
     state.batch, state.sums, state.batches, state.seconds = 0, {}, 0, 0.0
     keys = sorted(sums)
     totals = D.all_reduce_sum(info, torch.tensor([sums[k] for k in keys] + [n_batches], dtype=torch.float64))
@@ -285,12 +302,14 @@ def _save_mid_epoch(
     keys = sorted(sums)
     totals = D.all_reduce_sum(info, torch.tensor([sums[k] for k in keys] + [n_batches], dtype=torch.float64))
     rng = gather_rng(info)
-    if info.is_main:
+
+    def save() -> None:
         done = {k: float(v) for k, v in zip(keys, totals[:-1])}
         within = WithinEpoch(batch, done, int(totals[-1]), seconds)
         commit_epoch(ctx.out, checkpoint_state(fit, state, epoch, rng, within), False, None)
+
+    D.on_main(info, save, f"writing the checkpoint at step {state.step}")
     state.saved_step = state.step
-    D.barrier(info)
 
 
 def _end_of_epoch(

@@ -42,10 +42,19 @@ def clip_gradients(model: torch.nn.Module, t: TrainConfig, history: list[float])
     """Clip the global gradient norm at ``grad_clip``, or at the ``grad_clip_quantile`` of the finite
     norms in ``history`` (the run's steps so far; this step's is appended); neither set: no clip
     (limit inf). Returns (norm, limit)."""
+    norm, limit = clip_gradients_on_device(model, t, history)
+    return float(norm), limit
+
+
+def clip_gradients_on_device(
+    model: torch.nn.Module, t: TrainConfig, history: list[float]
+) -> tuple[torch.Tensor, float]:
+    """``clip_gradients`` with the norm left on the device (a 0-d tensor): at a fixed ``grad_clip``
+    nothing is read back; the quantile needs each step's norm on the host."""
     params = [p for p in model.parameters() if p.grad is not None]
     total = torch.nn.utils.get_total_norm([p.grad for p in params])
-    norm = float(total)
     if t.grad_clip_quantile > 0:
+        norm = float(total)
         if math.isfinite(norm):  # an fp16 overflow step (skipped by the scaler) is no scale to keep
             history.append(norm)
         limit = float(np.quantile(history, t.grad_clip_quantile)) if history else math.inf
@@ -53,4 +62,4 @@ def clip_gradients(model: torch.nn.Module, t: TrainConfig, history: list[float])
         limit = t.grad_clip if t.grad_clip > 0 else math.inf
     if limit < math.inf:
         torch.nn.utils.clip_grads_with_norm_(params, limit, total)
-    return norm, limit
+    return total, limit

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import shutil
 from typing import Any
 
@@ -40,11 +41,32 @@ class compiled:  # noqa: N801 - used like a function: compiled(module, log)
 
     def __call__(self, *args, **kwargs):
         if self.fn is not None:
-            import torch._dynamo
-
             try:
                 return self.fn(*args, **kwargs)
-            except torch._dynamo.exc.BackendCompilerFailed as e:
-                self.log(f"train.compile: {type(e).__name__}: {str(e).splitlines()[0]}; running eager")
+            except compile_errors() as e:
+                first = str(e).splitlines()[0] if str(e) else ""
+                self.log(f"train.compile: {type(e).__name__}: {first}; running eager")
                 self.fn = None
         return self.module(*args, **kwargs)
+
+
+def compile_errors() -> tuple[type[BaseException], ...]:
+    """What a compiled call raises when compilation (not the model) fails: every Dynamo error
+    (``torch._dynamo.exc.TorchDynamoException``: BackendCompilerFailed and its InductorError,
+    Unsupported, InvalidBackend, TritonMissing, GPUTooOldForTriton, ...), Inductor's lowering and
+    C++/CUDA compile errors, and the recompile limit when it is set to fail. An error of the model
+    itself during tracing (TorchRuntimeError) is one of them; the eager call then raises it as it is."""
+    import torch._dynamo.exc as dynamo_exc
+
+    errors: list[type[BaseException]] = [dynamo_exc.TorchDynamoException]
+    for module, names in (
+        (dynamo_exc, ("FailOnRecompileLimitHit",)),
+        ("torch._inductor.exc", ("OperatorIssue", "InvalidCxxCompiler", "CppCompileError")),
+    ):
+        if isinstance(module, str):
+            try:
+                module = importlib.import_module(module)
+            except ImportError:
+                continue
+        errors += [getattr(module, n) for n in names if isinstance(getattr(module, n, None), type)]
+    return tuple(errors)

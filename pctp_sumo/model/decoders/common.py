@@ -26,7 +26,7 @@ from torch import nn
 from pctp_sumo.data.batch import Batch
 from pctp_sumo.model.config import ModelConfig
 from pctp_sumo.model.encoder import SceneEncoding
-from pctp_sumo.model.layers.attention import AttentionLayer
+from pctp_sumo.model.layers.attention import AttentionLayer, EdgeSlots, edge_slots
 from pctp_sumo.model.layers.fourier import FourierEmbedding
 from pctp_sumo.model.layers.graph import radius_edges, relative_features
 from pctp_sumo.model.layers.mlp import MLPLayer
@@ -50,6 +50,11 @@ class ModeContext:
     # per-query graphs (pivot context): edges end at each flat query (agent·Q + query), not at the agent
     pl2m_per_query: bool = False
     a2m_per_query: bool = False
+    # each edge set's (slot, in-degree, largest in-degree), laid out once for every pass and layer of
+    # the padded attention (None: per-query graphs, whose layers attend per edge)
+    s_t2m: EdgeSlots | None = None
+    s_pl2m: EdgeSlots | None = None
+    s_a2m: EdgeSlots | None = None
 
 
 class ContextBuilder(nn.Module):
@@ -83,7 +88,13 @@ class ContextBuilder(nn.Module):
         r_t2m = self.r_t2m_emb(torch.cat([rel, dt.unsqueeze(-1)], dim=-1))
 
         e_pl2m = radius_edges(
-            b.polygon_position, b.polygon_batch, pos_m, batch_m, cfg.pl2m_radius, cfg.max_neighbors
+            b.polygon_position,
+            b.polygon_batch,
+            pos_m,
+            batch_m,
+            cfg.pl2m_radius,
+            cfg.max_neighbors,
+            bounds=b.group_bounds(b.max_polygons, b.max_agents),  # queries: at most a scene's agents
         )
         src, dst = e_pl2m
         r_pl2m = self.r_pl2m_emb(
@@ -99,6 +110,7 @@ class ContextBuilder(nn.Module):
             exclude_self=True,
             mask_src=enc.valid[:, -1],
             dst_self=query,
+            bounds=b.group_bounds(b.max_agents, b.max_agents),
         )
         src, dst = e_a2m
         r_a2m = self.r_a2m_emb(relative_features(pos_a[src], head_a[src], pos_m[dst], head_m[dst]))
@@ -114,6 +126,9 @@ class ContextBuilder(nn.Module):
             r_pl2m=r_pl2m,
             e_a2m=e_a2m,
             r_a2m=r_a2m,
+            s_t2m=edge_slots(e_t2m[1], len(query)),
+            s_pl2m=edge_slots(e_pl2m[1], len(query)),
+            s_a2m=edge_slots(e_a2m[1], len(query)),
         )
 
 
@@ -147,9 +162,15 @@ class ModeBlock(nn.Module):
         kv = self.keys_values(ctx) if kv is None else kv
         flat = lambda x, per_query: x.reshape(-1, x.shape[-1]) if per_query else x  # noqa: E731
         for i, (t2m, pl2m, a2m) in enumerate(zip(self.t2m, self.pl2m, self.a2m)):
-            m = t2m(m, edge_index=ctx.e_t2m, kv=kv[3 * i])
-            m = pl2m(flat(m, ctx.pl2m_per_query), edge_index=ctx.e_pl2m, kv=kv[3 * i + 1]).view_as(m)
-            m = a2m(flat(m, ctx.a2m_per_query), edge_index=ctx.e_a2m, kv=kv[3 * i + 2]).view_as(m)
+            m = t2m(m, edge_index=ctx.e_t2m, kv=kv[3 * i], slots=ctx.s_t2m)
+            pl2m_slots = None if ctx.pl2m_per_query else ctx.s_pl2m
+            a2m_slots = None if ctx.a2m_per_query else ctx.s_a2m
+            m = pl2m(
+                flat(m, ctx.pl2m_per_query), edge_index=ctx.e_pl2m, kv=kv[3 * i + 1], slots=pl2m_slots
+            ).view_as(m)
+            m = a2m(
+                flat(m, ctx.a2m_per_query), edge_index=ctx.e_a2m, kv=kv[3 * i + 2], slots=a2m_slots
+            ).view_as(m)
         return self.m2m(m)
 
 

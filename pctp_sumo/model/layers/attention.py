@@ -34,7 +34,10 @@ def segment_softmax(scores: torch.Tensor, index: torch.Tensor, num_segments: int
     return e / (denom.index_select(0, index) + 1e-16)
 
 
-def edge_slots(dst: torch.Tensor, n_dst: int) -> tuple[torch.Tensor, torch.Tensor, int]:
+EdgeSlots = tuple[torch.Tensor, torch.Tensor, int]  # edge_slots' (slot, counts, width)
+
+
+def edge_slots(dst: torch.Tensor, n_dst: int) -> EdgeSlots:
     """Each edge's position among the edges of its destination (0, 1, … in edge order), each
     destination's in-degree (N_dst,), and the largest in-degree (at least 1)."""
     counts = torch.bincount(dst, minlength=n_dst)
@@ -124,15 +127,22 @@ class AttentionLayer(nn.Module):
         return msg.new_zeros(n_dst, q.shape[1], h, d).index_add_(0, dst, msg)
 
     def _padded_attention(
-        self, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, dst: torch.Tensor, n_dst: int
+        self,
+        q: torch.Tensor,
+        k: torch.Tensor,
+        v: torch.Tensor,
+        dst: torch.Tensor,
+        n_dst: int,
+        slots: EdgeSlots | None = None,
     ) -> torch.Tensor:
         """The same attention with each destination's edges laid out in a padded (N_dst, D, ·) block,
         D its largest in-degree, so that the Q queries of a destination meet its keys in one batched
         matmul (one fused kernel) instead of Q-fold per-edge copies. Padding has key 0, value 0 and
         is masked out; a destination with no edge attends to its padding only, which aggregates
-        zero, as the per-edge form does."""
+        zero, as the per-edge form does. ``slots``: ``edge_slots(dst, n_dst)`` when the caller has
+        them (its width is read back from the device once per edge set, not once per layer)."""
         h, d = self.num_heads, self.head_dim
-        slot, counts, width = edge_slots(dst, n_dst)
+        slot, counts, width = edge_slots(dst, n_dst) if slots is None else slots
         k_pad = k.new_zeros(n_dst, width, h, d).index_put_((dst, slot), k.view(-1, h, d))
         v_pad = v.new_zeros(n_dst, width, h, d).index_put_((dst, slot), v.view(-1, h, d))
         # slots past a row's in-degree are padding; rows without any edge keep all slots (zero
@@ -154,11 +164,12 @@ class AttentionLayer(nn.Module):
         r: torch.Tensor | None = None,
         edge_index: torch.Tensor | None = None,
         kv: tuple[torch.Tensor, torch.Tensor] | None = None,
+        slots: EdgeSlots | None = None,
     ) -> torch.Tensor:
         """``x_dst`` (N_dst, H) or (N_dst, Q, H); ``x_src`` (N_src, H) (None: self-attention over
         ``x_dst``); ``r`` (E, H) edge embeddings; ``edge_index`` (2, E) rows (source, destination);
         ``kv``: keys/values from ``keys_values`` for these sources and edges (then ``x_src`` and
-        ``r`` are not used)."""
+        ``r`` are not used); ``slots``: ``edge_slots`` of ``edge_index``'s destinations, if known."""
         squeeze = x_dst.dim() == 2
         n_dst, hidden = x_dst.shape[0], x_dst.shape[-1]
         n_q = 1 if squeeze else x_dst.shape[1]
@@ -183,7 +194,7 @@ class AttentionLayer(nn.Module):
             k, v = kv
             q = self.to_q(xd).float().view(n_dst, n_q, h, d)
             if n_q > 1:
-                agg = self._padded_attention(q, k, v, edge_index[1], n_dst)
+                agg = self._padded_attention(q, k, v, edge_index[1], n_dst, slots)
             else:
                 agg = self._edge_attention(q, k, v, edge_index[1], n_dst)
         agg = agg.reshape(n_dst * n_q, h * d)

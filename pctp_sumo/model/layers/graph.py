@@ -48,14 +48,17 @@ def relative_features(
     )
 
 
-def _slots(group: torch.Tensor, num_groups: int) -> tuple[torch.Tensor, torch.Tensor, int]:
-    """Each element's slot within its group, the group sizes, and the largest size."""
+def _slots(
+    group: torch.Tensor, num_groups: int, largest: bool = True
+) -> tuple[torch.Tensor, torch.Tensor, int]:
+    """Each element's slot within its group, the group sizes, and the largest size (0 without
+    ``largest``, which would read it back from the device)."""
     counts = torch.bincount(group, minlength=num_groups)
     order = torch.argsort(group, stable=True)
     starts = torch.cumsum(counts, 0) - counts
     slot = torch.empty_like(group)
     slot[order] = torch.arange(len(group), device=group.device) - starts[group[order]]
-    return slot, counts, int(counts.max()) if len(counts) else 0
+    return slot, counts, int(counts.max()) if largest and len(counts) else 0
 
 
 @torch.no_grad()
@@ -70,6 +73,7 @@ def radius_edges(
     mask_src: torch.Tensor | None = None,
     mask_dst: torch.Tensor | None = None,
     dst_self: torch.Tensor | None = None,
+    bounds: tuple[int, int, int] | None = None,
 ) -> torch.Tensor:
     """Edges (2, E) rows (source, destination) between elements of the same group within ``radius``.
 
@@ -77,15 +81,21 @@ def radius_edges(
     edge from each destination to itself as a source: source j for destination j (sources and
     destinations the same elements in the same order), or source ``dst_self[j]`` when the
     destinations are a subset of the sources. ``mask_src``/``mask_dst`` (bool) leave elements out
-    as sources/destinations.
+    as sources/destinations. ``bounds`` = (groups, largest source group, largest destination
+    group), static numbers at least the true ones (exact for the sources, where the count decides
+    between top-k and a full sort), saves reading them back from the device; None: counted here.
     Output is sorted by destination, then distance.
     """
     device = pos_src.device
     if len(pos_src) == 0 or len(pos_dst) == 0:
         return torch.empty(2, 0, dtype=torch.long, device=device)
-    num_groups = int(max(group_src.max(), group_dst.max())) + 1
-    slot_s, _, max_s = _slots(group_src, num_groups)
-    slot_d, _, max_d = _slots(group_dst, num_groups)
+    if bounds is None:
+        num_groups = int(max(group_src.max(), group_dst.max())) + 1
+        slot_s, _, max_s = _slots(group_src, num_groups)
+        slot_d, _, max_d = _slots(group_dst, num_groups)
+    else:
+        num_groups, max_s, max_d = bounds
+        slot_s, slot_d = _slots(group_src, num_groups, False)[0], _slots(group_dst, num_groups, False)[0]
     far = torch.finfo(pos_src.dtype).max / 4
     ps = pos_src.new_full((num_groups, max_s, 2), 0.0)
     pd = pos_dst.new_full((num_groups, max_d, 2), 0.0)
