@@ -116,9 +116,16 @@ class AttentionLayer(nn.Module):
         return k.float(), v.float()
 
     def _edge_attention(
-        self, q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, dst: torch.Tensor, n_dst: int
+        self,
+        q: torch.Tensor,
+        k: torch.Tensor,
+        v: torch.Tensor,
+        dst: torch.Tensor,
+        n_dst: int,
+        slots: EdgeSlots | None = None,
     ) -> torch.Tensor:
-        """Attention as per-edge products: q (N_dst, Q, h, d), k/v (E, H) → (N_dst, Q, h, d)."""
+        """Attention as per-edge products: q (N_dst, Q, h, d), k/v (E, H) → (N_dst, Q, h, d).
+        ``slots`` is not used (the per-edge form needs no layout); it takes the padded form's."""
         h, d = self.num_heads, self.head_dim
         q = q.index_select(0, dst)  # (E, Q, h, d)
         sim = (q * k.view(-1, 1, h, d)).sum(-1) * self.scale  # (E, Q, h)
