@@ -112,9 +112,9 @@ def radius_edges(
     dst_id = torch.full((num_groups, max_d), -1, dtype=torch.long, device=device)
     src_id[group_src, slot_s] = torch.arange(len(pos_src), device=device)
     dst_id[group_dst, slot_d] = torch.arange(len(pos_dst), device=device)
-    # (G, max_d, max_s). On CUDA the direct differences: the product path would run in TF32 (10 mantissa
-    # bits: metres of error at 100 m) wherever TF32 matmuls are on; on the CPU the product path, which
-    # is 1.5-3x faster there and has no TF32.
+    # (G, max_d, max_s). On CUDA the direct differences: the product path would run in TF32 wherever
+    # TF32 matmuls are on (10 mantissa bits: 100 m from the corner, a squared distance is off by about
+    # 2^-11 * 2 * 100^2 = 10 m^2); on the CPU, which has no TF32, the product path (faster there).
     mode = "donot_use_mm_for_euclid_dist" if pd.is_cuda else "use_mm_for_euclid_dist_if_necessary"
     dist = torch.cdist(pd, ps, compute_mode=mode)
     invalid = (src_id < 0).unsqueeze(1) | (dst_id < 0).unsqueeze(2)
