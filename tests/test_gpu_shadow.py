@@ -114,7 +114,7 @@ def test_grad_norm_balance_measures_unscaled_norms_when_the_scaler_is_on(
     backpropagated: list[dict[str, float]] = []
 
     def spy(model, terms):
-        backpropagated.append({k: float(v) for k, v in terms.items()})
+        backpropagated.append({k: float(v.detach()) for k, v in terms.items()})
         return encoder_grads(model, terms)
 
     monkeypatch.setattr(balance, "encoder_grads", spy)
