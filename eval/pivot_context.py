@@ -4,7 +4,7 @@
 
     pctp-sumo sweep eval/pivot_context.toml --out eval/reports/pivot_context/sweep
     python eval/pivot_context.py rows   --spec eval/pivot_context.toml   # per-row errors of each cell
-    python eval/pivot_context.py report --spec eval/pivot_context.toml
+    python eval/pivot_context.py report --spec eval/pivot_context.toml   # reading: OUT/reading.md
 
 ``rows`` copies each finished cell's focal rows (the sweep's ``rows.parquet``: brier-minFDE₆, minFDE₆,
 minADE₆, with each scene's simulation run and window from the manifest) into ``rows/<cell>.parquet``
@@ -190,7 +190,8 @@ def cmd_report(args: argparse.Namespace) -> None:
     steps = steps_table(out, items)
     steps.to_csv(out / "steps.csv", index=False, float_format="%.4f")
     plot_steps(steps, out / "step_error.png")
-    text = args.notes.read_text() if args.notes else ""
+    notes = args.notes or out / "reading.md"
+    text = notes.read_text() if notes.is_file() else ""
     lines = [
         f"# {spec.title}",
         "",
@@ -204,8 +205,8 @@ def cmd_report(args: argparse.Namespace) -> None:
         "Gap: relative difference of the means over the scenes both arms scored, all seeds pooled.",
         "Run-clustered: paired bootstrap over simulation runs × seeds (95 %). Seed-level: per-seed gaps",
         "and their t-interval (df = seeds − 1). MDE: minimum detectable effect at 80 % power from the",
-        "per-seed spread. The reading uses the wider interval (last column). `err_Ns`: min-over-modes",
-        "error at N s. Negative = pivot context better.",
+        "per-seed spread. The reading uses the wider interval (last column). Negative = pivot context",
+        "better.",
         "",
         "| horizon | metric | agent | pivot | gap | run-clustered CI | seed gaps | seed-level CI | MDE (%) "
         "| read on |",
@@ -239,7 +240,9 @@ def main() -> None:
     ap.add_argument("cmd", choices=["rows", "report"])
     ap.add_argument("--spec", type=Path, default=ROOT / "eval" / "pivot_context.toml")
     ap.add_argument("--out", type=Path, default=ROOT / "eval" / "reports" / "pivot_context")
-    ap.add_argument("--notes", type=Path, default=None, help="markdown put before the tables (the reading)")
+    ap.add_argument(
+        "--notes", type=Path, default=None, help="markdown put before the tables (default: OUT/reading.md)"
+    )
     args = ap.parse_args()
     (cmd_rows if args.cmd == "rows" else cmd_report)(args)
 
