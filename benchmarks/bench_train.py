@@ -276,9 +276,9 @@ def main() -> None:
                 npv, tpv = this["pctp_pivot"]["params"], this["pctp_pivot"]["wall"]
                 for base, aim in (("pctp", " (aim <= 1.3x at small)"), ("qcnet", "")):
                     if base in this and this[base]["params"]:
-                        timing = (
-                            "" if args.params_only else f", step time {tpv / this[base]['wall']:.2f}x{aim}"
-                        )
+                        wall = tpv / this[base]["wall"]
+                        cpu = this["pctp_pivot"]["cpu"] / this[base]["cpu"]
+                        timing = "" if args.params_only else f", step time {wall:.2f}x (CPU {cpu:.2f}x){aim}"
                         print(
                             f"{name:7s} pctp_pivot/{base}: parameters "
                             f"{npv / this[base]['params']:.3f}x{timing}"
