@@ -24,6 +24,7 @@ from pctp_sumo.errors import PctpError
 from pctp_sumo.model import PRESETS as MODEL_PRESETS
 from pctp_sumo.model import ModelConfig
 from pctp_sumo.overrides import Override
+from pctp_sumo.training.schedule import SCHEDULES, ScheduleKind, cooldown_steps, wsd_problem
 
 LOADER_WORKERS_CUDA: Final = 2  # train.num_workers = -1 on CUDA: batches collated beside the step
 
@@ -42,7 +43,20 @@ class TrainConfig:
     batch_size: int = 32  # scenes per optimizer step, summed over DDP processes
     lr: float = 5e-4
     weight_decay: float = 1e-4  # on Linear/GRU weights only (not biases, norms, embeddings)
-    warmup_steps: int = 0  # linear warm-up, then cosine to 0 over the remaining steps
+    warmup_steps: int = 0  # linear warm-up, then the schedule
+    # "cosine": to 0 over the remaining steps of ``epochs``. "wsd": constant after the warm-up, with a
+    # cool-down branch (1 − sqrt shape, to 0) from each step of ``cooldowns``, each
+    # ``cooldown_fraction`` of its step count long, in its own run folder <out>/cooldown-<step>/
+    # (pctp_sumo.training.schedule). With "wsd", ``epochs`` is not used: the constant phase runs to
+    # the last of ``cooldowns``, and ``steps_per_epoch`` must divide every branch point and length.
+    schedule: ScheduleKind = "cosine"
+    cooldowns: tuple[int, ...] = ()
+    cooldown_fraction: float = 0.2
+    # Set by the trainer in a branch's own config.json: the step it branched at (0: not a branch).
+    branch_step: int = 0
+    # > 0: also keep an exponential moving average of the weights with this decay per optimizer step
+    # (e.g. 0.999); val, best.pt and every scoring use the average in place of the raw weights.
+    ema: float = 0.0
     grad_clip: float = 0.0  # max global gradient norm; 0 = off (QCNet has none)
     # q in (0, 1): clip instead at the q-quantile of the global gradient norms of all steps so far, this
     # one included (AutoClip, Seetharaman et al. 2020), so that clipping cuts the spikes of the run's
@@ -131,8 +145,36 @@ class TrainConfig:
         check_workers("train.num_workers", self.num_workers, low=-1)
         for name in ("cache_workers", "threads"):
             check_workers(f"train.{name}", getattr(self, name))
+        if self.schedule not in SCHEDULES:
+            raise ValueError(f"train.schedule must be one of {', '.join(SCHEDULES)}, got {self.schedule!r}")
+        if self.schedule == "wsd":
+            problem = wsd_problem(
+                self.cooldowns,
+                self.cooldown_fraction,
+                self.warmup_steps,
+                self.steps_per_epoch,
+                self.branch_step,
+            )
+            if problem:
+                raise ValueError(problem)
+            if self.steps:
+                raise ValueError(
+                    "train.steps is not used with schedule = 'wsd' (train.cooldowns sets the length)"
+                )
+        elif self.cooldowns or self.branch_step:
+            raise ValueError("train.cooldowns and train.branch_step are only for schedule = 'wsd'")
+        if not 0.0 <= self.ema < 1.0:
+            raise ValueError(f"train.ema must be in [0, 1) (0 = off), got {self.ema}")
         if self.horizon is not None and self.horizon < 1:
             raise ValueError(f"train.horizon must be at least 1 step, got {self.horizon}")
+
+    @property
+    def wsd_end(self) -> int:
+        """With "wsd", the step the run ends at: the last branch point for the trunk, the end of its
+        cool-down for a branch."""
+        if self.branch_step:
+            return self.branch_step + cooldown_steps(self.branch_step, self.cooldown_fraction)
+        return self.cooldowns[-1] if self.cooldowns else 0
 
 
 @dataclass(frozen=True)
@@ -252,7 +294,10 @@ def eval_settings(saved: RunConfig, overrides: Sequence[Override]) -> TrainConfi
 
 
 def total_steps(t: TrainConfig, steps_per_epoch: int) -> int:
-    """Optimizer steps of the whole run: ``train.steps`` if set, else epochs × steps per epoch."""
+    """Optimizer steps of the whole run: ``train.steps`` if set, else epochs × steps per epoch; with
+    ``schedule = "wsd"``, ``TrainConfig.wsd_end``."""
+    if t.schedule == "wsd":
+        return t.wsd_end
     return t.steps or t.epochs * steps_per_epoch
 
 

@@ -17,8 +17,9 @@ from pctp_sumo.data.batch import Batch
 from pctp_sumo.data.cache import SceneCache
 from pctp_sumo.training import distributed as D
 from pctp_sumo.training.balance import LossBalance
-from pctp_sumo.training.config import TrainConfig, loader_workers, total_steps
-from pctp_sumo.training.optim import cosine_lambda, param_groups
+from pctp_sumo.training.config import TrainConfig, loader_workers
+from pctp_sumo.training.ema import WeightAverage
+from pctp_sumo.training.optim import lr_lambda, param_groups
 from pctp_sumo.training.torch_compile import compiled
 
 
@@ -35,6 +36,7 @@ class Fit:
     sampler: DistributedSampler
     steps_per_epoch: int  # optimizer steps in one epoch (train.steps_per_epoch, or a full pass)
     balance: LossBalance | None  # train.loss_balance = "grad_norm": the loss terms' multipliers
+    ema: WeightAverage | None = None  # train.ema > 0: the weight average that val and scoring use
 
 
 def setup_fit(
@@ -56,9 +58,7 @@ def setup_fit(
     )
     # fused: one kernel per step for all parameters instead of ~10 ops per parameter tensor
     optimizer = torch.optim.AdamW(param_groups(model, t.weight_decay), lr=t.lr, fused=True)
-    scheduler = torch.optim.lr_scheduler.LambdaLR(
-        optimizer, cosine_lambda(total_steps(t, epoch_steps(t, len(loader))), t.warmup_steps)
-    )
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lr_lambda(t, epoch_steps(t, len(loader))))
     # fp16 needs loss scaling (its range is narrow); bf16 has float32's range and does not.
     scaler = torch.amp.GradScaler(info.device.type, enabled=t.precision == "fp16")
     # Every method uses all its parameters in each step (checked for all methods and ablations).
@@ -66,8 +66,9 @@ def setup_fit(
     if t.compile:
         net = compiled(net, log.info)
     balance = LossBalance() if t.loss_balance == "grad_norm" else None
+    ema = WeightAverage(model, t.ema) if t.ema > 0 else None
     return Fit(
-        model, net, optimizer, scheduler, scaler, loader, sampler, epoch_steps(t, len(loader)), balance
+        model, net, optimizer, scheduler, scaler, loader, sampler, epoch_steps(t, len(loader)), balance, ema
     )
 
 

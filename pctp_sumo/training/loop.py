@@ -21,7 +21,7 @@ import os
 import sys
 import time
 import uuid
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -59,6 +59,7 @@ from pctp_sumo.training.runlog import (
     tensorboard_writer,
     warn_warmup,
 )
+from pctp_sumo.training.schedule import CONSTANT_CHECKPOINT, branch_dir
 from pctp_sumo.training.start import (
     check_resume,
     check_start,
@@ -82,10 +83,15 @@ def train(
     resume: bool = False,
     progress: bool = True,
     overrides: Sequence[Override] = (),
+    after_branch: Callable[[int, Path], None] | None = None,
+    until_branch: int | None = None,
 ) -> Path:
     """Train (or, with ``resume``, continue or extend) a run in ``out`` on ``device`` (cpu, cuda[:N],
     or auto: cuda where available); return the run folder. ``overrides`` are ``--set`` settings
-    applied on top of ``config``."""
+    applied on top of ``config``. With ``schedule = "wsd"`` the constant phase and its cool-down
+    branches are trained in step order (the trunk to the first branch point, that branch, the trunk
+    on to the next, ...); ``after_branch(step, branch folder)`` is called when a branch has finished,
+    and ``until_branch`` stops after the branch at that step (the rest follows on a later resume)."""
     from pctp_sumo.model import build_model
 
     data, out = Path(data), Path(out)
@@ -99,9 +105,47 @@ def train(
     info = D.setup(resolve_device(device)[0])
     try:
         with run_lock(out) if info.is_main else contextlib.nullcontext():
+            if run.train.schedule == "wsd" and not run.train.branch_step:
+                return _train_wsd(
+                    data, run, out, info, resume, progress, build_model, after_branch, until_branch
+                )
             return _train(data, run, out, info, resume, progress, build_model)
     finally:
         D.cleanup(info)
+
+
+def _train_wsd(
+    data,
+    run: RunConfig,
+    out: Path,
+    info: D.DistInfo,
+    resume,
+    progress,
+    build_model,
+    after_branch,
+    until_branch,
+) -> Path:
+    """The trunk up to each branch point in turn, then that branch from the trunk's checkpoint there.
+    Each segment restores the trunk from ``last.pt`` as a resumed run does, so the constant phase
+    is the same bits whichever branches are listed or already done."""
+    t = run.train
+    for s in t.cooldowns:
+        if until_branch is not None and s > until_branch:
+            break
+        _train(data, run, out, info, resume, progress, build_model, until_epoch=s // t.steps_per_epoch)
+        resume = True
+        branch = branch_dir(out, s)
+        if info.is_main:
+            branch.mkdir(exist_ok=True)
+        D.barrier(info)
+        brun = dataclasses.replace(run, train=dataclasses.replace(t, branch_step=s))
+        start = out / CHECKPOINT_DIR / CONSTANT_CHECKPOINT.format(step=s)
+        branch_resume = (branch / CHECKPOINT_DIR / LAST).is_file()
+        _train(data, brun, branch, info, branch_resume, progress, build_model, start_from=start)
+        if after_branch is not None and info.is_main:
+            after_branch(s, branch)
+        D.barrier(info)
+    return out
 
 
 @dataclass(frozen=True)
@@ -122,8 +166,19 @@ class _Context:
 
 
 def _train(
-    data: Path, run: RunConfig, out: Path, info: D.DistInfo, resume: bool, progress: bool, build_model
+    data: Path,
+    run: RunConfig,
+    out: Path,
+    info: D.DistInfo,
+    resume: bool,
+    progress: bool,
+    build_model,
+    until_epoch: int | None = None,
+    start_from: Path | None = None,
 ) -> Path:
+    """Train ``out`` up to epoch ``until_epoch`` (default: the run's end). ``start_from``: a new run
+    (a cool-down branch) starts from that checkpoint's model, optimizer, schedule, RNG and log (its
+    best val metric counts from here on) instead of from scratch."""
     t = run.train
     ckpt_dir = out / CHECKPOINT_DIR
     check_start(run, out, info, resume)
@@ -176,6 +231,9 @@ def _train(
     if resume and not restart:
         state = restore_progress(ckpt_dir / LAST, fit, info)
         log.info(f"resume: from step {state.step} (epoch {state.epoch + 1}, batch {state.batch})")
+    elif start_from is not None:
+        state = restore_progress(start_from, fit, info, new_run_id=run_id)
+        state.best = math.inf
     else:
         state = fresh_progress(t, info, run_id)
     total, epochs = total_steps(t, fit.steps_per_epoch), num_epochs(t, fit.steps_per_epoch)
@@ -183,7 +241,7 @@ def _train(
     ctx = _Context(run, out, info, log, tensorboard_writer(out, info.is_main), val_set, horizon)
     bar = progress_bar(run, total, state.step, progress and info.is_main)
     try:
-        for epoch in range(state.epoch, epochs):
+        for epoch in range(state.epoch, epochs if until_epoch is None else min(until_epoch, epochs)):
             t0 = time.perf_counter() - state.seconds
             stop = min(fit.steps_per_epoch, total - epoch * fit.steps_per_epoch)
             train_means = _train_epoch(ctx, fit, state, epoch, stop, bar)
@@ -195,9 +253,10 @@ def _train(
     bar.close()
     if ctx.tb is not None:
         ctx.tb.close()
-    if info.is_main and not (ckpt_dir / BEST).is_file():  # no finite val metric ever: best = last
+    finished = until_epoch is None or max(state.epoch, until_epoch) >= epochs
+    if finished and info.is_main and not (ckpt_dir / BEST).is_file():  # no finite val metric: best = last
         save_checkpoint(ckpt_dir / BEST, load_checkpoint(ckpt_dir / LAST))
-    log.info("done")
+    log.info("done" if finished else f"paused at epoch {until_epoch} of {epochs}")
     close_logger(log)
     return out
 
@@ -263,6 +322,8 @@ def _train_epoch(ctx: _Context, fit: Fit, state: Progress, epoch: int, stop: int
         fit.scaler.step(fit.optimizer)
         fit.scaler.update()
         fit.scheduler.step()
+        if fit.ema is not None:
+            fit.ema.update(fit.model)
         state.step += 1
         n_batches += 1
         for k, v in logged.items():
@@ -334,7 +395,8 @@ def _end_of_epoch(
         }
         row.update(train_means)
         if (epoch + 1) % t.val_every == 0 or last:
-            row.update(val_metrics(fit.model, ctx.val_set, ctx.horizon, run, info.device, ctx.out))
+            with fit.ema.swapped_in(fit.model) if fit.ema is not None else contextlib.nullcontext():
+                row.update(val_metrics(fit.model, ctx.val_set, ctx.horizon, run, info.device, ctx.out))
         row["time_s"] = time.perf_counter() - t0
         if info.device.type == "cuda":  # this process's peak so far (allocator bytes, GiB)
             row["peak_mem_gib"] = torch.cuda.max_memory_allocated(info.device) / 2**30
@@ -342,7 +404,12 @@ def _end_of_epoch(
         metric = row.get(f"val_{BEST_METRIC}", math.nan)
         improved = math.isfinite(metric) and metric < state.best
         state.best = metric if improved else state.best
-        commit_epoch(ctx.out, checkpoint_state(fit, state, epoch, rng), improved, state.rows)
+        ckpt = checkpoint_state(fit, state, epoch, rng)
+        if t.schedule == "wsd" and not t.branch_step and state.step in t.cooldowns:
+            save_checkpoint(
+                ctx.ckpt_dir / CONSTANT_CHECKPOINT.format(step=state.step), ckpt
+            )  # a branch point
+        commit_epoch(ctx.out, ckpt, improved, state.rows)
         ctx.log.info(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()))
         if ctx.tb is not None:
             for k, v in row.items():

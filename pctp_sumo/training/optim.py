@@ -8,7 +8,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from pctp_sumo.training.config import TrainConfig
+from pctp_sumo.training.config import TrainConfig, total_steps
+from pctp_sumo.training.schedule import cooldown_steps, cosine_lambda, wsd_lambda
+
+__all__ = ["clip_gradients", "cosine_lambda", "lr_lambda", "param_groups"]
 
 _DECAY_MODULES = (torch.nn.Linear, torch.nn.GRU, torch.nn.LSTM, torch.nn.RNN, torch.nn.MultiheadAttention)
 
@@ -28,14 +31,12 @@ def param_groups(model: torch.nn.Module, weight_decay: float) -> list[dict[str, 
     ]
 
 
-def cosine_lambda(total_steps: int, warmup_steps: int):
-    def f(step: int) -> float:
-        if step < warmup_steps:
-            return (step + 1) / warmup_steps
-        progress = (step - warmup_steps) / max(1, total_steps - warmup_steps)
-        return 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
-
-    return f
+def lr_lambda(t: TrainConfig, steps_per_epoch: int):
+    """The run's per-step multiplier of ``train.lr`` (``pctp_sumo.training.schedule``)."""
+    if t.schedule == "wsd":
+        start = t.branch_step or None
+        return wsd_lambda(t.warmup_steps, start, cooldown_steps(t.branch_step, t.cooldown_fraction))
+    return cosine_lambda(total_steps(t, steps_per_epoch), t.warmup_steps)
 
 
 def clip_gradients(model: torch.nn.Module, t: TrainConfig, history: list[float]) -> tuple[float, float]:

@@ -172,7 +172,8 @@ def check_weights(model: torch.nn.Module, state: dict[str, torch.Tensor], ckpt: 
 
 
 def load_run(run_dir: str | Path, which: str = "best", device: str | torch.device = "cpu"):
-    """(model in eval mode with the run's best (or last) weights, RunInfo)."""
+    """(model in eval mode with the run's best (or last) weights, RunInfo); a run trained with
+    ``train.ema`` loads its weight average."""
     from pctp_sumo.model import build_model
 
     info = read_run_info(run_dir)
@@ -184,7 +185,8 @@ def load_run(run_dir: str | Path, which: str = "best", device: str | torch.devic
     except (ValueError, AssertionError, RuntimeError) as e:  # a model config no preset would produce
         raise PctpError(f"{info.path}: the model cannot be built: {type(e).__name__}: {e}") from None
     ckpt = load_checkpoint(ckpt_path)  # on the CPU; the model is moved once its weights are in
-    state = ckpt.get("model") if isinstance(ckpt, dict) else None
+    # train.ema: the weight average is what the run scores (pctp_sumo.training.ema)
+    state = (ckpt.get("ema") or ckpt.get("model")) if isinstance(ckpt, dict) else None
     if not isinstance(state, dict):
         raise PctpError(f"{ckpt_path}: not a pctp-sumo checkpoint (no model weights)")
     check_weights(model, state, ckpt_path, info)

@@ -52,18 +52,20 @@ def fresh_progress(t: TrainConfig, info: D.DistInfo, run_id: str) -> Progress:
     return Progress(run_id=run_id)
 
 
-def restore_progress(path: Path, fit: Fit, info: D.DistInfo) -> Progress:
+def restore_progress(path: Path, fit: Fit, info: D.DistInfo, new_run_id: str | None = None) -> Progress:
     """Model, optimizer, schedule, RNG and log as ``last.pt`` saved them, at an epoch's end or within
     an epoch (then the RNG state is set by the epoch once it has skipped the batches done).
 
     The checkpoint is read onto the CPU: ``load_state_dict`` copies weights and optimizer state to
     the parameters' device, and the RNG states must stay CPU byte tensors (``torch.set_rng_state``
-    and ``torch.cuda.set_rng_state`` take nothing else)."""
+    and ``torch.cuda.set_rng_state`` take nothing else). ``new_run_id``: the checkpoint is the start
+    point of another run (a cool-down branch starts from its trunk's): it is checked against its own
+    run and that run's folder is left as it is; the progress carries the new run's id."""
     ckpt = load_checkpoint(path, map_location="cpu")
     run_dir = path.parent.parent
     run_id = read_run_info(run_dir).run_id
     check_run_id(path, ckpt, run_id)
-    if info.is_main:
+    if info.is_main and new_run_id is None:
         settle_resume(run_dir, ckpt)
     fit.model.load_state_dict(ckpt["model"])
     fit.optimizer.load_state_dict(ckpt["optimizer"])
@@ -80,6 +82,8 @@ def restore_progress(path: Path, fit: Fit, info: D.DistInfo) -> Progress:
         set_rng_state(info, rng)
     if fit.balance is not None and "loss_balance" in ckpt:
         fit.balance.load_state_dict(ckpt["loss_balance"])
+    if fit.ema is not None and "ema" in ckpt:
+        fit.ema.load_state_dict(ckpt["ema"])
     state = Progress(
         ckpt["epoch"], ckpt["step"], ckpt["best"], list(ckpt["log"]), list(ckpt.get("grad_norms", []))
     )
@@ -87,7 +91,7 @@ def restore_progress(path: Path, fit: Fit, info: D.DistInfo) -> Progress:
         state.batch, state.rng, state.seconds = batch, rng, float(ckpt.get("epoch_seconds", 0.0))
         if info.is_main:  # the other processes' shares are in rank 0's sums already
             state.sums, state.batches = dict(ckpt["epoch_sums"]), int(ckpt["epoch_batches"])
-    state.saved_step, state.run_id = state.step, run_id
+    state.saved_step, state.run_id = state.step, new_run_id or run_id
     return state
 
 
@@ -113,6 +117,8 @@ def checkpoint_state(
         ckpt["scaler"] = fit.scaler.state_dict()
     if fit.balance is not None:
         ckpt["loss_balance"] = fit.balance.state_dict()
+    if fit.ema is not None:
+        ckpt["ema"] = fit.ema.state_dict()
     if within is not None:
         ckpt.update(epoch_sums=within.sums, epoch_batches=within.batches, epoch_seconds=within.seconds)
     return ckpt
