@@ -30,6 +30,7 @@ from pctp_sumo.evaluation.run_eval import CONVENTIONS
 from pctp_sumo.fileio import atomic_path, atomic_write
 from pctp_sumo.metrics import metric_columns
 from pctp_sumo.sweep import archive, plots
+from pctp_sumo.sweep.budget_report import budget_sections
 from pctp_sumo.sweep.invocations import read_sweep_log
 from pctp_sumo.sweep.paired_report import (
     PAIRED_METRICS,
@@ -286,6 +287,8 @@ def write_report(
     if runs is not None:
         cached_rows(items, runs)
     out.mkdir(parents=True, exist_ok=True)
+    all_items = list(items)
+    items = headline_items(items, results)
     df = results_frame(items, results)
     full = df[df["cut_s"] == df["horizon_s"]] if not df.empty else df
     r = _Report(
@@ -303,10 +306,13 @@ def write_report(
         if cell_rows
         else ([], None, None)
     )
+    budget_lines = budget_sections(spec, all_items, results, runs, out) if runs is not None else []
     for build in (
         _header_section,
         _failed_section,
+        lambda r: _budget_reading_section(budget_lines, out),
         lambda r: _reading_section(paired, gaps),
+        lambda r: budget_lines,
         lambda r: paired_lines,
         _convergence_section,
         _methods_section,
@@ -341,6 +347,27 @@ def _archived_rows(
     log = runs / SWEEP_LOG_FILE if runs is not None else None
     archive.write_cells(out, {k: results[k] for k in keys}, log)
     return archive.read_rows(out)
+
+
+def headline_items(items: Sequence[PlanItem], results: dict[str, dict[str, Any]]) -> list[PlanItem]:
+    """The cells the report's other sections read: with budgets, those at the largest budget that has
+    a finished cell (and the untrained methods); without, all."""
+    budgets = [it.cell.budget for it in items if it.cell.budget]
+    done = [it.cell.budget for it in items if it.cell.budget and it.cell.key in results]
+    top = max(done or budgets or [0])
+    return [it for it in items if it.cell.budget in (0, top)]
+
+
+def _budget_reading_section(budget_lines: list[str], out: Path) -> list[str]:
+    from pctp_sumo.sweep.budget_report import budget_reading
+
+    gaps = out / "budget_gaps.csv"
+    if not budget_lines or not gaps.is_file():
+        return []
+    lines = budget_reading(pd.read_csv(gaps))
+    if not lines:
+        return []
+    return ["## Reading over the training budget", "", *[f"- {x}" for x in lines], ""]
 
 
 def _reference_label(spec: SweepSpec) -> str:

@@ -22,7 +22,9 @@ class CellResult:
     ``train_seconds``/``eval_seconds``: wall time; ``steps``: optimizer steps trained;
     ``val_curve``: per evaluated epoch, ``step`` and the ``val_*`` metrics of ``log.csv``;
     ``step_diagnostics``: the scored rows' per-step (0.1 s) errors (``run_eval.step_diagnostics``;
-    None in cells written before it was kept)."""
+    None in cells written before it was kept);
+    ``cooldown_seconds``: of a budget cell (a WSD cool-down branch), the branch's own training time
+    (``train_seconds`` also counts its trunk up to the branch point); 0 otherwise."""
 
     key: str
     cell: dict[str, Any]
@@ -33,6 +35,7 @@ class CellResult:
     steps: int
     val_curve: tuple[dict[str, float], ...] = ()
     step_diagnostics: dict[str, Any] | None = None
+    cooldown_seconds: float = 0.0
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -45,6 +48,7 @@ class CellResult:
             "steps": self.steps,
             "val_curve": list(self.val_curve),
             **({} if self.step_diagnostics is None else {"step_diagnostics": self.step_diagnostics}),
+            **({"cooldown_seconds": self.cooldown_seconds} if self.cooldown_seconds else {}),
         }
 
     @classmethod
@@ -64,6 +68,7 @@ class CellResult:
                     for p in data.get("val_curve") or ()
                 ),
                 step_diagnostics=data.get("step_diagnostics"),
+                cooldown_seconds=float(data.get("cooldown_seconds") or 0.0),
             )
         except (KeyError, TypeError, ValueError, AttributeError) as e:
             raise PctpError(f"{source}: not a sweep cell's metrics.json ({type(e).__name__}: {e})") from None

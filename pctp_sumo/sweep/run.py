@@ -20,6 +20,10 @@ cells' folders are absent (a fresh clone), from the rows and metrics archived in
 (``pctp_sumo.sweep.archive``). Paths in the spec are
 relative to the current directory.
 
+With ``budgets``, each trained cell is one warmup-stable-decay run (``<runs>/<run key>/run/``) with a
+cool-down branch per budget, each branch scored as its own cell (``<runs>/<run key>-b<budget>/``);
+cells run budget by budget, so an interrupted sweep has every cell of its smaller budgets.
+
 A finished cell also keeps ``rows.parquet``: the K = 6 metrics of every scored agent of the scored
 split, flagged focal or not, which the report pairs across cells (``pctp_sumo.metrics.paired``);
 its ``metrics.json`` has the scored rows' per-step (0.1 s) errors (``step_diagnostics``, as ``eval``).
@@ -35,7 +39,7 @@ import multiprocessing
 import signal
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
@@ -120,11 +124,17 @@ def ensure_data(spec: SweepSpec, spec_path: Path, progress: bool) -> Path:
     return data
 
 
-def _train_seconds(run_dir: Path, fallback: float) -> float:
-    """The run's training time over all its invocations (sum of ``log.csv``'s per-epoch ``time_s``)."""
+def _train_seconds(run_dir: Path, fallback: float, after_step: int = -1) -> float:
+    """The run's training time over all its invocations (sum of ``log.csv``'s per-epoch ``time_s``;
+    a cool-down branch's log holds its trunk's epochs up to the branch point too), of the epochs that
+    end after ``after_step``."""
     from pctp_sumo.training.checkpoint import read_log_csv
 
-    times = [float(r["time_s"]) for r in read_log_csv(run_dir / RUN_LOG_FILE) if r.get("time_s")]
+    times = [
+        float(r["time_s"])
+        for r in read_log_csv(run_dir / RUN_LOG_FILE)
+        if r.get("time_s") and int(float(r["step"])) > after_step
+    ]
     return sum(times) if times else fallback
 
 
@@ -155,14 +165,14 @@ def _check_settings(cell_dir: Path, settings: dict[str, Any]) -> None:
     _write_json(path, settings)
 
 
-def _check_run_config(spec: SweepSpec, cell: Cell, cell_dir: Path) -> None:
+def _check_run_config(spec: SweepSpec, cell: Cell, cell_dir: Path, run_dir: Path | None = None) -> None:
     """PctpError if a cell's run was trained under other model or train settings than the cell's
     config resolves to now. ``settings.json`` records only the spec's overrides, so without this a
     changed model or preset default would reuse cells trained under the old one."""
     from pctp_sumo.training.config import config_changes
     from pctp_sumo.training.runinfo import read_run_info
 
-    run_dir = cell_dir / CELL_RUN_DIR
+    run_dir = run_dir or cell_dir / CELL_RUN_DIR
     if not (run_dir / RUN_CONFIG_FILE).is_file():
         return
     diff = config_changes(read_run_info(run_dir).run, cell_config(spec, cell), cell.seed)
@@ -249,7 +259,7 @@ def _val_curve(run_dir: Path) -> list[dict[str, float]]:
 def run_cell(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path, progress: bool) -> CellResult:
     """Train (or resume) and evaluate one cell; writes ``rows.parquet`` (every scored agent) and
     ``metrics.json`` (focal agents, or all scored with ``all_scored``) and returns the latter."""
-    from pctp_sumo.training import predict, train
+    from pctp_sumo.training import train
 
     done = cell_dir / METRICS_FILE
     _check_settings(cell_dir, cell_settings(spec, cell, data))
@@ -268,12 +278,55 @@ def run_cell(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path, progress: 
         resume=(run_dir / CHECKPOINT_DIR / LAST_CHECKPOINT).is_file(),
         progress=progress,
     )
-    train_s = time.perf_counter() - t0
+    return _score_cell(spec, cell, cell_dir, run_dir, data, time.perf_counter() - t0)
+
+
+def run_budget_cell(spec: SweepSpec, cell: Cell, runs: Path, data: Path, progress: bool) -> CellResult:
+    """Train (or resume) the cell's run up to the cool-down branch at its budget, and score that
+    branch as ``run_cell`` scores a run. The run lives in ``<runs>/<run key>/run`` (shared by the
+    run's budget cells; branches in its ``cooldown-<step>`` folders), the cell in ``<runs>/<key>``."""
+    from pctp_sumo.training import train
+    from pctp_sumo.training.schedule import branch_dir
+
+    cell_dir = cell_dir_of(runs, cell)
+    trunk = runs / cell.run_key / CELL_RUN_DIR
+    _check_settings(cell_dir, cell_settings(spec, cell, data))
+    _check_run_config(spec, cell, cell_dir, trunk)
+    done = cell_dir / METRICS_FILE
+    if done.is_file():
+        return read_cell_result(done)
+    trunk.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    train(
+        data=data,
+        config=cell_config(spec, cell),
+        out=trunk,
+        horizon=cell.horizon,
+        device=spec.device,
+        seed=cell.seed,
+        resume=(trunk / CHECKPOINT_DIR / LAST_CHECKPOINT).is_file(),
+        progress=progress,
+        until_branch=cell.budget,
+    )
+    return _score_cell(spec, cell, cell_dir, branch_dir(trunk, cell.budget), data, time.perf_counter() - t0)
+
+
+def cell_dir_of(runs: Path, cell: Cell) -> Path:
+    return runs / cell.key
+
+
+def _score_cell(
+    spec: SweepSpec, cell: Cell, cell_dir: Path, run_dir: Path, data: Path, train_s: float
+) -> CellResult:
+    """Score ``run_dir``'s best checkpoint for ``cell``: ``rows.parquet`` and ``metrics.json``."""
+    from pctp_sumo.training import predict
+
+    t0 = time.perf_counter()
     scored = predict(run_dir, split=spec.split, data=data, all_scored=True, device=spec.device)
     rows = cell_rows(scored, data, spec.split)
     preds = scored if spec.all_scored else scored.subset(rows["is_focal"].to_numpy())
     table = score_predictions(preds, focal_behaviours(data, preds.scenario_ids))
-    eval_s = time.perf_counter() - t0 - train_s
+    eval_s = time.perf_counter() - t0
     with atomic_path(cell_dir / CELL_ROWS_FILE) as tmp:
         rows.to_parquet(tmp, index=False)
     result = CellResult(
@@ -282,12 +335,13 @@ def run_cell(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path, progress: 
         metrics=MetricsRecord.from_table(table, rows=len(preds.scenario_ids)),
         scored_rows=len(rows),
         train_seconds=round(_train_seconds(run_dir, train_s), 1),
+        cooldown_seconds=round(_train_seconds(run_dir, 0.0, cell.budget), 1) if cell.budget else 0.0,
         eval_seconds=round(eval_s, 1),
         steps=_steps(run_dir),
         val_curve=tuple(_val_curve(run_dir)),
         step_diagnostics=step_diagnostics(preds.loc, preds.target, preds.target_valid),
     )
-    write_cell_result(done, result)
+    write_cell_result(cell_dir / METRICS_FILE, result)
     return result
 
 
@@ -307,6 +361,26 @@ def _leave_interrupts_to_the_parent() -> None:
 def run_cell_quietly(spec: SweepSpec, cell: Cell, cell_dir: Path, data: Path) -> CellResult:
     """``run_cell`` in a pool worker or Ray task (no progress bars: several cells share the terminal)."""
     return run_cell(spec, cell, cell_dir, data, progress=False)
+
+
+def _run_job(spec: SweepSpec, cell: Cell, runs: Path, data: Path, progress: bool) -> CellResult:
+    """One cell: a run of its own, or its run's cool-down branch at its budget."""
+    if cell.budget:
+        return run_budget_cell(spec, cell, runs, data, progress)
+    return run_cell(spec, cell, cell_dir_of(runs, cell), data, progress)
+
+
+def _run_job_quietly(spec: SweepSpec, cell: Cell, runs: Path, data: Path) -> CellResult:
+    """``_run_job`` in a pool worker (no progress bars: several cells share the terminal)."""
+    return _run_job(spec, cell, runs, data, progress=False)
+
+
+def run_order(cells: dict[str, Cell]) -> list[Cell]:
+    """The order cells are run in: those without a budget in plan order, then the budget cells by
+    budget (every run to its first branch, then every run on to the next, ...), so that an
+    interrupted sweep has every cell of its smaller budgets."""
+    flat = [c for c in cells.values() if not c.budget]
+    return flat + sorted((c for c in cells.values() if c.budget), key=lambda c: c.budget)
 
 
 BACKENDS = ("local", "ray")  # where a sweep's cells run: processes here, or Ray tasks
@@ -343,7 +417,7 @@ def _run_pool(
     for key, cell in cells.items():
         if (runs / key / METRICS_FILE).is_file():
             try:  # a finished cell made under other settings is listed, as a crashed one is
-                results[key] = run_cell(spec, cell, runs / key, data, progress=False)
+                results[key] = _run_job(spec, cell, runs, data, progress=False)
             except PctpError as e:
                 failed[key] = str(e)
         else:
@@ -357,20 +431,39 @@ def _run_pool(
         print(f"{len(results)} of {len(cells)} cells done; {len(todo)} to run on {spec.workers} processes")
     # spawn: a forked child would inherit this process's torch thread pool and could deadlock in it
     ctx = multiprocessing.get_context("spawn")
+    queue = run_order(todo)
+    running: dict[Any, Cell] = {}  # future → cell; never two cells of one run at once
     with ProcessPoolExecutor(
         spec.workers, mp_context=ctx, initializer=_leave_interrupts_to_the_parent
     ) as pool:
-        futures = {pool.submit(run_cell_quietly, spec, c, runs / k, data): k for k, c in todo.items()}
         try:
-            for n, fut in enumerate(as_completed(futures), 1):
-                key = futures[fut]
-                try:
-                    results[key] = fut.result()
-                    msg = f"done ({results[key].train_seconds:.0f} s training)"
-                except Exception as e:  # noqa: BLE001 - a crashed cell is listed; the others go on
-                    failed[key] = str(e) if isinstance(e, PctpError) else f"{type(e).__name__}: {e}"
-                    msg = f"failed: {failed[key]}"
-                print(f"[{n}/{len(todo)}] {key}: {msg}", flush=True)
+            n = 0
+            while queue or running:
+                busy = {c.run_key for c in running.values()}
+                for cell in list(queue):
+                    if len(running) >= spec.workers:
+                        break
+                    if cell.run_key in busy:
+                        continue
+                    queue.remove(cell)
+                    if cell.run_key in failed_runs(failed, todo):  # its run failed at a smaller budget
+                        failed[cell.key] = failed_runs(failed, todo)[cell.run_key]
+                        continue
+                    running[pool.submit(_run_job_quietly, spec, cell, runs, data)] = cell
+                    busy.add(cell.run_key)
+                if not running:
+                    continue
+                finished, _ = wait(running, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    cell = running.pop(fut)
+                    n += 1
+                    try:
+                        results[cell.key] = fut.result()
+                        msg = f"done ({results[cell.key].train_seconds:.0f} s training)"
+                    except Exception as e:  # noqa: BLE001 - a crashed cell is listed; the others go on
+                        failed[cell.key] = str(e) if isinstance(e, PctpError) else f"{type(e).__name__}: {e}"
+                        msg = f"failed: {failed[cell.key]}"
+                    print(f"[{n}/{len(todo)}] {cell.key}: {msg}", flush=True)
         except BaseException:
             # Interrupted: leaving the block would wait for every queued cell (hours). Drop the queue
             # and stop the running cells now; they resume from their last checkpoint on a rerun.
@@ -378,6 +471,11 @@ def _run_pool(
             for child in multiprocessing.active_children():
                 child.terminate()
             raise
+
+
+def failed_runs(failed: dict[str, str], cells: dict[str, Cell]) -> dict[str, str]:
+    """run key → the error of a failed cell of that run (its later budgets are not tried)."""
+    return {cells[k].run_key: e for k, e in failed.items() if k in cells}
 
 
 SWEEP_LOG = SWEEP_LOG_FILE
@@ -417,6 +515,9 @@ def run_sweep(
     if backend == "ray":
         from pctp_sumo.generation.pool import check_backend
 
+        if load_spec(spec_path, overrides).budgets:
+            raise PctpError(f"{spec_path}: a spec with budgets runs on the local backend only")
+
         check_backend(backend)  # Ray missing: one line, before any data is made
     spec_path = resolve(SPEC, spec_path)
     spec = load_spec(spec_path, overrides)
@@ -454,12 +555,16 @@ def run_sweep(
         before = sum((runs / k / METRICS_FILE).is_file() for k in cells)
         try:
             if spec.workers == 1 and backend == "local":
-                for i, (key, cell) in enumerate(cells.items(), 1):
+                for i, cell in enumerate(run_order(cells), 1):
+                    key = cell.key
                     state = "done" if (runs / key / METRICS_FILE).is_file() else "running"
                     if progress:
                         print(f"[{i}/{len(cells)}] {key}: {state}", flush=True)
+                    if cell.run_key in failed_runs(failed, cells):  # its run failed at a smaller budget
+                        failed[key] = failed_runs(failed, cells)[cell.run_key]
+                        continue
                     try:
-                        results[key] = run_cell(spec, cell, runs / key, data, progress)
+                        results[key] = _run_job(spec, cell, runs, data, progress)
                     except Exception as e:  # noqa: BLE001 - e.g. a loss that turned NaN: listed, the rest go on
                         failed[key] = str(e) if isinstance(e, PctpError) else f"{type(e).__name__}: {e}"
                         print(f"[{i}/{len(cells)}] {key}: failed: {e}", flush=True)

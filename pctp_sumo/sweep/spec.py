@@ -6,10 +6,11 @@ other. Horizons are given in seconds and turned into steps at the AV2 rate of 10
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Final, Literal
 
 from pctp_sumo.config import check_seed, check_workers, load_dataclass, read_toml
 from pctp_sumo.constants import MAX_SCENARIOS, STEP_HZ
@@ -76,6 +77,13 @@ class SweepSpec:
     ablation_horizons_s: tuple[float, ...] | None = None  # default: every horizon
     ablation_seeds: tuple[int, ...] | None = None  # default: seeds
     seeds: tuple[int, ...] = (0,)
+    # the methods family's seeds at some horizons, keyed by the horizon in seconds ("6" = [0, 1, 2]);
+    # the other horizons take ``seeds``
+    horizon_seeds: dict[str, tuple[int, ...]] = field(default_factory=dict)
+    # Training budgets in optimizer steps: each trained cell becomes one run with schedule = "wsd" and a
+    # cool-down branch at each budget (train.cooldown_fraction of it long), scored as a cell per budget;
+    # untrained methods (constant velocity) stay one cell. Empty: one cell per run, as [train] says.
+    budgets: tuple[int, ...] = ()
     runs: str | None = None  # where the cells go (default $PCTP_SUMO_CACHE/sweeps/<spec name>; ~ expands)
     split: Literal["val", "test", "dev"] = "val"  # the scored split: dev for design choices, test once
     all_scored: bool = False  # score every scored agent, not only the focal one
@@ -92,13 +100,17 @@ class SweepSpec:
         for key in ("method", "pivot_schedule", "use_pp", "use_msp", "use_ptp"):
             if key in self.model:
                 raise ValueError(f"model.{key} is set by the grid, not in [model]")
-        for key in ("horizon", "seed"):
+        for key in ("horizon", "seed", *(("schedule", "cooldowns", "branch_step") if self.budgets else ())):
             if key in self.train:
                 raise ValueError(f"train.{key} is set by the grid, not in [train]")
         check_workers("workers", self.workers, low=1)
         for name in ("seeds", "schedule_seeds", "ablation_seeds"):
             for seed in getattr(self, name) or ():
                 check_seed(name, seed)
+        if self.budgets and (
+            any(b < 1 for b in self.budgets) or list(self.budgets) != sorted(set(self.budgets))
+        ):
+            raise ValueError(f"budgets must be positive and strictly increasing, got {list(self.budgets)}")
         for a in self.ablations:
             for key in ("method", "pivot_schedule", "use_pp", "use_msp", "use_ptp"):
                 if key in a.model:
@@ -121,9 +133,16 @@ class Cell:
     seed: int
     variant: str = ""  # an ablation's name when it sets other [model] settings (part of the key)
     model: tuple[tuple[str, Any], ...] = ()  # those settings, sorted by name
+    budget: int = 0  # optimizer steps to the cool-down branch this cell scores; 0: a run of its own
 
     @property
     def key(self) -> str:
+        """The cell's folder name: the run's, and the budget for a cool-down branch."""
+        return self.run_key + (f"-b{self.budget:06d}" if self.budget else "")
+
+    @property
+    def run_key(self) -> str:
+        """The folder name of the training run (shared by a run's budget cells)."""
         name = f"h{self.horizon:03d}-{self.method}"
         if self.method == "pctp":
             name += "-s" + "_".join(map(str, self.schedule))
@@ -144,6 +163,9 @@ class PlanItem:
     family: Family
     label: str  # method name, schedule at the reference horizon ("[1, 2, 6]"), or ablation name
     cell: Cell
+
+
+UNTRAINED_METHODS: Final = ("cv",)  # no weights: evaluated once, whatever the budget
 
 
 def load_spec(path: str | Path, overrides: Sequence[Override] = ()) -> SweepSpec:
@@ -173,6 +195,13 @@ def _checked(data: dict[str, Any], source: str) -> SweepSpec:
         unknown = sorted(set(a.model) - known)
         if unknown:
             raise PctpError(f"{source}: ablation {a.name!r}: unknown [model] setting(s) {', '.join(unknown)}")
+    for text, seeds in spec.horizon_seeds.items():
+        try:
+            known = float(text) in spec.horizons_s
+        except ValueError:
+            known = False
+        if not known or not seeds:
+            raise PctpError(f"{source}: horizon_seeds.{text}: not one of horizons_s, or no seeds listed")
     for name in ("horizons_s", "schedule_horizons_s", "ablation_horizons_s"):
         for s in getattr(spec, name) or ():
             if s <= 0 or abs(s * STEP_HZ - round(s * STEP_HZ)) > 1e-9:
@@ -222,11 +251,23 @@ def plan(spec: SweepSpec) -> list[PlanItem]:
         variant = a.name if model else ""
         return Cell(h, method, scaled(schedule, h), a.use_pp, a.use_msp, a.use_ptp, seed, variant, model)
 
+    def budgeted(items: list[PlanItem]) -> list[PlanItem]:
+        """Each trained cell once per budget (budgets innermost: a run's cells are adjacent)."""
+        if not spec.budgets:
+            return items
+        return [
+            PlanItem(it.family, it.label, dataclasses.replace(it.cell, budget=b))
+            for it in items
+            for b in (() if it.cell.method in UNTRAINED_METHODS else spec.budgets) or (0,)
+        ]
+
     items = []
+    seeds_at = {float(k): v for k, v in spec.horizon_seeds.items()}
     for s in spec.horizons_s:
         for method in spec.methods:
             items += [
-                PlanItem("methods", method, cell(steps(s), method, spec.schedule, n)) for n in spec.seeds
+                PlanItem("methods", method, cell(steps(s), method, spec.schedule, n))
+                for n in seeds_at.get(s, spec.seeds)
             ]
     for s in spec.schedule_horizons_s or spec.horizons_s:
         for schedule in spec.schedules:
@@ -239,7 +280,7 @@ def plan(spec: SweepSpec) -> list[PlanItem]:
             items += [
                 PlanItem("ablations", abl.name, cell(steps(s), "pctp", spec.schedule, n, abl)) for n in seeds
             ]
-    return items
+    return budgeted(items)
 
 
 def cell_config(spec: SweepSpec, cell: Cell) -> dict[str, Any]:
@@ -254,4 +295,7 @@ def cell_config(spec: SweepSpec, cell: Cell) -> dict[str, Any]:
         "use_msp": cell.use_msp,
         "use_ptp": cell.use_ptp,
     }
-    return {"preset": spec.preset, "model": model, "train": dict(spec.train)}
+    train = dict(spec.train)
+    if spec.budgets and cell.method not in UNTRAINED_METHODS:  # one run, a cool-down branch per budget
+        train.update(schedule="wsd", cooldowns=list(spec.budgets))
+    return {"preset": spec.preset, "model": model, "train": train}

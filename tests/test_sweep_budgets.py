@@ -1,0 +1,111 @@
+"""The budget axis end to end on a real (tiny) SUMO dataset: eval/budget_smoke.toml trains one WSD
+run per method and seed on two processes, scores each cool-down branch as a cell, and writes the
+budget sections; a rerun skips the finished cells; ``eval`` scores a branch as the sweep did."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import torch
+
+from pctp_sumo.cli import main
+from pctp_sumo.errors import PctpError
+from pctp_sumo.sweep.run import run_order, run_sweep
+from pctp_sumo.sweep.spec import load_spec, plan
+
+REPO = Path(__file__).resolve().parents[1]
+SMOKE = REPO / "eval" / "budget_smoke.toml"
+
+
+def _spec_text(root: Path) -> str:
+    text = SMOKE.read_text()
+    text = text.replace('path = "data/tiny"', f'path = "{root / "data"}"')
+    text = text.replace('recipe = "datasets/tiny.toml"', f'recipe = "{REPO / "datasets" / "tiny.toml"}"')
+    return text.replace("budgets = [4, 8]", f'budgets = [4, 8]\nruns = "{root / "cells"}"')
+
+
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    torch.set_num_threads(1)
+    root = tmp_path_factory.mktemp("budgets")
+    spec = root / "budget_smoke.toml"
+    spec.write_text(_spec_text(root))
+    assert main(["sweep", str(spec), "--out", str(root / "report"), "--quiet"]) == 0
+    return {"root": root, "spec": spec, "report": root / "report", "cells": root / "cells"}
+
+
+def test_plan_has_a_cell_per_budget_and_runs_budgets_in_order(tmp_path: Path) -> None:
+    spec_path = tmp_path / "s.toml"
+    spec_path.write_text(_spec_text(tmp_path))
+    items = plan(load_spec(spec_path))
+    keys = [it.cell.key for it in items]
+    assert "h060-pctp-s1_2_6-seed0-b000004" in keys and "h060-cv-seed1" in keys
+    assert len(keys) == 2 * 2 * 2 + 2  # pctp, qcnet x 2 seeds x 2 budgets; cv once per seed
+    order = run_order({it.cell.key: it.cell for it in items})
+    assert [c.budget for c in order] == [0, 0] + [4] * 4 + [8] * 4
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        ("budgets = [4, 8]", "budgets = [8, 4]", "budgets must be positive and strictly increasing"),
+        ("budgets = [4, 8]", "budgets = [0, 8]", "budgets must be positive and strictly increasing"),
+        ("[train]\n", '[train]\nschedule = "cosine"\n', "train.schedule is set by the grid"),
+        ("[train]\n", "[train]\ncooldowns = [2]\n", "train.cooldowns is set by the grid"),
+    ],
+)
+def test_bad_budgets_are_refused(tmp_path: Path, old: str, new: str, message: str) -> None:
+    spec_path = tmp_path / "s.toml"
+    spec_path.write_text(_spec_text(tmp_path).replace(old, new))
+    with pytest.raises(PctpError, match=message):
+        load_spec(spec_path)
+
+
+def test_wsd_settings_are_checked_before_anything_runs(tmp_path: Path) -> None:
+    spec_path = tmp_path / "s.toml"
+    spec_path.write_text(_spec_text(tmp_path).replace("steps_per_epoch = 2", "steps_per_epoch = 3"))
+    with pytest.raises(PctpError, match=f"{spec_path}: budgets \\[4, 8\\]: train.cooldowns: 4 and its"):
+        run_sweep(spec_path, out=tmp_path / "r", progress=False)
+    assert not (tmp_path / "data").exists() and not (tmp_path / "cells").exists()
+
+
+def test_budget_cells_and_report(swept: dict[str, Path]) -> None:
+    cells = sorted(p.name for p in swept["cells"].iterdir() if p.is_dir())
+    assert "h060-pctp-s1_2_6-seed0" in cells  # the run: trunk and branches
+    assert {"h060-pctp-s1_2_6-seed0-b000004", "h060-qcnet-seed1-b000008", "h060-cv-seed0"} <= set(cells)
+    trunk = swept["cells"] / "h060-pctp-s1_2_6-seed0" / "run"
+    assert sorted(p.name for p in trunk.glob("cooldown-*")) == ["cooldown-000004", "cooldown-000008"]
+    res = json.loads((swept["cells"] / "h060-pctp-s1_2_6-seed0-b000008" / "metrics.json").read_text())
+    assert (
+        res["steps"] == 12 and res["cell"]["budget"] == 8 and res["cooldown_seconds"] < res["train_seconds"]
+    )
+    md = (swept["report"] / "report.md").read_text()
+    for heading in (
+        "## Reading over the training budget",
+        "## PCTP's gap against the training budget",
+        "## Equal compute",
+        "## Convergence over the budget",
+        "## Measured cost of the budget runs",
+    ):
+        assert heading in md
+    gaps = pd.read_csv(swept["report"] / "budget_gaps.csv")
+    assert set(gaps["reading"]) == {"equal steps", "equal compute"} and set(gaps["budget"]) == {4, 8}
+    assert (gaps["seeds"] == 2).all()
+    for png in ("budget_gain.png", "budget_curves.png"):
+        assert (swept["report"] / png).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_rerun_skips_and_eval_scores_a_branch(
+    swept: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    assert main(["sweep", str(swept["spec"]), "--out", str(swept["report"])]) == 0
+    assert "10 of 10 cells done; 0 to run" in capsys.readouterr().out
+    branch = swept["cells"] / "h060-qcnet-seed0" / "run" / "cooldown-000004"
+    out = tmp_path / "m.csv"
+    assert main(["eval", "--run", str(branch), "--out", str(out)]) == 0
+    payload = json.loads(out.with_suffix(".json").read_text())
+    cell = json.loads((swept["cells"] / "h060-qcnet-seed0-b000004" / "metrics.json").read_text())
+    assert payload["metrics"]["minFDE_6"] == pytest.approx(cell["by_cut"]["60"]["minFDE_6"], abs=1e-9)
