@@ -67,7 +67,9 @@ def test_bad_budgets_are_refused(tmp_path: Path, old: str, new: str, message: st
 def test_wsd_settings_are_checked_before_anything_runs(tmp_path: Path) -> None:
     spec_path = tmp_path / "s.toml"
     spec_path.write_text(_spec_text(tmp_path).replace("steps_per_epoch = 2", "steps_per_epoch = 3"))
-    with pytest.raises(PctpError, match=f"{spec_path}: budgets \\[4, 8\\]: train.cooldowns: 4 and its"):
+    with pytest.raises(
+        PctpError, match=f"{spec_path}: cell h060-pctp-s1_2_6-seed0-b000004: train.cooldowns: 4 and its"
+    ):
         run_sweep(spec_path, out=tmp_path / "r", progress=False)
     assert not (tmp_path / "data").exists() and not (tmp_path / "cells").exists()
 
