@@ -2,10 +2,11 @@
 budget, per horizon, from cool-down branches of one WSD run per (method, horizon, seed).
 
 For each horizon and budget: each method's test error (mean ± sd over seeds), the paired gap PCTP −
-QCNet-style in % of QCNet-style on the focal agents with its run-clustered bootstrap interval and its
-seed-level t-interval and minimum detectable effect (``pctp_sumo.metrics.paired``); the same gap at
-equal compute (PCTP at budget b against QCNet-style at the budget whose measured training seconds are
-nearest PCTP's, on a log scale); and the convergence verdict: the first budget where the gap moved by
+QCNet-style in % of QCNet-style on the focal agents with its paired bootstrap interval
+(``pctp_sumo.metrics.paired``: seeds crossed with scenes, or with simulation runs where the rows carry
+run ids) and its seed-level t-interval and minimum detectable effect; the same gap at equal compute
+(PCTP at budget b against QCNet-style at the budget whose measured training seconds are nearest
+PCTP's, on a log scale); and the convergence verdict: the first budget where the gap moved by
 less than its interval's half-width since the budget before (the last doubling), for each interval,
 or none. Files written: ``budget_gaps.csv``, ``budget_errors.csv``, ``budget_gain.png``,
 ``budget_curves.png``.
@@ -35,7 +36,7 @@ RIVAL: Final = "qcnet"
 TARGET_PCT: Final = -3.0  # the study's target: PCTP ahead at 12 s by at least 3 % at the largest budget
 TARGET_HORIZON_S: Final = 12.0
 EQUAL_STEPS, EQUAL_COMPUTE = "equal steps", "equal compute"
-INTERVALS: Final = {"run-clustered": ("pct_low", "pct_high"), "seed-level": ("pct_seed_low", "pct_seed_high")}
+INTERVALS: Final = {"bootstrap": ("pct_low", "pct_high"), "seed-level": ("pct_seed_low", "pct_seed_high")}
 
 
 @dataclass(frozen=True)
@@ -239,8 +240,9 @@ def budget_sections(
         f"rate, and at each budget b a cool-down branch of {fraction:g}·b steps (1 − √ shape, to 0) "
         "from the constant-rate checkpoint at b, scored on the "
         f"`{spec.split}` split like a cell of its own. Gap: PCTP − QCNet-style {GAP_METRIC} on the same "
-        "focal agents and seeds, % of QCNet-style; run-clustered: a bootstrap over simulation runs and "
-        "seeds; seed-level: mean ± t · sd / √n over the per-seed gaps; MDE: the minimum detectable "
+        "focal agents and seeds, % of QCNet-style; bootstrap: the paired bootstrap of "
+        "`pctp_sumo.metrics.paired` (seeds crossed with its resampling unit); "
+        "seed-level: mean ± t · sd / √n over the per-seed gaps; MDE: the minimum detectable "
         "effect at 80 % power from the per-seed spread. **Bold**: the interval excludes 0.",
         "",
     ]
@@ -260,7 +262,7 @@ def budget_sections(
             )
             + ")",
             "",
-            "| budget (steps) | trained steps | PCTP | QCNet-style | gap % | run-clustered 95 % CI "
+            "| budget (steps) | trained steps | PCTP | QCNet-style | gap % | bootstrap 95 % CI "
             "| seed-level 95 % CI | MDE % | seeds |",
             "|---|---|---|---|---|---|---|---|---|",
         ]
@@ -271,7 +273,7 @@ def budget_sections(
             lines.append(
                 f"| {b:,} | {int(trained):,} | {_err(errors, OURS, h, b)} | {_err(errors, RIVAL, h, b)} | "
                 + (
-                    f"{d['pct']:+.1f} | {_fmt_ci(d, 'run-clustered')} | {_fmt_ci(d, 'seed-level')} | "
+                    f"{d['pct']:+.1f} | {_fmt_ci(d, 'bootstrap')} | {_fmt_ci(d, 'seed-level')} | "
                     f"{d['pct_mde']:.1f} | {int(d['seeds'])} |"
                     if d
                     else "– | – | – | – | – |"
@@ -287,14 +289,14 @@ def budget_sections(
             "over seeds, the trunk up to b included) are nearest PCTP's on a log scale.",
             "",
             "| horizon | PCTP budget | PCTP s | QCNet-style budget | QCNet-style s | gap % "
-            "| run-clustered 95 % CI | seed-level 95 % CI |",
+            "| bootstrap 95 % CI | seed-level 95 % CI |",
             "|---|---|---|---|---|---|---|---|",
         ]
         for d in compute.to_dict("records"):
             lines.append(
                 f"| {d['horizon_s']:g} s | {int(d['budget']):,} | {d['seconds']:.0f} | "
                 f"{int(d['rival_budget']):,} | {d['rival_seconds']:.0f} | {d['pct']:+.1f} | "
-                f"{_fmt_ci(d, 'run-clustered')} | {_fmt_ci(d, 'seed-level')} |"
+                f"{_fmt_ci(d, 'bootstrap')} | {_fmt_ci(d, 'seed-level')} |"
             )
         lines.append("")
     lines += ["## Convergence over the budget", ""]
