@@ -13,6 +13,7 @@ import torch
 
 from pctp_sumo.cli import main
 from pctp_sumo.errors import PctpError
+from pctp_sumo.sweep.result import read_cell_result
 from pctp_sumo.sweep.run import run_order, run_sweep
 from pctp_sumo.sweep.spec import load_spec, plan
 
@@ -85,6 +86,7 @@ def test_budget_cells_and_report(swept: dict[str, Path]) -> None:
         res["steps"] == 12 and res["cell"]["budget"] == 8 and res["cooldown_seconds"] < res["train_seconds"]
     )
     md = (swept["report"] / "report.md").read_text()
+    assert "6 of 6 cells finished" in md  # the other sections read the largest budget (and cv)
     for heading in (
         "## Reading over the training budget",
         "## PCTP's gap against the training budget",
@@ -109,5 +111,5 @@ def test_rerun_skips_and_eval_scores_a_branch(
     out = tmp_path / "m.csv"
     assert main(["eval", "--run", str(branch), "--out", str(out)]) == 0
     payload = json.loads(out.with_suffix(".json").read_text())
-    cell = json.loads((swept["cells"] / "h060-qcnet-seed0-b000004" / "metrics.json").read_text())
-    assert payload["metrics"]["minFDE_6"] == pytest.approx(cell["by_cut"]["60"]["minFDE_6"], abs=1e-9)
+    cell = read_cell_result(swept["cells"] / "h060-qcnet-seed0-b000004" / "metrics.json")
+    assert payload["metrics"]["minFDE_6"] == pytest.approx(cell.metrics.metrics["minFDE_6"], abs=1e-9)

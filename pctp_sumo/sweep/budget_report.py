@@ -254,7 +254,7 @@ def budget_sections(
         g = gaps[(gaps["horizon_s"] == h) & (gaps["reading"] == EQUAL_STEPS)] if not gaps.empty else gaps
         budgets = sorted(b for b in set(errors[errors["horizon_s"] == h]["budget"]) if b > 0)
         lines += [
-            f"**{h:g} s** (test {GAP_METRIC} in m, mean ± sd over seeds"
+            f"**{h:g} s** (`{spec.split}` {GAP_METRIC} in m, mean ± sd over seeds"
             + (
                 f"; floor: {', '.join(floor)} {', '.join(_err(errors, m, h, 0) for m in floor)}"
                 if floor

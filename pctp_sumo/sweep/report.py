@@ -289,6 +289,8 @@ def write_report(
     out.mkdir(parents=True, exist_ok=True)
     all_items = list(items)
     items = headline_items(items, results)
+    budget_results = results
+    results = {it.cell.key: results[it.cell.key] for it in items if it.cell.key in results}
     df = results_frame(items, results)
     full = df[df["cut_s"] == df["horizon_s"]] if not df.empty else df
     r = _Report(
@@ -306,7 +308,7 @@ def write_report(
         if cell_rows
         else ([], None, None)
     )
-    budget_lines = budget_sections(spec, all_items, results, runs, out) if runs is not None else []
+    budget_lines = budget_sections(spec, all_items, budget_results, runs, out) if runs is not None else []
     for build in (
         _header_section,
         _failed_section,
