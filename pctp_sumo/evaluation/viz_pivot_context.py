@@ -84,7 +84,7 @@ def draw_pivot_context(ax: plt.Axes, nb: PivotNeighbourhoods) -> tuple[np.ndarra
                 [xy[0], pts[:, 0].mean()], [xy[1], pts[:, 1].mean()], color=c, lw=0.5, alpha=0.6, zorder=4
             )
             drawn.append(pts)
-        ax.plot(
+        handles += ax.plot(
             *xy, "D", color=c, mec="black", mew=0.6, ms=7, zorder=9, label=f"{label}: {len(polys)} polygons"
         )
         ax.annotate(
@@ -107,7 +107,9 @@ def add_pivot_context(fig: plt.Figure, nb: PivotNeighbourhoods) -> None:
     centre, half = (lo + hi) / 2, float((hi - lo).max()) / 2
     ax.set_xlim(centre[0] - half, centre[0] + half)
     ax.set_ylim(centre[1] - half, centre[1] + half)
-    ax.set_title(ax.get_title() + f"\npivot context of mode {nb.mode} (radius {nb.radius:g} m)", fontsize=10)
+    ax.set_title(
+        ax.get_title() + f"\npivot context of the most probable mode (radius {nb.radius:g} m)", fontsize=10
+    )
     # a second legend beside the figure's own, which stays
     own = ax.get_legend()
     ax.legend(handles=handles, loc="lower left", fontsize=7, framealpha=0.85, title="pivot queries")
