@@ -27,7 +27,13 @@ from typing import Any
 
 import torch
 
-from pctp_sumo.constants import BEST_CHECKPOINT, LAST_CHECKPOINT, RUN_LOG_FILE
+from pctp_sumo.constants import (
+    BEST_CHECKPOINT,
+    CHECKPOINT_DIR,
+    LAST_CHECKPOINT,
+    RUN_CONFIG_FILE,
+    RUN_LOG_FILE,
+)
 from pctp_sumo.errors import PctpError
 from pctp_sumo.fileio import atomic_write, is_disk_full
 
@@ -90,7 +96,7 @@ def commit_epoch(out: Path, ckpt: dict[str, Any], improved: bool, rows: list[dic
     """Write one finished epoch: ``best.pt`` if ``improved``, then ``last.pt``, then ``log.csv`` (the
     order the module's docstring explains); ``rows=None``: a mid-epoch ``last.pt`` alone. A full disk
     is a PctpError saying what was kept."""
-    ckpt_dir = out / "checkpoints"
+    ckpt_dir = out / CHECKPOINT_DIR
     try:
         if improved:
             save_checkpoint(ckpt_dir / BEST, ckpt)
@@ -125,8 +131,8 @@ def check_run_id(path: Path, ckpt: dict[str, Any], run_id: str) -> None:
 def settle_resume(out: Path, ckpt: dict[str, Any]) -> None:
     """Before a resumed run goes on: drop the temporary files a killed writer left in the run folder,
     and rewrite ``log.csv`` from ``last.pt``'s rows if a kill came between the two."""
-    for folder in (out, out / "checkpoints"):
-        for name in (LAST, BEST, RUN_LOG_FILE, "config.json"):
+    for folder in (out, out / CHECKPOINT_DIR):
+        for name in (LAST, BEST, RUN_LOG_FILE, RUN_CONFIG_FILE):
             for stale in folder.glob(f".{name}.tmp-*"):
                 with contextlib.suppress(OSError):
                     stale.unlink()

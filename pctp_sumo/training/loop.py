@@ -1,14 +1,11 @@
 """``train``: one readable training loop (nanoGPT-style) for every method.
 
-Per epoch: a seeded shuffle of the train split (``DistributedSampler`` with ``set_epoch``, also for one
-process, so the order depends only on seed and epoch), AdamW steps on ``model.loss`` under a per-step
-cosine schedule, then the val split's AV2 metrics on the focal agents (rank 0), a row in ``log.csv``,
-and atomic ``last.pt`` / ``best.pt`` (lowest val ``brier_minFDE_6``). ``resume=True`` restores model,
-optimizer, scheduler, RNG and log from ``last.pt`` and goes on at the next epoch, so the curve is the
-one an uninterrupted run draws. A non-finite loss stops the run with a ``PctpError`` naming the epoch
-and step; ``last.pt``/``best.pt`` from the last finished epoch stay as they were.
-
-Methods with no weights (``cv``) are evaluated once and checkpointed, not fitted.
+Per epoch: a seeded shuffle of the train split (the same order for any process count), AdamW steps on
+``model.loss`` under the run's schedule (cosine, or WSD with cool-down branches: ``wsd.py``), val AV2
+metrics on the focal agents (rank 0), a ``log.csv`` row and atomic ``best.pt`` / ``last.pt`` (lowest
+val ``brier_minFDE_6``), with ``last.pt`` also every ``checkpoint_every`` steps. ``resume=True`` goes on
+from ``last.pt`` as an uninterrupted run would. A non-finite loss stops with a ``PctpError`` naming
+the step. Methods with no weights (``cv``) are evaluated once and checkpointed, not fitted.
 """
 
 from __future__ import annotations
@@ -36,7 +33,7 @@ from pctp_sumo.overrides import Override
 from pctp_sumo.training import distributed as D
 from pctp_sumo.training.balance import measure_balance
 from pctp_sumo.training.checkpoint import BEST, LAST, commit_epoch, load_checkpoint, run_lock, save_checkpoint
-from pctp_sumo.training.config import RunConfig, TrainConfig, num_epochs, resolve_config, total_steps
+from pctp_sumo.training.config import RunConfig, num_epochs, resolve_config, total_steps
 from pctp_sumo.training.device import AUTO, resolve_device
 from pctp_sumo.training.fit import Fit, epoch_batches, setup_fit
 from pctp_sumo.training.memory import keep_freed_memory, use_huge_pages
@@ -44,10 +41,11 @@ from pctp_sumo.training.optim import clip_gradients_on_device
 from pctp_sumo.training.precision import autocast, resolve_precision, to_float32
 from pctp_sumo.training.progress import (
     Progress,
-    WithinEpoch,
+    add_clip_sums,
     checkpoint_state,
     fresh_progress,
     restore_progress,
+    save_mid_epoch,
 )
 from pctp_sumo.training.rng import gather_rng, set_rng_state
 from pctp_sumo.training.runinfo import read_run_info
@@ -59,7 +57,7 @@ from pctp_sumo.training.runlog import (
     tensorboard_writer,
     warn_warmup,
 )
-from pctp_sumo.training.schedule import CONSTANT_CHECKPOINT, branch_dir
+from pctp_sumo.training.schedule import CONSTANT_CHECKPOINT
 from pctp_sumo.training.start import (
     check_resume,
     check_start,
@@ -71,6 +69,7 @@ from pctp_sumo.training.start import (
 )
 from pctp_sumo.training.tf32 import set_tf32
 from pctp_sumo.training.validation import BEST_METRIC, evaluate_only, val_metrics
+from pctp_sumo.training.wsd import train_wsd
 
 
 def train(
@@ -106,46 +105,12 @@ def train(
     try:
         with run_lock(out) if info.is_main else contextlib.nullcontext():
             if run.train.schedule == "wsd" and not run.train.branch_step:
-                return _train_wsd(
-                    data, run, out, info, resume, progress, build_model, after_branch, until_branch
+                return train_wsd(
+                    _train, data, run, out, info, resume, progress, build_model, after_branch, until_branch
                 )
             return _train(data, run, out, info, resume, progress, build_model)
     finally:
         D.cleanup(info)
-
-
-def _train_wsd(
-    data,
-    run: RunConfig,
-    out: Path,
-    info: D.DistInfo,
-    resume,
-    progress,
-    build_model,
-    after_branch,
-    until_branch,
-) -> Path:
-    """The trunk up to each branch point in turn, then that branch from the trunk's checkpoint there.
-    Each segment restores the trunk from ``last.pt`` as a resumed run does, so the constant phase
-    is the same bits whichever branches are listed or already done."""
-    t = run.train
-    for s in t.cooldowns:
-        if until_branch is not None and s > until_branch:
-            break
-        _train(data, run, out, info, resume, progress, build_model, until_epoch=s // t.steps_per_epoch)
-        resume = True
-        branch = branch_dir(out, s)
-        if info.is_main:
-            branch.mkdir(exist_ok=True)
-        D.barrier(info)
-        brun = dataclasses.replace(run, train=dataclasses.replace(t, branch_step=s))
-        start = out / CHECKPOINT_DIR / CONSTANT_CHECKPOINT.format(step=s)
-        branch_resume = (branch / CHECKPOINT_DIR / LAST).is_file()
-        _train(data, brun, branch, info, branch_resume, progress, build_model, start_from=start)
-        if after_branch is not None and info.is_main:
-            after_branch(s, branch)
-        D.barrier(info)
-    return out
 
 
 @dataclass(frozen=True)
@@ -261,15 +226,6 @@ def _train(
     return out
 
 
-def _add_clip_sums(sums: dict[str, float], clip_sums: torch.Tensor, t: TrainConfig) -> None:
-    """Move the device's (steps clipped, norm sum) into ``sums`` (one read-back) and zero them."""
-    if t.grad_clip > 0 or t.grad_clip_quantile > 0:
-        clipped, norms = clip_sums.tolist()
-        sums["clipped"] = sums.get("clipped", 0.0) + clipped
-        sums["grad_norm"] = sums.get("grad_norm", 0.0) + norms
-        clip_sums.zero_()
-
-
 def _train_epoch(ctx: _Context, fit: Fit, state: Progress, epoch: int, stop: int, bar) -> dict[str, float]:
     """The epoch's ``stop`` batches of this rank's share of the train split (from ``state.batch`` on
     after a mid-epoch resume), with ``last.pt`` every ``train.checkpoint_every`` steps; the per-term
@@ -333,10 +289,10 @@ def _train_epoch(ctx: _Context, fit: Fit, state: Progress, epoch: int, stop: int
             epoch=epoch + 1, loss=f"{logged['loss']:.3f}", lr=f"{fit.scheduler.get_last_lr()[0]:.2e}"
         )
         if t.checkpoint_every and state.step % t.checkpoint_every == 0 and i + 1 < stop:
-            _add_clip_sums(sums, clip_sums, t)
+            add_clip_sums(sums, clip_sums, t)
             within = (i + 1, sums, n_batches, time.perf_counter() - t_epoch)
-            _save_mid_epoch(ctx, fit, state, epoch, *within)
-    _add_clip_sums(sums, clip_sums, t)
+            save_mid_epoch(ctx.out, info, fit, state, epoch, *within)
+    add_clip_sums(sums, clip_sums, t)
     state.batch, state.sums, state.batches, state.seconds = 0, {}, 0, 0.0
     keys = sorted(sums)
     totals = D.all_reduce_sum(info, torch.tensor([sums[k] for k in keys] + [n_batches], dtype=torch.float64))
@@ -345,32 +301,6 @@ def _train_epoch(ctx: _Context, fit: Fit, state: Progress, epoch: int, stop: int
         means.update({f"balance_{k}": v for k, v in sorted(fit.balance.multipliers.items())})
         means["balance_spread"] = fit.balance.spread()
     return means
-
-
-def _save_mid_epoch(
-    ctx: _Context,
-    fit: Fit,
-    state: Progress,
-    epoch: int,
-    batch: int,
-    sums: dict[str, float],
-    n_batches: int,
-    seconds: float,
-) -> None:
-    """``last.pt`` after ``batch`` batches of ``epoch``: what an epoch's end saves, plus the batches
-    done and their loss sums over all processes, so that a resume continues the same epoch."""
-    info = ctx.info
-    keys = sorted(sums)
-    totals = D.all_reduce_sum(info, torch.tensor([sums[k] for k in keys] + [n_batches], dtype=torch.float64))
-    rng = gather_rng(info)
-
-    def save() -> None:
-        done = {k: float(v) for k, v in zip(keys, totals[:-1])}
-        within = WithinEpoch(batch, done, int(totals[-1]), seconds)
-        commit_epoch(ctx.out, checkpoint_state(fit, state, epoch, rng, within), False, None)
-
-    D.on_main(info, save, f"writing the checkpoint at step {state.step}")
-    state.saved_step = state.step
 
 
 def _end_of_epoch(

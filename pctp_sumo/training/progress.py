@@ -10,10 +10,10 @@ from typing import Any
 import torch
 
 from pctp_sumo.training import distributed as D
-from pctp_sumo.training.checkpoint import check_run_id, load_checkpoint, settle_resume
+from pctp_sumo.training.checkpoint import check_run_id, commit_epoch, load_checkpoint, settle_resume
 from pctp_sumo.training.config import TrainConfig
 from pctp_sumo.training.fit import Fit
-from pctp_sumo.training.rng import set_rng_state
+from pctp_sumo.training.rng import gather_rng, set_rng_state
 from pctp_sumo.training.runinfo import read_run_info
 
 
@@ -122,3 +122,38 @@ def checkpoint_state(
     if within is not None:
         ckpt.update(epoch_sums=within.sums, epoch_batches=within.batches, epoch_seconds=within.seconds)
     return ckpt
+
+
+def add_clip_sums(sums: dict[str, float], clip_sums: torch.Tensor, t: TrainConfig) -> None:
+    """Move the device's (steps clipped, norm sum) into ``sums`` (one read-back) and zero them."""
+    if t.grad_clip > 0 or t.grad_clip_quantile > 0:
+        clipped, norms = clip_sums.tolist()
+        sums["clipped"] = sums.get("clipped", 0.0) + clipped
+        sums["grad_norm"] = sums.get("grad_norm", 0.0) + norms
+        clip_sums.zero_()
+
+
+def save_mid_epoch(
+    out: Path,
+    info: D.DistInfo,
+    fit: Fit,
+    state: Progress,
+    epoch: int,
+    batch: int,
+    sums: dict[str, float],
+    n_batches: int,
+    seconds: float,
+) -> None:
+    """``last.pt`` after ``batch`` batches of ``epoch``: what an epoch's end saves, plus the batches
+    done and their loss sums over all processes, so that a resume continues the same epoch."""
+    keys = sorted(sums)
+    totals = D.all_reduce_sum(info, torch.tensor([sums[k] for k in keys] + [n_batches], dtype=torch.float64))
+    rng = gather_rng(info)
+
+    def save() -> None:
+        done = {k: float(v) for k, v in zip(keys, totals[:-1])}
+        within = WithinEpoch(batch, done, int(totals[-1]), seconds)
+        commit_epoch(out, checkpoint_state(fit, state, epoch, rng, within), False, None)
+
+    D.on_main(info, save, f"writing the checkpoint at step {state.step}")
+    state.saved_step = state.step
