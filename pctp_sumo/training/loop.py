@@ -335,10 +335,8 @@ def _end_of_epoch(
         improved = math.isfinite(metric) and metric < state.best
         state.best = metric if improved else state.best
         ckpt = checkpoint_state(fit, state, epoch, rng)
-        if t.schedule == "wsd" and not t.branch_step and state.step in t.cooldowns:
-            save_checkpoint(
-                ctx.ckpt_dir / CONSTANT_CHECKPOINT.format(step=state.step), ckpt
-            )  # a branch point
+        if t.schedule == "wsd" and not t.branch_step and state.step in t.cooldowns:  # a branch point
+            save_checkpoint(ctx.ckpt_dir / CONSTANT_CHECKPOINT.format(step=state.step), ckpt)
         commit_epoch(ctx.out, ckpt, improved, state.rows)
         ctx.log.info(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()))
         if ctx.tb is not None:
