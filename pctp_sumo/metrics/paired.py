@@ -72,8 +72,43 @@ def _read_with(boot: tuple[float, float], seed: tuple[float, float]) -> Reading:
     return Reading.SEED if np.isfinite(ws) and not ws <= wb else Reading.BOOTSTRAP
 
 
+class _Reads:
+    """The reading of a paired difference or a gap change: the wider of its run-clustered bootstrap
+    CI (``ci_*``) and its seed-level interval (``seed_*``), and what that interval says."""
+
+    ci_low: float
+    ci_high: float
+    seed_low: float
+    seed_high: float
+    clusters: int
+    seeds: int
+    unit: Unit
+
+    @property
+    def reading(self) -> Reading:
+        return _read_with((self.ci_low, self.ci_high), (self.seed_low, self.seed_high))
+
+    @property
+    def read_low(self) -> float:
+        return self.seed_low if self.reading is Reading.SEED else self.ci_low
+
+    @property
+    def read_high(self) -> float:
+        return self.seed_high if self.reading is Reading.SEED else self.ci_high
+
+    @property
+    def excludes_zero(self) -> bool:
+        """Whether the interval the reading uses excludes 0."""
+        return self.read_low > 0 or self.read_high < 0
+
+    @property
+    def significant(self) -> bool:
+        """The reading's interval excludes 0 and enough runs and seeds stand behind it."""
+        return self.excludes_zero and enough_units(self.unit is Unit.RUN, self.clusters, self.seeds)
+
+
 @dataclass(frozen=True)
-class PairedDifference:
+class PairedDifference(_Reads):
     """Mean of ``a − b`` over the paired rows with its run-clustered bootstrap CI (``ci_*``) and its
     seed-level t-interval (``seed_*``, NaN with one seed); ``pct*`` relative to b's mean; ``mde`` the
     minimum detectable effect at 80 % power from the per-seed spread. Units are the metric's (metres
@@ -99,34 +134,12 @@ class PairedDifference:
     unit: Unit
 
     @property
-    def reading(self) -> Reading:
-        return _read_with((self.ci_low, self.ci_high), (self.seed_low, self.seed_high))
-
-    @property
-    def read_low(self) -> float:
-        return self.seed_low if self.reading is Reading.SEED else self.ci_low
-
-    @property
-    def read_high(self) -> float:
-        return self.seed_high if self.reading is Reading.SEED else self.ci_high
-
-    @property
     def pct_read_low(self) -> float:
         return self.pct_seed_low if self.reading is Reading.SEED else self.pct_low
 
     @property
     def pct_read_high(self) -> float:
         return self.pct_seed_high if self.reading is Reading.SEED else self.pct_high
-
-    @property
-    def excludes_zero(self) -> bool:
-        """Whether the interval the reading uses excludes 0."""
-        return self.read_low > 0 or self.read_high < 0
-
-    @property
-    def significant(self) -> bool:
-        """The reading's interval excludes 0 and enough runs and seeds stand behind it."""
-        return self.excludes_zero and enough_units(self.unit is Unit.RUN, self.clusters, self.seeds)
 
 
 def _pair_many(
@@ -232,7 +245,7 @@ def bootstrap_paired(
 
 
 @dataclass(frozen=True)
-class GapChange:
+class GapChange(_Reads):
     """How the relative difference a − b (% of b) moves from a ``near`` setting to a ``far`` one (e.g.
     a short and a long horizon) on the same agents and seeds: ``change = far_pct − near_pct`` in
     percentage points, with its run-clustered bootstrap CI (``ci_*``), its seed-level t-interval
@@ -250,27 +263,6 @@ class GapChange:
     clusters: int
     seeds: int
     unit: Unit
-
-    @property
-    def reading(self) -> Reading:
-        return _read_with((self.ci_low, self.ci_high), (self.seed_low, self.seed_high))
-
-    @property
-    def read_low(self) -> float:
-        return self.seed_low if self.reading is Reading.SEED else self.ci_low
-
-    @property
-    def read_high(self) -> float:
-        return self.seed_high if self.reading is Reading.SEED else self.ci_high
-
-    @property
-    def excludes_zero(self) -> bool:
-        return self.read_low > 0 or self.read_high < 0
-
-    @property
-    def significant(self) -> bool:
-        """The reading's interval excludes 0 and enough runs and seeds stand behind it."""
-        return self.excludes_zero and enough_units(self.unit is Unit.RUN, self.clusters, self.seeds)
 
 
 def bootstrap_gap_change(

@@ -78,14 +78,20 @@ def write_cell_result(path: Path, result: CellResult) -> None:
     atomic_write(path, json.dumps(json_ready(result.to_json()), indent=2))
 
 
-def read_cell_result(path: Path) -> CellResult:
-    """A cell's metrics.json; a damaged one is an error naming it (deleting the file redoes the cell)."""
+def read_cell_json(path: Path) -> dict[str, Any]:
+    """A cell's own JSON file; a damaged one is an error naming it (deleting the file redoes it)."""
     try:
         data = json.loads(path.read_bytes().decode("utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise PctpError(f"{path}: unreadable ({type(e).__name__}); delete it to redo that cell") from None
     if not isinstance(data, dict):
         raise PctpError(f"{path}: not a JSON object; delete it to redo that cell")
+    return data
+
+
+def read_cell_result(path: Path) -> CellResult:
+    """A cell's metrics.json; a damaged one is an error naming it (deleting the file redoes the cell)."""
+    data = read_cell_json(path)
     try:
         return CellResult.from_json(data, str(path))
     except PctpError as e:

@@ -69,23 +69,12 @@ from pctp_sumo.sweep.destination import report_folder
 from pctp_sumo.sweep.estimate import dry_run_lines, estimate_cells
 from pctp_sumo.sweep.invocations import append_invocation
 from pctp_sumo.sweep.ray_cells import run_cells_on_ray
-from pctp_sumo.sweep.result import CellResult, read_cell_result, write_cell_result
+from pctp_sumo.sweep.result import CellResult, read_cell_json, read_cell_result, write_cell_result
 from pctp_sumo.sweep.spec import Cell, SweepSpec, cell_config, load_spec, plan, steps
 
 
 def _write_json(path: Path, data: Any) -> None:
     atomic_write(path, json.dumps(data, indent=2))
-
-
-def _read_json(path: Path) -> dict[str, Any]:
-    """A cell's own JSON file; a damaged one is an error naming it (deleting the file redoes it)."""
-    try:
-        data = json.loads(path.read_bytes().decode("utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise PctpError(f"{path}: unreadable ({type(e).__name__}); delete it to redo that cell") from None
-    if not isinstance(data, dict):
-        raise PctpError(f"{path}: not a JSON object; delete it to redo that cell")
-    return data
 
 
 def _recorded_future(data: Path, split: str) -> int:
@@ -153,7 +142,7 @@ def _check_settings(cell_dir: Path, settings: dict[str, Any]) -> None:
     """Record a cell's settings on first use; PctpError if an existing cell was made with others."""
     path = cell_dir / "settings.json"
     if path.is_file():
-        old = _read_json(path)
+        old = read_cell_json(path)
         changed = sorted(k for k in settings.keys() | old.keys() if old.get(k) != settings.get(k))
         if changed:
             raise PctpError(
