@@ -127,7 +127,10 @@ def test_sigkill_at_random_moments_then_resume_is_identical(reference, tmp_path:
             if os.waitpid(pid, os.WNOHANG) != (0, 0):
                 break  # it finished first
             os.kill(pid, signal.SIGKILL)
-            assert _wait(pid) == -signal.SIGKILL
+            status = _wait(pid)
+            if status == 0:
+                break  # it finished in the instant between the check and the kill
+            assert status == -signal.SIGKILL
             kills.append(round(delay, 2))
         rc = _wait(_child(_argv(data, config, run)))  # a finished run resumes as a no-op
         assert rc == 0
