@@ -58,7 +58,9 @@ def test_a_failure_on_rank_0_alone_stops_every_rank_with_one_line(tmp_path, writ
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=240, env=env)
     assert res.returncode != 0
-    errors = [line for line in res.stderr.splitlines() if line.startswith("pctp-sumo train: error:")]
+    # one error line per rank; the two ranks write stderr at once, so their lines may run together
+    prefix = "pctp-sumo train: error:"
+    errors = [prefix + e.split("\n")[0] for e in res.stderr.split(prefix)[1:]]
     assert len(errors) == 2, res.stderr[-3000:]
     assert any(broken.name in line for line in errors)  # rank 0's own error names the file
     assert any("rank 0 failed while building the feature caches" in line for line in errors)
