@@ -58,3 +58,8 @@ def term_gradients() -> Callable:
 @pytest.fixture(scope="session")
 def tiny_recipe() -> str:
     return (REPO / "datasets" / "tiny.toml").read_text()
+
+
+@pytest.fixture(scope="session")
+def transform_batch() -> Callable:
+    return model_fixtures.transform_batch

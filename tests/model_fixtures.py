@@ -5,6 +5,7 @@ and the tiny model and per-loss-term gradients that the precision and device tes
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import torch
@@ -134,3 +135,27 @@ def term_gradients(
     model.zero_grad(set_to_none=True)
     sum(terms.values()).backward()
     return {name: value.detach() for name, value in terms.items()}, grads
+
+
+def transform_batch(batch: Batch, angle: float, shift: tuple[float, float]) -> Batch:
+    """``batch`` rotated by ``angle`` (radians) about the map origin, then shifted by ``shift`` (m):
+    every map-frame position, velocity and heading moves; agent-frame targets do not."""
+    c, s = math.cos(angle), math.sin(angle)
+    rot = torch.tensor([[c, -s], [s, c]])
+    sh = torch.tensor(shift)
+
+    def pos(x: torch.Tensor) -> torch.Tensor:
+        return x @ rot.T + sh
+
+    return dataclasses.replace(
+        batch,
+        agent_position=pos(batch.agent_position),
+        agent_velocity=batch.agent_velocity @ rot.T,
+        agent_heading=batch.agent_heading + angle,
+        origin=pos(batch.origin),
+        theta=batch.theta + angle,
+        polygon_position=pos(batch.polygon_position),
+        polygon_orientation=batch.polygon_orientation + angle,
+        point_position=pos(batch.point_position),
+        point_orientation=batch.point_orientation + angle,
+    )

@@ -236,35 +236,13 @@ def test_negative_classification_weight_is_refused(name):
     assert f"model.{name}" in str(e.value) and "cfg.toml" in str(e.value)
 
 
-def _transform(batch, angle: float, shift: tuple[float, float]):
-    c, s = math.cos(angle), math.sin(angle)
-    rot = torch.tensor([[c, -s], [s, c]])
-    sh = torch.tensor(shift)
-
-    def pos(x):
-        return x @ rot.T + sh
-
-    return dataclasses.replace(
-        batch,
-        agent_position=pos(batch.agent_position),
-        agent_velocity=batch.agent_velocity @ rot.T,
-        agent_heading=batch.agent_heading + angle,
-        origin=pos(batch.origin),
-        theta=batch.theta + angle,
-        polygon_position=pos(batch.polygon_position),
-        polygon_orientation=batch.polygon_orientation + angle,
-        point_position=pos(batch.point_position),
-        point_orientation=batch.point_orientation + angle,
-    )
-
-
 @pytest.mark.parametrize("method", METHODS)
-def test_roto_translation_invariance(method, batch):
+def test_roto_translation_invariance(method, batch, transform_batch):
     torch.manual_seed(0)
     model = build_model(tiny(method=method), 50, 60).eval()
     with torch.no_grad():
         a = model(batch)
-        b = model(_transform(batch, 1.1, (350.0, -120.0)))
+        b = model(transform_batch(batch, 1.1, (350.0, -120.0)))
     torch.testing.assert_close(a.loc, b.loc, atol=2e-3, rtol=1e-3)
     torch.testing.assert_close(a.pi, b.pi, atol=2e-3, rtol=1e-3)
 

@@ -71,28 +71,6 @@ def test_edge_features_in_the_pivot_frame():
     torch.testing.assert_close(wrap_angle(f[:, 1:] - want[:, 1:]), torch.zeros(4, 2), atol=1e-6, rtol=0)
 
 
-def _transform(batch, angle: float, shift: tuple[float, float]):
-    """``batch`` rotated by ``angle`` (radians) about the origin, then shifted by ``shift`` (m)."""
-    c, s = math.cos(angle), math.sin(angle)
-    rot = torch.tensor([[c, -s], [s, c]])
-
-    def pos(x):
-        return x @ rot.T + torch.tensor(shift)
-
-    return dataclasses.replace(
-        batch,
-        agent_position=pos(batch.agent_position),
-        agent_velocity=batch.agent_velocity @ rot.T,
-        agent_heading=batch.agent_heading + angle,
-        origin=pos(batch.origin),
-        theta=batch.theta + angle,
-        polygon_position=pos(batch.polygon_position),
-        polygon_orientation=batch.polygon_orientation + angle,
-        point_position=pos(batch.point_position),
-        point_orientation=batch.point_orientation + angle,
-    )
-
-
 def _with_polygon(scene, xy: np.ndarray | None):
     """``scene`` plus one isolated two-point polygon starting at map point ``xy`` (None: unchanged)."""
     if xy is None:
@@ -208,7 +186,7 @@ def test_no_trajectory_gradient_reaches_the_pivots(batch, decoding, pivot_agents
 
 
 @pytest.mark.parametrize("decoding", ["one_shot", "recurrent"])
-def test_trains_and_is_roto_translation_invariant(batch, decoding):
+def test_trains_and_is_roto_translation_invariant(batch, decoding, transform_batch):
     torch.manual_seed(0)
     model = build_model(tiny(trajectory_decoding=decoding, num_propose_steps=3, pivot_agents=True), 50, 60)
     opt = torch.optim.Adam(model.parameters(), lr=3e-3)
@@ -222,7 +200,7 @@ def test_trains_and_is_roto_translation_invariant(batch, decoding):
     assert losses[-1] < losses[0]
     model.eval()
     with torch.no_grad():
-        a, b = model(batch), model(_transform(batch, 1.1, (350.0, -120.0)))
+        a, b = model(batch), model(transform_batch(batch, 1.1, (350.0, -120.0)))
     torch.testing.assert_close(a.loc, b.loc, atol=2e-3, rtol=1e-3)
 
 
