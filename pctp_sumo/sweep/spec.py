@@ -91,6 +91,9 @@ class SweepSpec:
     workers: int = 1  # cells trained side by side (processes); give each train.threads = 1
     model: dict[str, Any] = field(default_factory=dict)  # [model] overrides on top of the preset
     train: dict[str, Any] = field(default_factory=dict)  # [train] overrides on top of the preset
+    # [method_train.NAME]: [train] overrides for one method's cells on top of [train] (e.g. each
+    # decoder at its own tuned batch size and learning rate); PCTP's ablation and schedule cells too
+    method_train: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not self.horizons_s or not self.methods or not self.seeds:
@@ -103,6 +106,16 @@ class SweepSpec:
         for key in ("horizon", "seed", *(("schedule", "cooldowns", "branch_step") if self.budgets else ())):
             if key in self.train:
                 raise ValueError(f"train.{key} is set by the grid, not in [train]")
+        for method, table in self.method_train.items():
+            if method not in self.methods or method in UNTRAINED_METHODS:
+                raise ValueError(f"method_train.{method}: not a trained method of methods")
+            for key in (
+                "horizon",
+                "seed",
+                *(("schedule", "cooldowns", "branch_step") if self.budgets else ()),
+            ):
+                if key in table:
+                    raise ValueError(f"method_train.{method}.{key} is set by the grid, not in [method_train]")
         check_workers("workers", self.workers, low=1)
         for name in ("seeds", "schedule_seeds", "ablation_seeds"):
             for seed in getattr(self, name) or ():
@@ -295,7 +308,7 @@ def cell_config(spec: SweepSpec, cell: Cell) -> dict[str, Any]:
         "use_msp": cell.use_msp,
         "use_ptp": cell.use_ptp,
     }
-    train = dict(spec.train)
+    train = {**spec.train, **spec.method_train.get(cell.method, {})}
     if spec.budgets and cell.method not in UNTRAINED_METHODS:  # one run, a cool-down branch per budget
         train.update(schedule="wsd", cooldowns=list(spec.budgets))
     return {"preset": spec.preset, "model": model, "train": train}
