@@ -7,6 +7,7 @@ averages to the one-process mean over the whole batch: the curves agree to float
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 
@@ -17,6 +18,23 @@ from pctp_sumo.training.checkpoint import read_log_csv
 
 # the loss balance measures each process's half batch and averages the norms over processes
 BALANCED = 'loss_balance = "grad_norm"\nbalance_every = 1\ngrad_clip_quantile = 0.5\n'
+TIMEOUT_S = 240
+
+
+def _torchrun(cmd: list[str]) -> subprocess.CompletedProcess[str]:
+    """Run torchrun in its own process group; on a timeout the whole group is killed, so that no
+    rank is left behind waiting in a collective (gloo's own timeout is hours)."""
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, start_new_session=True
+    )
+    try:
+        out, err = proc.communicate(timeout=TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        raise
+    return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
 
 
 @pytest.mark.parametrize("train_settings", ["", BALANCED], ids=["fixed", "balanced"])
@@ -27,8 +45,7 @@ def test_two_process_torchrun_matches_one_process(tmp_path, write_dataset, train
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--standalone"]
     cmd += ["-m", "pctp_sumo.cli", "train", "--data", str(data), "--config", str(cfg)]
     cmd += ["--out", str(tmp_path / "ddp"), "--quiet"]
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=240, env=env)
+    res = _torchrun(cmd)
     assert res.returncode == 0, res.stderr[-3000:]
     two = read_log_csv(tmp_path / "ddp" / "log.csv")
     one = read_log_csv(train(data, cfg, tmp_path / "one", progress=False) / "log.csv")
@@ -55,8 +72,7 @@ def test_a_failure_on_rank_0_alone_stops_every_rank_with_one_line(tmp_path, writ
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--standalone"]
     cmd += ["-m", "pctp_sumo.cli", "train", "--data", str(data), "--config", "tiny"]
     cmd += ["--out", str(tmp_path / "ddp"), "--quiet"]
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=240, env=env)
+    res = _torchrun(cmd)
     assert res.returncode != 0
     # one error line per rank; the two ranks write stderr at once, so their lines may run together
     prefix = "pctp-sumo train: error:"
