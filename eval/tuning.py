@@ -155,6 +155,11 @@ def cmd_report(args: argparse.Namespace) -> None:
             pairs.append(_paired(df, (method, ranked.point.iloc[1]), (method, ranked.point.iloc[0])))
     if set(NAMES) <= set(best.index):
         pairs.append(_paired(df, ("pctp", best.loc["pctp", "point"]), ("qcnet", best.loc["qcnet", "point"])))
+    picks = {best.loc[m, "point"] for m in NAMES if m in best.index}
+    both = set(grid[grid.method == "pctp"].point) & set(grid[grid.method == "qcnet"].point)
+    for point in sorted(both):
+        if picks != {point}:  # the pair at a shared pick is already there
+            pairs.append(_paired(df, ("pctp", point), ("qcnet", point)))
     pairs = pd.DataFrame(pairs)
     pairs.to_csv(out / "pairs.csv", index=False, float_format="%.4f")
     notes = out / "reading.md"
@@ -178,14 +183,20 @@ def cmd_report(args: argparse.Namespace) -> None:
             f"| {NAMES[r.method]} | {r.point}{mark} | {r.batch_size} | {r.lr:g} | {r.steps} | "
             f"{r.brier_minFDE_6:.3f} | {r.per_seed} | {r.minFDE_6:.3f} | {r.minADE_6:.3f} | {r.train_s:.0f} |"
         )
+    ran = set(grid.point)
+    for point, _, spec, _ in _grid():
+        if point not in ran:
+            b, lr = spec.train["batch_size"], spec.train["lr"]
+            lines.append(f"| both | {point} | {b} | {lr:g} | – | not run | | | | |")
     lines += [
         "",
         "## Paired differences on dev (brier-minFDE₆, a − b in % of b)",
         "",
         "Run-clustered: paired bootstrap over simulation runs × seeds (95 %). Seed-level: t-interval over",
         "the per-seed gaps (df = seeds − 1). MDE: minimum detectable effect at 80 % power. Read on the",
-        "wider. The decoders' pair is at each one's pick, on the split the picks were made on, so it",
-        "favours neither but flatters both; it is not a test result.",
+        "wider. The first rows: each decoder's runner-up against its pick. Then PCTP against QCNet-style",
+        "at each one's pick, and at the other grid points: on the split the picks were made on, so these",
+        "flatter both and are not test results.",
         "",
         "| a | b | gap | run-clustered | seed-level | MDE (%) | read on | runs | seeds |",
         "|---|---|---|---|---|---|---|---|---|",

@@ -189,11 +189,14 @@ class RunConfig:
 TRAIN_PRESETS: dict[str, TrainConfig] = {
     # seconds on the test fixtures
     "tiny": TrainConfig(epochs=2, batch_size=4, lr=2e-3, val_batch_size=8, cache_workers=1, threads=1),
-    # ~30 min on 2 CPU cores for ~400 train scenes. lr 3e-3 beat 1e-3 clearly on a short run (80 train
-    # scenes, 12 epochs: val minFDE6 16.6 vs 21.6 m); warm-up and clipping keep the high rate stable.
+    # Batch 4 at lr 1.5e-3: the training-settings grid's pick for both PCTP and the QCNet-style decoder
+    # (eval/reports/tuning: batch 4 or 16 at lr 1.5e-3 or 3e-3, 2,000 long12s train scenes seen, 6 s,
+    # 2 seeds, scored on long12s's dev split), and the horizon study's settings. Warm-up and clipping at
+    # 5 keep the rate stable. 30 epochs of ~400 train scenes are 3,000 steps: at the grid's 1.1 s per
+    # PCTP step at 6 s (one thread, two cells side by side, val included) about 56 min per run.
     # threads = 0: the whole machine (2 intra-op threads on 2 cores); a sweep running cells side by
     # side sets train.threads per cell.
-    "small": TrainConfig(epochs=30, batch_size=16, lr=3e-3, warmup_steps=50, grad_clip=5.0),
+    "small": TrainConfig(epochs=30, batch_size=4, lr=1.5e-3, warmup_steps=50, grad_clip=5.0),
     "paper": TrainConfig(),
 }
 PRESET_NAMES = tuple(TRAIN_PRESETS)
