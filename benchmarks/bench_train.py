@@ -27,7 +27,7 @@ per process, as in training (two models in one process skewed the comparison: 1.
 PCTP vs QCNet aims: PCTP adds < 27 % parameters over the baseline (the reference code adds ~27 %)
 and takes <= 1.3x its step time. ``pctp_pivot`` is PCTP with ``pivot_context = "pivot"`` (each
 per-pivot query reads the map around its own pivot); its parameters and step time are printed as
-ratios to ``pctp`` (agent-centred context; aim <= 1.3x at ``small``) and to ``qcnet``.
+ratios to ``pctp`` (here always agent-centred context; aim <= 1.3x at ``small``) and to ``qcnet``.
 """
 
 from __future__ import annotations
@@ -47,7 +47,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 # benchmark names that are a method plus [model] settings
-VARIANTS: dict[str, dict[str, str]] = {"pctp_pivot": {"method": "pctp", "pivot_context": "pivot"}}
+VARIANTS: dict[str, dict[str, str]] = {
+    "pctp": {"method": "pctp", "pivot_context": "agent"},  # agent-centred: the ratios' reference
+    "pctp_pivot": {"method": "pctp", "pivot_context": "pivot"},  # PCTP's default ("auto") at small and paper
+}
 
 
 def time_steps(model, batches, train, warmup: int, net=None) -> tuple[float, float]:

@@ -2,7 +2,7 @@
 (``pivot_context = "pivot"``, the sweep's ablation ``pivot_context``) against agent-centred context
 (``full``), paired on the same scenes and seeds, with intervals that resample what is independent.
 
-    pctp-sumo sweep eval/pivot_context.toml --out eval/reports/pivot_context/sweep
+    pctp-sumo sweep eval/pivot_context.toml --report-to eval/reports/pivot_context/sweep
     python eval/pivot_context.py rows   --spec eval/pivot_context.toml   # per-row errors of each cell
     python eval/pivot_context.py report --spec eval/pivot_context.toml   # reading: OUT/reading.md
 

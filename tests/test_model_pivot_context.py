@@ -254,7 +254,7 @@ def test_viz_draws_the_pivot_neighbourhoods(tmp_path, write_dataset, capsys):
     assert out.is_file() and out.stat().st_size > 10_000
     # a run with agent-centred context, or no run, is refused in one line
     agent_run = tmp_path / "agent"
-    cfg.write_text('preset = "tiny"\n[train]\nepochs = 1\n')
+    cfg.write_text('preset = "tiny"\n[model]\npivot_context = "agent"\n[train]\nepochs = 1\n')
     assert main(["train", "--data", str(data), "--config", str(cfg), "--out", str(agent_run), "--quiet"]) == 0
     capsys.readouterr()
     assert (
@@ -263,3 +263,31 @@ def test_viz_draws_the_pivot_neighbourhoods(tmp_path, write_dataset, capsys):
     assert main(["viz", str(scenario_dir), "--pivot-context", "--out", str(tmp_path / "b.png")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and "pivot_context = 'agent'" in err[0] and "--run" in err[1]
+
+
+@pytest.mark.parametrize(
+    "kw, local",
+    [
+        ({}, True),  # the default, "auto": pivot-local for PCTP with per-pivot queries
+        ({"pivot_context": "agent"}, False),
+        ({"method": "qcnet"}, False),
+        ({"method": "endpoint"}, False),
+        ({"use_pp": False, "use_msp": False, "use_ptp": False}, False),
+        ({"trajectory_query": "reference"}, False),
+        ({"method": "endpoint", "pivot_context": "pivot"}, True),
+    ],
+)
+def test_auto_context_is_pivot_local_for_pctp_alone(kw, local):
+    cfg = dataclasses.replace(PRESETS["tiny"], **kw)
+    assert cfg.pivot_local is local
+    decoder = build_model(cfg, num_history=10, horizon=30).decoder
+    assert (getattr(decoder, "pivot_context", None) is not None) is local
+
+
+def test_a_run_saved_before_pivot_context_reads_as_agent_centred():
+    from pctp_sumo.config import to_dict
+    from pctp_sumo.training.config import preset, run_config_from_dict
+
+    saved = to_dict(preset("tiny"))
+    del saved["model"]["pivot_context"]
+    assert run_config_from_dict(saved, "config.json").model.pivot_context == "agent"

@@ -43,10 +43,10 @@ def pivot_neighbourhoods(run_dir: Path, scenario: Scenario, static_map: StaticMa
 
     model, info = load_run(run_dir)
     cfg = info.run.model
-    if cfg.pivot_context != "pivot":
+    if not cfg.pivot_local:
         raise PctpError(
             f"{run_dir}: --pivot-context draws pivot-local context, but this run has "
-            f"pivot_context = {cfg.pivot_context!r}"
+            f"pivot_context = {cfg.pivot_context!r} (agent-centred for method {cfg.method!r})"
         )
     if scenario.num_observed != info.num_history:
         scenario = dataclasses.replace(scenario, num_observed=info.num_history)

@@ -40,7 +40,11 @@ class ModelConfig:
     - ``pivot_context = "pivot"`` (§3.3's pivot-to-context cross-attention): each per-pivot query
       attends to the polygons (with ``pivot_agents`` also the agents at the present) within
       ``pivot_radius`` of its own detached pivot, in the frame of that pivot and its segment's
-      heading, instead of those around the agent (``"agent"``, the reference code). See docs/model.md.
+      heading, instead of those around the agent (``"agent"``, the reference code). ``"auto"`` (the
+      default): ``"pivot"`` for PCTP with per-pivot queries, ``"agent"`` for every other decoder; on
+      long12s's dev split pivot context lowered PCTP's brier-minFDE₆ at 12 s by 2.9 % (both
+      intervals exclude 0) and left 6 s unresolved (+1.5 %), at 500 steps, 3 seeds
+      (eval/reports/pivot_context). See docs/model.md.
     - ``pivot_reembed = true``: between levels the detached pivots are embedded and fused into the
       query (q^(l) = E_pivot(P^(l−1))); false = the reference's plain carry-over of the query state.
     - ``pivot_per_step`` with ``pivot_grad = "metric"``: pivot heads output per-step displacements ×
@@ -108,7 +112,7 @@ class ModelConfig:
     use_ptp: bool = True
     segment_base: Literal["pivot", "interpolate"] = "pivot"  # what a segment's offsets are added to
     # where the per-pivot trajectory queries look: around the agent now, or around their own pivot
-    pivot_context: Literal["agent", "pivot"] = "agent"
+    pivot_context: Literal["auto", "agent", "pivot"] = "auto"
     pivot_radius: float = 30.0  # m: polygons (and agents) within this of a query's pivot (pivot context)
     pivot_agents: bool = False  # pivot context: also the agents (at the present) around each pivot
     # loss
@@ -119,6 +123,14 @@ class ModelConfig:
     nll_scale_power: float = 1.0  # regression NLLs × detached scale^p (β-NLL; 0 = plain NLL, see above)
     # constant velocity: K identical copies, or K speed factors spread over [0.5, 1.5]
     cv_modes: Literal["copies", "speed_scaled"] = "copies"
+
+    @property
+    def pivot_local(self) -> bool:
+        """Whether the per-pivot queries read the context around their own pivots: ``pivot_context``
+        resolved (``"auto"``: for PCTP with per-pivot queries)."""
+        if self.pivot_context == "auto":
+            return self.method == "pctp" and self.use_pp and self.trajectory_query == "pivot"
+        return self.pivot_context == "pivot"
 
     def __post_init__(self) -> None:
         positive = (

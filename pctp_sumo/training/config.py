@@ -315,6 +315,7 @@ def num_epochs(t: TrainConfig, steps_per_epoch: int) -> int:
 # sweep reusing an older cell, would silently train or count it under the new behaviour.
 LEGACY_MODEL_VALUES: dict[str, Any] = {
     "nll_scale_power": 0.0,  # the plain Laplace NLL, the default before the β-NLL
+    "pivot_context": "agent",  # agent-centred decoder graphs, the only kind before pivot context
 }
 
 

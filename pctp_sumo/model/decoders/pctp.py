@@ -73,7 +73,7 @@ class PctpDecoder(nn.Module):
         self.horizon = layout.horizon
         self.num_chunks = cfg.num_propose_steps if cfg.trajectory_decoding == "recurrent" else 1
         self.context = ContextBuilder(cfg)
-        self.pivot_context = PivotContextBuilder(cfg) if cfg.pivot_context == "pivot" else None
+        self.pivot_context = PivotContextBuilder(cfg) if cfg.pivot_local else None
         self.mode_emb = nn.Embedding(cfg.num_modes, h)
         self.pivot_block = ModeBlock(cfg, cfg.num_pivot_layers)
         self.to_pivot_loc = nn.ModuleList(MLPLayer(h, h, p * 2) for p in layout.schedule)
