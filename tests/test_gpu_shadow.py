@@ -236,18 +236,24 @@ def test_compile_failures_fall_back_to_eager_with_one_line(monkeypatch, error):
 # the map subset and the decoder's queries (boolean indexing and nonzero), the map edges' merge
 # (unique), the decoder's 3 padded-attention widths, and the loss's one read-back for the log and
 # the NaN stop. Group counts and sizes come from the batch (Batch.max_agents/max_polygons), each
-# edge set's width is read once per forward, and clipping and its log stay on the device.
-SYNCS_PER_STEP = 23
+# edge set's width is read once per forward, and clipping and its log stay on the device. That is
+# PCTP with agent-centred context; its default pivot-local context adds 6: the per-pivot queries'
+# map graph (its radius query and edge width) and the polygons only pivot queries read.
+# Two of those 6 are scalar reads (the graph builder's group count without batch bounds, and
+# whether any polygon still needs encoding); the agent-centred step has none.
+SYNCS_PER_STEP = {"agent": 23, "auto": 29}
+SCALAR_READS = {"agent": 0, "auto": 2}
 
 
-def test_host_syncs_per_training_step_are_counted(tmp_path, write_dataset):
+@pytest.mark.parametrize("context", sorted(SYNCS_PER_STEP))
+def test_host_syncs_per_training_step_are_counted(tmp_path, write_dataset, context):
     from pctp_sumo.training.host_syncs import CountHostSyncs
 
     data = write_dataset(tmp_path / "ds", {"train": 8, "val": 2})
     counts = {}
     for steps in (2, 6):  # the difference is the steps' alone (set-up and validation cancel out)
         cfg = RunConfig(
-            model=PRESETS["tiny"],
+            model=dataclasses.replace(PRESETS["tiny"], pivot_context=context),
             train=dataclasses.replace(
                 TRAIN_PRESETS["tiny"], epochs=1, batch_size=1, steps_per_epoch=steps, grad_clip=1.0
             ),
@@ -259,5 +265,6 @@ def test_host_syncs_per_training_step_are_counted(tmp_path, write_dataset):
     per_step = counts[6].copy()
     per_step.subtract(counts[2])
     where = {k: v / 4 for k, v in per_step.items() if v}
-    assert sum(where.values()) == SYNCS_PER_STEP, sorted(where.items(), key=lambda kv: -kv[1])
-    assert not any(k[0] in ("__float__", "__bool__", "item") for k in where), where  # no scalar reads
+    assert sum(where.values()) == SYNCS_PER_STEP[context], sorted(where.items(), key=lambda kv: -kv[1])
+    scalar = {k: v for k, v in where.items() if k[0] in ("__float__", "__bool__", "item")}
+    assert sum(scalar.values()) == SCALAR_READS[context], scalar
