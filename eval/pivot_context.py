@@ -47,11 +47,12 @@ def _cells(spec_path: Path):
 
 def cmd_rows(args: argparse.Namespace) -> None:
     from pctp_sumo.fileio import atomic_path, atomic_write
+    from pctp_sumo.sweep.paired_report import cached_rows, focal_rows
     from pctp_sumo.sweep.run import default_runs
 
     spec, items = _cells(args.spec)
     runs = default_runs(spec, args.spec)
-    manifest = pd.read_parquet(Path(spec.data.path) / "manifest.parquet").set_index("scenario_id")
+    cells = cached_rows(items, runs)
     out = args.out
     (out / "rows").mkdir(parents=True, exist_ok=True)
     (out / "steps").mkdir(parents=True, exist_ok=True)
@@ -61,11 +62,7 @@ def cmd_rows(args: argparse.Namespace) -> None:
         if not done.is_file():
             print(f"{key}: not finished", flush=True)
             continue
-        rows = pd.read_parquet(runs / key / "rows.parquet")
-        rows = rows[rows["is_focal"]].reset_index(drop=True)
-        rows["run_id"] = manifest.loc[rows["scenario_id"], "run_id"].to_numpy()
-        rows["window_start"] = manifest.loc[rows["scenario_id"], "window_start"].to_numpy()
-        rows = rows[["scenario_id", "track_id", "run_id", "window_start", *METRICS]]
+        rows = focal_rows(cells[key], METRICS)
         with atomic_path(out / "rows" / f"{key}.parquet") as tmp:
             rows.to_parquet(tmp, index=False)
         diag = json.loads(done.read_text())["step_diagnostics"]

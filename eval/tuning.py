@@ -52,6 +52,7 @@ def cmd_rows(args: argparse.Namespace) -> None:
     import json
 
     from pctp_sumo.fileio import atomic_path, atomic_write
+    from pctp_sumo.sweep.paired_report import cached_rows, focal_rows
     from pctp_sumo.sweep.run import default_runs
 
     out = args.out
@@ -59,24 +60,21 @@ def cmd_rows(args: argparse.Namespace) -> None:
     costs = []
     for point, path, spec, items in _grid():
         runs = default_runs(spec, path)
-        manifest = pd.read_parquet(Path(spec.data.path) / "manifest.parquet").set_index("scenario_id")
+        cells = cached_rows(items, runs)
         for it in items:
             key = it.cell.key
             done = runs / key / "metrics.json"
             if not done.is_file():
                 print(f"{point} {key}: not finished", flush=True)
                 continue
-            rows = pd.read_parquet(runs / key / "rows.parquet")
-            rows = rows[rows["is_focal"]].reset_index(drop=True)
-            rows["run_id"] = manifest.loc[rows["scenario_id"], "run_id"].to_numpy()
-            rows["window_start"] = manifest.loc[rows["scenario_id"], "window_start"].to_numpy()
-            rows = rows[["scenario_id", "track_id", "run_id", "window_start", *METRICS]]
+            rows = focal_rows(cells[key], METRICS)
             with atomic_path(out / "rows" / f"{point}-{key}.parquet") as tmp:
                 rows.to_parquet(tmp, index=False)
             m = json.loads(done.read_text())
             costs.append(
                 {
                     "point": point,
+                    "key": key,
                     "method": it.cell.method,
                     "seed": it.cell.seed,
                     "batch_size": spec.train["batch_size"],
@@ -93,14 +91,7 @@ def _load(out: Path) -> pd.DataFrame:
     cells = pd.read_csv(out / "cells.csv")
     frames = []
     for c in cells.itertuples():
-        key = next(
-            it.cell.key
-            for point, _, _, items in _grid()
-            if point == c.point
-            for it in items
-            if it.cell.method == c.method and it.cell.seed == c.seed
-        )
-        df = pd.read_parquet(out / "rows" / f"{c.point}-{key}.parquet")
+        df = pd.read_parquet(out / "rows" / f"{c.point}-{c.key}.parquet")
         df["point"], df["method"], df["seed"] = c.point, c.method, c.seed
         frames.append(df)
     return pd.concat(frames, ignore_index=True)

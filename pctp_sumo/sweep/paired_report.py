@@ -66,6 +66,13 @@ def cached_rows(items: Sequence[PlanItem], runs: Path) -> dict[str, pd.DataFrame
     return out
 
 
+def focal_rows(rows: pd.DataFrame, metrics: Sequence[str]) -> pd.DataFrame:
+    """A cell's focal rows: the pair keys, each scene's simulation run and window (the paired
+    intervals' clusters, as the sweep wrote them) and ``metrics``."""
+    focal = rows[rows["is_focal"]].reset_index(drop=True)
+    return focal[["scenario_id", "track_id", "run_id", "window_start", *metrics]]
+
+
 def load_rows(
     items: Sequence[PlanItem], runs: Path | Mapping[str, pd.DataFrame]
 ) -> dict[tuple[str, str, float], pd.DataFrame]:
