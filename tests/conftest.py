@@ -63,3 +63,8 @@ def tiny_recipe() -> str:
 @pytest.fixture(scope="session")
 def transform_batch() -> Callable:
     return model_fixtures.transform_batch
+
+
+@pytest.fixture(scope="session")
+def adam_losses() -> Callable:
+    return model_fixtures.adam_losses

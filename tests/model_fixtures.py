@@ -159,3 +159,16 @@ def transform_batch(batch: Batch, angle: float, shift: tuple[float, float]) -> B
         point_position=pos(batch.point_position),
         point_orientation=batch.point_orientation + angle,
     )
+
+
+def adam_losses(model: torch.nn.Module, batch: Batch, steps: int, lr: float = 3e-3) -> list[float]:
+    """The training loss of ``steps`` plain Adam steps on one batch, before each step."""
+    opt = torch.optim.Adam(model.parameters(), lr=lr)
+    losses = []
+    for _ in range(steps):
+        loss, _ = model.loss(batch, model(batch))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss.detach()))
+    return losses

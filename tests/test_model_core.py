@@ -248,17 +248,10 @@ def test_roto_translation_invariance(method, batch, transform_batch):
 
 
 @pytest.mark.parametrize("method", ["pctp", "qcnet", "endpoint", "mlp"])
-def test_a_few_steps_reduce_the_loss(method, batch):
+def test_a_few_steps_reduce_the_loss(method, batch, adam_losses):
     torch.manual_seed(0)
     model = build_model(tiny(method=method), 50, 60)
-    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
-    losses = []
-    for _ in range(20):
-        total, _ = model.loss(batch, model(batch))
-        opt.zero_grad()
-        total.backward()
-        opt.step()
-        losses.append(float(total.detach()))
+    losses = adam_losses(model, batch, 20)
     assert losses[-1] < 0.9 * losses[0], losses
 
 

@@ -186,17 +186,10 @@ def test_no_trajectory_gradient_reaches_the_pivots(batch, decoding, pivot_agents
 
 
 @pytest.mark.parametrize("decoding", ["one_shot", "recurrent"])
-def test_trains_and_is_roto_translation_invariant(batch, decoding, transform_batch):
+def test_trains_and_is_roto_translation_invariant(batch, decoding, transform_batch, adam_losses):
     torch.manual_seed(0)
     model = build_model(tiny(trajectory_decoding=decoding, num_propose_steps=3, pivot_agents=True), 50, 60)
-    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
-    losses = []
-    for _ in range(8):
-        loss, _ = model.loss(batch, model(batch))
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        losses.append(float(loss))
+    losses = adam_losses(model, batch, 8)
     assert losses[-1] < losses[0]
     model.eval()
     with torch.no_grad():
