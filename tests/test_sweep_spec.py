@@ -72,3 +72,15 @@ def test_a_bad_method_train_table_fails_when_the_spec_loads(tmp_path: Path, tabl
     with pytest.raises(PctpError, match=f"bad.toml: .*{match}"):
         load_spec(spec)
     assert not (tmp_path / "data").exists()
+
+
+def test_a_cells_ray_resources_are_its_own_threads(tmp_path: Path) -> None:
+    from pctp_sumo.sweep.ray_cells import cell_resources
+
+    spec = tmp_path / "own.toml"
+    spec.write_text(
+        BASE.format(data=tmp_path / "data") + "[train]\nthreads = 1\n[method_train.qcnet]\nthreads = 2\n"
+    )
+    loaded = load_spec(spec)
+    cpus = {it.cell.method: cell_resources(loaded, it.cell)["num_cpus"] for it in plan(loaded)}
+    assert cpus == {"pctp": 1, "qcnet": 2}

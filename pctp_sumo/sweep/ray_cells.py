@@ -15,7 +15,7 @@ from pathlib import Path
 
 from pctp_sumo.errors import PctpError
 from pctp_sumo.sweep.result import CellResult
-from pctp_sumo.sweep.spec import Cell, SweepSpec
+from pctp_sumo.sweep.spec import Cell, SweepSpec, cell_config
 
 
 def _ray():  # noqa: ANN202
@@ -29,9 +29,9 @@ def _ray():  # noqa: ANN202
     return ray
 
 
-def cell_resources(spec: SweepSpec) -> dict[str, float]:
-    """What one cell's task asks Ray for."""
-    threads = int(spec.train.get("threads", 0) or 0)
+def cell_resources(spec: SweepSpec, cell: Cell) -> dict[str, float]:
+    """What one cell's task asks Ray for: its own threads ([method_train] may give it others)."""
+    threads = int(cell_config(spec, cell)["train"].get("threads", 0) or 0)
     return {"num_cpus": max(1, threads), "num_gpus": 1 if spec.device.startswith("cuda") else 0}
 
 
@@ -49,9 +49,12 @@ def run_cells_on_ray(
     and resume from their last checkpoint on a rerun. ``run_cell`` (the sweep's, importable by
     every node) trains and scores one cell."""
     ray = _ray()
-    task = ray.remote(max_retries=0, **cell_resources(spec))(run_cell)
+    task = ray.remote(max_retries=0)(run_cell)
     runs = runs.resolve()  # a worker's current folder need not be the driver's
-    refs = {task.remote(spec, cell, runs / key, data): key for key, cell in todo.items()}
+    refs = {
+        task.options(**cell_resources(spec, cell)).remote(spec, cell, runs / key, data): key
+        for key, cell in todo.items()
+    }
     pending = list(refs)
     n = 0
     try:
