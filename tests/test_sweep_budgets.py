@@ -13,6 +13,7 @@ import torch
 
 from pctp_sumo.cli import main
 from pctp_sumo.errors import PctpError
+from pctp_sumo.sweep.estimate import budget_cell_steps
 from pctp_sumo.sweep.result import read_cell_result
 from pctp_sumo.sweep.run import run_order, run_sweep
 from pctp_sumo.sweep.spec import load_spec, plan
@@ -113,3 +114,19 @@ def test_rerun_skips_and_eval_scores_a_branch(
     payload = json.loads(out.with_suffix(".json").read_text())
     cell = read_cell_result(swept["cells"] / "h060-qcnet-seed0-b000004" / "metrics.json")
     assert payload["metrics"]["minFDE_6"] == pytest.approx(cell.metrics.metrics["minFDE_6"], abs=1e-9)
+
+
+def test_dry_run_counts_each_budget_cell_as_what_it_adds_to_its_run(
+    swept: dict[str, Path], capsys: pytest.CaptureFixture
+) -> None:
+    # a third budget on the finished smoke runs: their trunks exist, so its cells are partial, and
+    # each costs the trunk from 8 to 16 steps plus its own cool-down of 16 x 0.5 = 8
+    assert main(["sweep", str(swept["spec"]), "--dry-run", "--set", "budgets=[4, 8, 16]"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "14 cells: 10 done, 4 to run"
+    b16 = [s for s in lines if s.strip().startswith("h060-") and "-b000016" in s]
+    assert len(b16) == 4 and all("partial" in s and " 16 steps ×" in s for s in b16), b16
+    assert budget_cell_steps((4, 8, 16), 0.5, 4) == 4 + 2
+    assert budget_cell_steps((4, 8, 16), 0.5, 8) == 4 + 4
+    # a run's cells together are the run: the trunk to 16 and the three cool-downs
+    assert sum(budget_cell_steps((4, 8, 16), 0.5, b) for b in (4, 8, 16)) == 16 + 2 + 4 + 8

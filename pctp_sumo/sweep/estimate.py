@@ -2,6 +2,9 @@
 a time estimate from a measured per-step cost, and the total; nothing is trained or written except
 the feature cache the measurement reads.
 
+A budget cell's steps are what it adds to its run: the trunk from the budget before to its own, and
+its cool-down branch; so a run's budget cells sum to the steps the run trains.
+
 A cell's per-step cost is, in order: the median over this sweep's finished cells of the same method
 and horizon (their training seconds over their steps), else a measurement of a few steps of its
 config on the dataset here (``pctp_sumo.training.steptime``) or, before the dataset exists, on a few
@@ -117,12 +120,17 @@ def estimate_cells(
         config = cell_config(spec, cell)
         t = resolve_config(config, horizon=cell.horizon, seed=cell.seed).train
         state = "done" if (runs / key / METRICS_FILE).is_file() else "to run"
-        if state == "to run" and (runs / key / CELL_RUN_DIR / CHECKPOINT_DIR).is_dir():
+        if state == "to run" and (runs / cell.run_key / CELL_RUN_DIR / CHECKPOINT_DIR).is_dir():
             state = "partial"
         if cell.method == "cv":
             out.append(CellEstimate(key, state, 0, 0.0, "no weights: evaluated only"))
             continue
-        steps = None if n_train is None else total_steps(t, epoch_steps(t, math.ceil(n_train / t.batch_size)))
+        if cell.budget:
+            steps: int | None = budget_cell_steps(t.cooldowns, t.cooldown_fraction, cell.budget)
+        else:
+            steps = (
+                None if n_train is None else total_steps(t, epoch_steps(t, math.ceil(n_train / t.batch_size)))
+            )
         cost, source = finished.get((cell.method, cell.horizon)), "finished cells"
         if cost is None and state != "done" and sample is not None:
             if (cell.method, cell.horizon) not in here:
@@ -135,6 +143,15 @@ def estimate_cells(
             source = "unknown: no dataset and no recipe to measure on"
         out.append(CellEstimate(key, state, steps, cost, source))
     return out
+
+
+def budget_cell_steps(cooldowns: tuple[int, ...], fraction: float, budget: int) -> int:
+    """Optimizer steps a WSD run's budget cell adds: its trunk segment (from the branch point before
+    ``budget``) and its cool-down branch."""
+    from pctp_sumo.training.schedule import cooldown_steps
+
+    before = max((s for s in cooldowns if s < budget), default=0)
+    return budget - before + cooldown_steps(budget, fraction)
 
 
 def _duration(seconds: float) -> str:
