@@ -13,6 +13,7 @@ import torch
 
 from pctp_sumo.cli import main
 from pctp_sumo.errors import PctpError
+from pctp_sumo.sweep.budget_report import equal_compute_budget
 from pctp_sumo.sweep.estimate import budget_cell_steps
 from pctp_sumo.sweep.result import read_cell_result
 from pctp_sumo.sweep.run import run_order, run_sweep
@@ -130,3 +131,14 @@ def test_dry_run_counts_each_budget_cell_as_what_it_adds_to_its_run(
     assert budget_cell_steps((4, 8, 16), 0.5, 8) == 4 + 4
     # a run's cells together are the run: the trunk to 16 and the three cool-downs
     assert sum(budget_cell_steps((4, 8, 16), 0.5, b) for b in (4, 8, 16)) == 16 + 2 + 4 + 8
+
+
+def test_equal_compute_pairs_only_budgets_within_half_a_doubling() -> None:
+    rival = {500: 300.0, 1000: 600.0}
+    assert equal_compute_budget(820.0, rival) == 1000  # within a factor 1.41 of 600 s
+    assert equal_compute_budget(620.0, rival) == 1000
+    assert equal_compute_budget(400.0, rival) == 500  # nearer 300 than 600 on a log scale
+    assert equal_compute_budget(900.0, rival) is None  # 1.5 x QCNet-style's largest
+    assert equal_compute_budget(1200.0, rival) is None
+    assert equal_compute_budget(100.0, rival) is None
+    assert equal_compute_budget(0.0, rival) is None

@@ -6,10 +6,11 @@ QCNet-style in % of QCNet-style on the focal agents with its paired bootstrap in
 (``pctp_sumo.metrics.paired``: seeds crossed with scenes, or with simulation runs where the rows carry
 run ids) and its seed-level t-interval and minimum detectable effect; the same gap at equal compute
 (PCTP at budget b against QCNet-style at the budget whose measured training seconds are nearest
-PCTP's, on a log scale); and the convergence verdict: the first budget where the gap moved by
-less than its interval's half-width since the budget before (the last doubling), for each interval,
-or none. Files written: ``budget_gaps.csv``, ``budget_errors.csv``, ``budget_gain.png``,
-``budget_curves.png``.
+PCTP's, on a log scale, and within a factor ``EQUAL_COMPUTE_FACTOR`` of them: half a doubling, so a
+PCTP budget past QCNet-style's largest is not paired with it); and the convergence verdict: the
+first budget where the gap moved by less than its interval's half-width since the budget before (the
+last doubling), for each interval, or none. Files written: ``budget_gaps.csv``,
+``budget_errors.csv``, ``budget_gain.png``, ``budget_curves.png``.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ RIVAL: Final = "qcnet"
 TARGET_PCT: Final = -3.0  # the study's target: PCTP ahead at 12 s by at least 3 % at the largest budget
 TARGET_HORIZON_S: Final = 12.0
 EQUAL_STEPS, EQUAL_COMPUTE = "equal steps", "equal compute"
+EQUAL_COMPUTE_FACTOR: Final = math.sqrt(2.0)  # how far apart two runs' seconds may be to count as equal
 INTERVALS: Final = {"bootstrap": ("pct_low", "pct_high"), "seed-level": ("pct_seed_low", "pct_seed_high")}
 
 
@@ -100,12 +102,14 @@ def error_table(items: Sequence[PlanItem], results: dict[str, CellResult]) -> pd
     ).reset_index()
 
 
-def _nearest_in_seconds(target: float, budgets: dict[int, float]) -> int | None:
-    """The budget whose seconds are nearest ``target`` on a log scale."""
+def equal_compute_budget(target: float, budgets: dict[int, float]) -> int | None:
+    """The budget whose seconds are nearest ``target`` on a log scale, if within a factor
+    ``EQUAL_COMPUTE_FACTOR`` of it; else None."""
     known = {b: s for b, s in budgets.items() if s > 0}
     if not known or target <= 0:
         return None
-    return min(known, key=lambda b: abs(math.log(known[b] / target)))
+    best = min(known, key=lambda b: abs(math.log(known[b] / target)))
+    return best if abs(math.log(known[best] / target)) <= math.log(EQUAL_COMPUTE_FACTOR) + 1e-9 else None
 
 
 def gap_table(rows: dict[_Key, pd.DataFrame], errors: pd.DataFrame) -> pd.DataFrame:
@@ -125,7 +129,7 @@ def gap_table(rows: dict[_Key, pd.DataFrame], errors: pd.DataFrame) -> pd.DataFr
             if k.label == RIVAL and k.horizon_s == h
         }
         ours_s = seconds.get((OURS, h, b), 0.0)
-        for reading, rb in ((EQUAL_STEPS, b), (EQUAL_COMPUTE, _nearest_in_seconds(ours_s, rival_budgets))):
+        for reading, rb in ((EQUAL_STEPS, b), (EQUAL_COMPUTE, equal_compute_budget(ours_s, rival_budgets))):
             theirs = rows.get(_Key(RIVAL, h, rb)) if rb is not None else None
             if theirs is None:
                 continue
@@ -286,7 +290,9 @@ def budget_sections(
             "## Equal compute",
             "",
             "PCTP at budget b against QCNet-style at the budget whose measured training seconds (mean "
-            "over seeds, the trunk up to b included) are nearest PCTP's on a log scale.",
+            "over seeds, the trunk up to b included) are nearest PCTP's on a log scale, if within a "
+            f"factor {EQUAL_COMPUTE_FACTOR:.2f} of them; a PCTP budget with no such QCNet-style budget "
+            "has no row.",
             "",
             "| horizon | PCTP budget | PCTP s | QCNet-style budget | QCNet-style s | gap % "
             "| bootstrap 95 % CI | seed-level 95 % CI |",
