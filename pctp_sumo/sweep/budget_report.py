@@ -67,8 +67,8 @@ def load_budget_rows(items: Sequence[PlanItem], runs: Path) -> dict[_Key, pd.Dat
 
 def error_table(items: Sequence[PlanItem], results: dict[str, CellResult]) -> pd.DataFrame:
     """Per (method, horizon, budget): test ``GAP_METRIC`` at the full horizon (mean and sd over seeds),
-    training seconds (mean over seeds; a branch counts its trunk up to the branch point) and the
-    cool-down's own seconds."""
+    training seconds (median over seeds, so one cell slowed by other work on the machine does not move
+    it; a branch counts its trunk up to the branch point) and the cool-down's own seconds."""
     recs = []
     for it in _method_items(items):
         res = results.get(it.cell.key)
@@ -96,8 +96,8 @@ def error_table(items: Sequence[PlanItem], results: dict[str, CellResult]) -> pd
         sd=("value", "std"),
         seeds=("seed", "nunique"),
         steps=("steps", "max"),
-        train_seconds=("train_seconds", "mean"),
-        cooldown_seconds=("cooldown_seconds", "mean"),
+        train_seconds=("train_seconds", "median"),
+        cooldown_seconds=("cooldown_seconds", "median"),
         run_seconds=("train_seconds", "sum"),
     ).reset_index()
 
@@ -289,7 +289,7 @@ def budget_sections(
         lines += [
             "## Equal compute",
             "",
-            "PCTP at budget b against QCNet-style at the budget whose measured training seconds (mean "
+            "PCTP at budget b against QCNet-style at the budget whose measured training seconds (median "
             "over seeds, the trunk up to b included) are nearest PCTP's on a log scale, if within a "
             f"factor {EQUAL_COMPUTE_FACTOR:.2f} of them; a PCTP budget with no such QCNet-style budget "
             "has no row.",
@@ -337,4 +337,4 @@ def _cost_lines(errors: pd.DataFrame, spec: SweepSpec) -> list[str]:
         wsd = last["train_seconds"] + g["cooldown_seconds"].iloc[:-1].sum()
         separate = g["train_seconds"].sum()
         lines.append(f"| {m} | {h:g} s | {wsd:.0f} | {separate:.0f} | {wsd / separate:.2f} |")
-    return [*lines, "", f"(mean over seeds; {spec.workers} cell(s) side by side)", ""]
+    return [*lines, "", f"(median over seeds; {spec.workers} cell(s) side by side)", ""]
