@@ -5,6 +5,7 @@ budget sections; a rerun skips the finished cells; ``eval`` scores a branch as t
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pandas as pd
@@ -88,7 +89,7 @@ def test_budget_cells_and_report(swept: dict[str, Path]) -> None:
         res["steps"] == 12 and res["cell"]["budget"] == 8 and res["cooldown_seconds"] < res["train_seconds"]
     )
     md = (swept["report"] / "report.md").read_text()
-    assert "6 of 6 cells finished" in md  # the other sections read the largest budget (and cv)
+    assert "10 of 10 cells finished" in md  # every budget; the other sections read the largest (and cv)
     for heading in (
         "## Reading over the training budget",
         "## PCTP's gap against the training budget",
@@ -142,3 +143,28 @@ def test_equal_compute_pairs_only_budgets_within_half_a_doubling() -> None:
     assert equal_compute_budget(1200.0, rival) is None
     assert equal_compute_budget(100.0, rival) is None
     assert equal_compute_budget(0.0, rival) is None
+
+
+def test_budget_sections_rebuild_from_the_reports_archive_without_the_cache(
+    swept: dict[str, Path], tmp_path: Path
+) -> None:
+    # a fresh clone has the committed report folder and no cells: the smaller budget's cells come
+    # from the archive (focal rows only), and the rebuilt report is the same bytes
+    report = swept["report"]
+    rows = pd.read_parquet(report / "cell_rows.parquet")
+    small = rows[rows["cell"].str.endswith("-b000004")]
+    assert small["cell"].nunique() == 4 and small["is_focal"].all()
+    assert not rows[rows["cell"].str.endswith("-b000008")]["is_focal"].all()  # the headline: every agent
+    clone = tmp_path / "report"
+    shutil.copytree(report, clone)
+    for name in ("report.md", "budget_gaps.csv", "budget_errors.csv"):
+        (clone / name).unlink()
+    away = swept["cells"].with_name("cells-away")
+    swept["cells"].rename(away)
+    try:
+        assert main(["sweep", str(swept["spec"]), "--out", str(clone), "--report-only", "--quiet"]) == 0
+    finally:
+        away.rename(swept["cells"])
+    for name in ("report.md", "budget_gaps.csv", "budget_errors.csv", "cell_rows.parquet", "cells.json"):
+        assert (clone / name).read_bytes() == (report / name).read_bytes(), name
+    assert "10 of 10 cells finished" in (clone / "report.md").read_text()

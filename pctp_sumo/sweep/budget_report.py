@@ -16,7 +16,7 @@ last doubling), for each interval, or none. Files written: ``budget_gaps.csv``,
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
@@ -24,7 +24,7 @@ from typing import Any, Final
 import numpy as np
 import pandas as pd
 
-from pctp_sumo.constants import CELL_ROWS_FILE, STEP_HZ
+from pctp_sumo.constants import STEP_HZ
 from pctp_sumo.fileio import atomic_path
 from pctp_sumo.metrics.paired import paired_differences
 from pctp_sumo.sweep import budget_plots
@@ -52,16 +52,15 @@ def _method_items(items: Sequence[PlanItem]) -> list[PlanItem]:
     return [it for it in items if it.family == "methods"]
 
 
-def load_budget_rows(items: Sequence[PlanItem], runs: Path) -> dict[_Key, pd.DataFrame]:
-    """(method, horizon, budget) → every seed's focal rows (``seed`` added); untrained methods have
-    budget 0."""
+def load_budget_rows(items: Sequence[PlanItem], rows: Mapping[str, pd.DataFrame]) -> dict[_Key, pd.DataFrame]:
+    """(method, horizon, budget) → every seed's focal rows (``seed`` added), from ``rows`` (cell key →
+    its rows: the report's archive); untrained methods have budget 0."""
     frames: dict[_Key, list[pd.DataFrame]] = {}
     for it in _method_items(items):
-        path = runs / it.cell.key / CELL_ROWS_FILE
-        if path.is_file():
-            df = pd.read_parquet(path).assign(seed=it.cell.seed)
+        df = rows.get(it.cell.key)
+        if df is not None:
             key = _Key(it.label, it.cell.horizon / STEP_HZ, it.cell.budget)
-            frames.setdefault(key, []).append(df[df["is_focal"]])
+            frames.setdefault(key, []).append(df[df["is_focal"]].assign(seed=it.cell.seed))
     return {k: pd.concat(v, ignore_index=True) for k, v in frames.items()}
 
 
@@ -225,13 +224,18 @@ def budget_reading(gaps: pd.DataFrame) -> list[str]:
 
 
 def budget_sections(
-    spec: SweepSpec, items: Sequence[PlanItem], results: dict[str, CellResult], runs: Path, out: Path
+    spec: SweepSpec,
+    items: Sequence[PlanItem],
+    results: dict[str, CellResult],
+    cell_rows: Mapping[str, pd.DataFrame],
+    out: Path,
 ) -> list[str]:
-    """The markdown of the budget sections (empty without finished budget cells)."""
+    """The markdown of the budget sections (empty without finished budget cells); ``cell_rows``: cell
+    key → its rows (the report's archive)."""
     errors = error_table(items, results)
     if errors.empty or not (errors["budget"] > 0).any():
         return []
-    rows = load_budget_rows(items, runs)
+    rows = load_budget_rows(items, cell_rows)
     gaps = gap_table(rows, errors)
     for name, frame in (("budget_errors.csv", errors), ("budget_gaps.csv", gaps)):
         with atomic_path(out / name) as tmp:

@@ -393,10 +393,10 @@ def convergence_sections(items: Sequence[PlanItem], results: dict[str, CellResul
         "",
         f"Change of val brier-minFDE₆ over the last {LATE_SHARE:.0%} of each cell's steps (final vs the "
         "val point nearest 80 % of the steps; negative: still improving), mean and range over seeds. "
-        "Under ±2 % reads as settled, not as converged: the cosine schedule ends at 0, so the last "
-        "20 % of steps run at under 10 % of the peak rate and the curve flattens whatever a longer "
-        "schedule would reach. Whether more steps help is shown by a sweep at another budget "
-        "(`eval/compare_sweeps.py`).",
+        "Under ±2 % reads as settled, not as converged: the schedule ends at 0 (cosine, or a WSD "
+        "cool-down), so the last steps run at a fraction of the peak rate and the curve flattens "
+        "whatever a longer run would reach. Whether more steps help is shown by a sweep at another "
+        "budget (`eval/compare_sweeps.py`), or by the budget sections of a spec with `budgets`.",
         "",
         "| family | variant | horizon | steps | val final | change over last 20 % (%) |",
         "|---|---|---|---|---|---|",

@@ -261,6 +261,9 @@ class _Report:
     summary: pd.DataFrame
     gain: pd.DataFrame
     runs: Path | None = None  # the cells' folders (their rows.parquet feed the paired sections)
+    # the whole plan's cells, and how many are finished (with budgets, beyond the headline budget's)
+    planned: int = 0
+    finished: int = 0
 
     @property
     def horizons(self) -> list[float]:
@@ -296,19 +299,26 @@ def write_report(
     r = _Report(
         spec, spec_path, items, results, dict(failed or {}), out, df, full,
         summarise(full) if not full.empty else pd.DataFrame(), gains(full), runs,
+        len({it.cell.key for it in all_items}), len({it.cell.key for it in all_items} & set(budget_results)),
     )  # fmt: skip
     if not df.empty:
         for name, frame in (("results.csv", df), ("summary.csv", r.summary), ("gains.csv", r.gain)):
             with atomic_path(out / name) as tmp:
                 frame.to_csv(tmp, index=False, float_format="%.6f")
     sections: list[str] = []
-    cell_rows = _archived_rows(items, results, out, runs)
+    # every finished cell's rows go into the archive, so that the budget sections rebuild without
+    # the cache too; the other sections read the headline cells' rows
+    headline = {it.cell.key for it in items}
+    archived = _archived_rows(
+        all_items, budget_results, out, runs, frozenset(k for k in budget_results if k not in headline)
+    )
+    cell_rows = {k: v for k, v in archived.items() if k in headline}
     paired_lines, paired, gaps = (
         paired_sections(items, results, cell_rows, out, _reference_label(spec))
         if cell_rows
         else ([], None, None)
     )
-    budget_lines = budget_sections(spec, all_items, budget_results, runs, out) if runs is not None else []
+    budget_lines = budget_sections(spec, all_items, budget_results, archived, out)
     for build in (
         _header_section,
         _failed_section,
@@ -334,17 +344,23 @@ def write_report(
 
 
 def _archived_rows(
-    items: Sequence[PlanItem], results: dict[str, CellResult], out: Path, runs: Path | None
+    items: Sequence[PlanItem],
+    results: dict[str, CellResult],
+    out: Path,
+    runs: Path | None,
+    focal_only: frozenset[str] = frozenset(),
 ) -> dict[str, pd.DataFrame]:
-    """The reported cells' rows, archived into the report (``pctp_sumo.sweep.archive``) and read
+    """The finished cells' rows, archived into the report (``pctp_sumo.sweep.archive``) and read
     back from it: the cache's rows where it has a cell, the archive's where it does not; with the
-    cells' ``metrics.json`` and the invocation log beside them."""
+    cells' ``metrics.json`` and the invocation log beside them. The cells in ``focal_only`` (a budget
+    study's smaller budgets, which only the budget sections read) keep their focal rows only."""
     keys = {it.cell.key for it in items} & set(results)
     archived = {k: v for k, v in archive.read_rows(out).items() if k in keys}
     cached = {k: v for k, v in cached_rows(items, runs).items() if k in keys} if runs is not None else {}
     merged = archived | cached
     if not merged:
         return {}
+    merged = {k: v[v["is_focal"]].reset_index(drop=True) if k in focal_only else v for k, v in merged.items()}
     archive.write_rows(out, merged)
     log = runs / SWEEP_LOG_FILE if runs is not None else None
     archive.write_cells(out, {k: results[k] for k in keys}, log)
@@ -421,7 +437,7 @@ def _header_section(r: _Report) -> list[str]:
         f"{'scored' if spec.all_scored else 'focal'} agents per cell; preset `{spec.preset}`; "
         f"seeds {list(spec.seeds)}; PCTP pivot schedule {list(spec.schedule)} at {spec.schedule_horizon} "
         f"steps, scaled to each horizon with keep = {spec.schedule_scaling}; "
-        f"{len(r.results)} of {n_cells} cells finished.",
+        f"{r.finished or len(r.results)} of {r.planned or n_cells} cells finished.",
         "",
         f"**Metric conventions.** {CONVENTIONS} Each model is trained at its own horizon; "
         "all horizons are cut from the same recorded scenarios.",
