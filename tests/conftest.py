@@ -5,7 +5,9 @@
 - ``synthetic_batch`` / ``synthetic_scene``: a collated batch of synthetic scenes (one scene, not
   collated) for the model tests, ``tiny_model`` and ``term_gradients`` (each loss term's gradient,
   under a device and precision) for the precision and device tests (``model_fixtures.py``);
-- ``tiny_recipe``: the text of ``datasets/tiny.toml``, the seconds-long generation recipe.
+- ``tiny_recipe``: the text of ``datasets/tiny.toml``, the seconds-long generation recipe;
+- ``rebuild_report_without_cache``: ``sweep SPEC --report-only`` into a report folder while the
+  sweep's cell folders are moved away, as in a fresh clone.
 """
 
 from __future__ import annotations
@@ -68,3 +70,21 @@ def transform_batch() -> Callable:
 @pytest.fixture(scope="session")
 def adam_losses() -> Callable:
     return model_fixtures.adam_losses
+
+
+def _rebuild_report_without_cache(spec: Path, cells: Path, report: Path) -> int:
+    """``pctp-sumo sweep SPEC --out REPORT --report-only`` with ``cells`` moved away for the call (a
+    fresh clone has no sweep cache); returns the exit status."""
+    from pctp_sumo.cli import main
+
+    away = cells.with_name(cells.name + "-away")
+    cells.rename(away)
+    try:
+        return main(["sweep", str(spec), "--out", str(report), "--report-only", "--quiet"])
+    finally:
+        away.rename(cells)
+
+
+@pytest.fixture(scope="session")
+def rebuild_report_without_cache() -> Callable[[Path, Path, Path], int]:
+    return _rebuild_report_without_cache

@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pandas as pd
@@ -107,7 +108,7 @@ def test_report_pairs_methods_on_the_same_scenes_and_seeds(study: dict[str, Path
 
 
 def test_report_only_rebuilds_the_report_from_its_archive_without_the_cache(
-    study: dict[str, Path], tmp_path: Path
+    study: dict[str, Path], tmp_path: Path, rebuild_report_without_cache: Callable[[Path, Path, Path], int]
 ) -> None:
     # a fresh clone: the report folder as committed, no cell folders; the rebuilt report is the same
     report = study["report"]
@@ -118,12 +119,7 @@ def test_report_only_rebuilds_the_report_from_its_archive_without_the_cache(
     shutil.copytree(report, clone)
     (clone / "report.md").unlink()
     (clone / "paired.csv").unlink()
-    away = study["cells"].with_name("cells-away")
-    study["cells"].rename(away)
-    try:
-        assert main(["sweep", str(study["spec"]), "--out", str(clone), "--report-only", "--quiet"]) == 0
-    finally:
-        away.rename(study["cells"])
+    assert rebuild_report_without_cache(study["spec"], study["cells"], clone) == 0
     for name in ("report.md", "paired.csv", "gap_change.csv", "cell_rows.parquet", "cells.json"):
         if (report / name).is_file():
             assert (clone / name).read_bytes() == (report / name).read_bytes(), name

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 
 import pandas as pd
@@ -146,7 +147,7 @@ def test_equal_compute_pairs_only_budgets_within_half_a_doubling() -> None:
 
 
 def test_budget_sections_rebuild_from_the_reports_archive_without_the_cache(
-    swept: dict[str, Path], tmp_path: Path
+    swept: dict[str, Path], tmp_path: Path, rebuild_report_without_cache: Callable[[Path, Path, Path], int]
 ) -> None:
     # a fresh clone has the committed report folder and no cells: the smaller budget's cells come
     # from the archive (focal rows only), and the rebuilt report is the same bytes
@@ -159,12 +160,7 @@ def test_budget_sections_rebuild_from_the_reports_archive_without_the_cache(
     shutil.copytree(report, clone)
     for name in ("report.md", "budget_gaps.csv", "budget_errors.csv"):
         (clone / name).unlink()
-    away = swept["cells"].with_name("cells-away")
-    swept["cells"].rename(away)
-    try:
-        assert main(["sweep", str(swept["spec"]), "--out", str(clone), "--report-only", "--quiet"]) == 0
-    finally:
-        away.rename(swept["cells"])
+    assert rebuild_report_without_cache(swept["spec"], swept["cells"], clone) == 0
     for name in ("report.md", "budget_gaps.csv", "budget_errors.csv", "cell_rows.parquet", "cells.json"):
         assert (clone / name).read_bytes() == (report / name).read_bytes(), name
     assert "10 of 10 cells finished" in (clone / "report.md").read_text()
