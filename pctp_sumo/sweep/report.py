@@ -287,10 +287,10 @@ def write_report(
     keys of cells that raised to their error, listed in the report. With no finished cell the report
     holds only the header, the failures and the provenance. The cells' rows are read (and a damaged
     one refused) before any file of the report is written."""
-    if runs is not None:
-        cached_rows(items, runs)
+    cached = cached_rows(items, runs) if runs is not None else {}  # read (and checked) once, here
     out.mkdir(parents=True, exist_ok=True)
     all_items = list(items)
+    planned = {it.cell.key for it in all_items}
     items = headline_items(items, results)
     budget_results = results
     results = {it.cell.key: results[it.cell.key] for it in items if it.cell.key in results}
@@ -299,7 +299,7 @@ def write_report(
     r = _Report(
         spec, spec_path, items, results, dict(failed or {}), out, df, full,
         summarise(full) if not full.empty else pd.DataFrame(), gains(full), runs,
-        len({it.cell.key for it in all_items}), len({it.cell.key for it in all_items} & set(budget_results)),
+        len(planned), len(planned & set(budget_results)),
     )  # fmt: skip
     if not df.empty:
         for name, frame in (("results.csv", df), ("summary.csv", r.summary), ("gains.csv", r.gain)):
@@ -310,7 +310,7 @@ def write_report(
     # the cache too; the other sections read the headline cells' rows
     headline = {it.cell.key for it in items}
     archived = _archived_rows(
-        all_items, budget_results, out, runs, frozenset(k for k in budget_results if k not in headline)
+        all_items, budget_results, out, runs, cached, frozenset(budget_results.keys() - headline)
     )
     cell_rows = {k: v for k, v in archived.items() if k in headline}
     paired_lines, paired, gaps = (
@@ -348,16 +348,16 @@ def _archived_rows(
     results: dict[str, CellResult],
     out: Path,
     runs: Path | None,
+    cached: dict[str, pd.DataFrame],
     focal_only: frozenset[str] = frozenset(),
 ) -> dict[str, pd.DataFrame]:
     """The finished cells' rows, archived into the report (``pctp_sumo.sweep.archive``) and read
-    back from it: the cache's rows where it has a cell, the archive's where it does not; with the
+    back from it: the cache's rows (``cached``) where it has a cell, the archive's where it does not; with the
     cells' ``metrics.json`` and the invocation log beside them. The cells in ``focal_only`` (a budget
     study's smaller budgets, which only the budget sections read) keep their focal rows only."""
     keys = {it.cell.key for it in items} & set(results)
     archived = {k: v for k, v in archive.read_rows(out).items() if k in keys}
-    cached = {k: v for k, v in cached_rows(items, runs).items() if k in keys} if runs is not None else {}
-    merged = archived | cached
+    merged = archived | {k: v for k, v in cached.items() if k in keys}
     if not merged:
         return {}
     merged = {k: v[v["is_focal"]].reset_index(drop=True) if k in focal_only else v for k, v in merged.items()}
@@ -428,7 +428,6 @@ def _datasheet_section(r: _Report) -> list[str]:
 
 def _header_section(r: _Report) -> list[str]:
     spec = r.spec
-    n_cells = len({it.cell.key for it in r.items})
     rows = f"{int(r.df['rows'].max())} " if not r.df.empty else ""
     return [
         f"# {spec.title}",
@@ -437,7 +436,7 @@ def _header_section(r: _Report) -> list[str]:
         f"{'scored' if spec.all_scored else 'focal'} agents per cell; preset `{spec.preset}`; "
         f"seeds {list(spec.seeds)}; PCTP pivot schedule {list(spec.schedule)} at {spec.schedule_horizon} "
         f"steps, scaled to each horizon with keep = {spec.schedule_scaling}; "
-        f"{r.finished or len(r.results)} of {r.planned or n_cells} cells finished.",
+        f"{r.finished} of {r.planned} cells finished.",
         "",
         f"**Metric conventions.** {CONVENTIONS} Each model is trained at its own horizon; "
         "all horizons are cut from the same recorded scenarios.",
