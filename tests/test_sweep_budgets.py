@@ -135,6 +135,18 @@ def test_dry_run_counts_each_budget_cell_as_what_it_adds_to_its_run(
     assert sum(budget_cell_steps((4, 8, 16), 0.5, b) for b in (4, 8, 16)) == 16 + 2 + 4 + 8
 
 
+def test_a_part_run_study_names_every_cell_still_to_run(swept: dict[str, Path], tmp_path: Path) -> None:
+    # a larger budget added to the finished smoke runs: the report reads budgets 4 and 8 and names
+    # the four budget-16 cells as not run, though its other sections read only the headline budget
+    out = tmp_path / "report"
+    args = ["sweep", str(swept["spec"]), "--report-only", "--out", str(out), "--set", "budgets=[4, 8, 16]"]
+    assert main(args) == 0
+    md = (out / "report.md").read_text()
+    assert "10 of 14 cells finished" in md
+    line = next(s for s in md.splitlines() if s.startswith("**Not run yet**"))
+    assert line.startswith("**Not run yet** (4 cells;") and line.count("-b000016`") == 4, line
+
+
 def test_equal_compute_pairs_only_budgets_within_half_a_doubling() -> None:
     rival = {500: 300.0, 1000: 600.0}
     assert equal_compute_budget(820.0, rival) == 1000  # within a factor 1.41 of 600 s

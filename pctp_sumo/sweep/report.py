@@ -264,6 +264,7 @@ class _Report:
     # the whole plan's cells, and how many are finished (with budgets, beyond the headline budget's)
     planned: int = 0
     finished: int = 0
+    unfinished: tuple[str, ...] = ()  # the plan's cells with no result, in plan order, failed ones included
 
     @property
     def horizons(self) -> list[float]:
@@ -300,6 +301,7 @@ def write_report(
         spec, spec_path, items, results, dict(failed or {}), out, df, full,
         summarise(full) if not full.empty else pd.DataFrame(), gains(full), runs,
         len(planned), len(planned & set(budget_results)),
+        tuple(dict.fromkeys(it.cell.key for it in all_items if it.cell.key not in budget_results)),
     )  # fmt: skip
     if not df.empty:
         for name, frame in (("results.csv", df), ("summary.csv", r.summary), ("gains.csv", r.gain)):
@@ -451,8 +453,7 @@ def _failed_section(r: _Report) -> list[str]:
     if r.failed:
         lines += ["**Failed cells** (missing from the tables; a rerun retries them):", ""]
         lines += [f"- `{key}`: {msg}" for key, msg in r.failed.items()] + [""]
-    pending = list(dict.fromkeys(it.cell.key for it in r.items if it.cell.key not in r.results))
-    pending = [k for k in pending if k not in r.failed]
+    pending = [k for k in r.unfinished if k not in r.failed]  # every budget's, not only the headline's
     if pending:
         lines += [
             f"**Not run yet** ({len(pending)} cells; the same command continues the study and rebuilds "
