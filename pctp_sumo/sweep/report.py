@@ -261,10 +261,14 @@ class _Report:
     summary: pd.DataFrame
     gain: pd.DataFrame
     runs: Path | None = None  # the cells' folders (their rows.parquet feed the paired sections)
-    # the whole plan's cells, and how many are finished (with budgets, beyond the headline budget's)
+    # the whole plan's cells (with budgets, beyond the headline budget's), and those with no result
+    # in plan order, failed ones included
     planned: int = 0
-    finished: int = 0
-    unfinished: tuple[str, ...] = ()  # the plan's cells with no result, in plan order, failed ones included
+    unfinished: tuple[str, ...] = ()
+
+    @property
+    def finished(self) -> int:
+        return self.planned - len(self.unfinished)
 
     @property
     def horizons(self) -> list[float]:
@@ -300,7 +304,7 @@ def write_report(
     r = _Report(
         spec, spec_path, items, results, dict(failed or {}), out, df, full,
         summarise(full) if not full.empty else pd.DataFrame(), gains(full), runs,
-        len(planned), len(planned & set(budget_results)),
+        len(planned),
         tuple(dict.fromkeys(it.cell.key for it in all_items if it.cell.key not in budget_results)),
     )  # fmt: skip
     if not df.empty:
